@@ -1,0 +1,41 @@
+SHELL := /bin/bash
+PY := .venv/bin/python
+PIP := .venv/bin/pip
+PKG := sb3_gasil
+
+.PHONY: install test test-slow lint format type bench train demos clean
+
+install: .venv/.installed
+	@bash scripts/install_vulkan.sh
+
+.venv/.installed: setup.cfg pyproject.toml
+	@test -x $(PY) || python3 -m venv .venv
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q torch==2.13.0
+	$(PIP) install -q -e ".[dev]"
+	@touch $@
+
+test:
+	$(PY) -m pytest -q tests
+
+test-slow:
+	$(PY) -m pytest -q -m slow tests
+
+lint:
+	$(PY) -m ruff check $(PKG) tests benchmarks
+
+format:
+	$(PY) -m ruff format $(PKG) tests benchmarks
+
+type:
+	$(PY) -m mypy $(PKG)
+
+bench:
+	$(PY) -m benchmarks.run_all
+
+# The main job on its embedded default: procedural instances, demos made on the spot.
+train:
+	$(PY) -m sb3_gasil.cli train --config zoo_configs/fastdrawer.yml
+
+clean:
+	rm -rf .venv .vulkan build *.egg-info .pytest_cache

@@ -1,0 +1,54 @@
+"""sb3_gasil: generative adversarial self-imitation learning from demonstrations, on Stable-Baselines3.
+
+``from sb3_gasil import GAILSAC`` is the entry point; importing the package also
+registers the project's envs with gymnasium, the ``"PointCloudPolicy"`` alias on
+SB3's SAC, and points the Vulkan loader at the project's CPU driver when the
+machine has no GPU driver (so ManiSkill envs can be made).
+"""
+
+from sb3_gasil import _vulkan
+
+_vulkan.configure()
+
+from sb3_gasil import envs  # noqa: E402  (registers the envs)
+from sb3_gasil.adversarial import DiscriminatorTrainer  # noqa: E402
+from sb3_gasil.buffers import (  # noqa: E402
+    ExpertBuffer,
+    GAILDictReplayBuffer,
+    GAILReplayBuffer,
+    GeneratedBuffer,
+    InstanceBalancedExpertBuffer,
+)
+from sb3_gasil.callbacks import SelfImitationCallback  # noqa: E402
+from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos  # noqa: E402
+from sb3_gasil.discriminator import Discriminator  # noqa: E402
+from sb3_gasil.gail_sac import METHODS, GAILSAC  # noqa: E402
+from sb3_gasil.policies import PointCloudPolicy, register_policy_alias  # noqa: E402
+from sb3_gasil.schedules import ProgressiveSchedule  # noqa: E402
+from sb3_gasil.torch_layers import PointCloudExtractor  # noqa: E402
+from sb3_gasil.version import __version__  # noqa: E402
+
+register_policy_alias()
+
+__all__ = [
+    "GAILSAC",
+    "METHODS",
+    "DemoDataset",
+    "DemoFormatError",
+    "Discriminator",
+    "DiscriminatorTrainer",
+    "ExpertBuffer",
+    "GAILDictReplayBuffer",
+    "GAILReplayBuffer",
+    "GeneratedBuffer",
+    "InstanceBalancedExpertBuffer",
+    "PointCloudExtractor",
+    "PointCloudPolicy",
+    "ProgressiveSchedule",
+    "SelfImitationCallback",
+    "Trajectory",
+    "__version__",
+    "envs",
+    "load_demos",
+    "save_demos",
+]

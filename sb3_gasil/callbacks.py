@@ -1,0 +1,137 @@
+"""Callbacks: self-imitation (the policy's own successes join the expert buffer).
+
+:class:`SelfImitationCallback` follows every env's running episode. When one
+ends by success - terminated with ``info["success"]``, not cut by a time limit -
+the whole episode goes into the expert buffer, in its instance's slot. It also
+counts episodes and successes per instance (the paper's Fig. 6 data).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, NpObs
+
+
+def _env_slice(obs: NpObs, i: int) -> NpObs:
+    if isinstance(obs, dict):
+        return {k: np.array(v[i]) for k, v in obs.items()}
+    return np.array(obs[i])
+
+
+def _stack(frames: list[NpObs]) -> NpObs:
+    if isinstance(frames[0], dict):
+        return {k: np.stack([f[k] for f in frames]) for k in frames[0]}  # type: ignore[index]
+    return np.stack(frames)  # type: ignore[arg-type]
+
+
+class SelfImitationCallback(BaseCallback):
+    """Pushes the policy's successful episodes, whole, into the expert buffer.
+
+    Works with any number of envs: each env's episode is tracked on its own, and
+    the episode's ``instance_id`` is read from the info of its last step. Episodes
+    running when training stops are dropped if the next ``learn`` resets the envs,
+    and resumed if it does not, so none is pushed twice.
+
+    :param expert_buffer: the buffer, or a function returning it (GAILSAC rebuilds it on load)
+    :param success_key: the info key that flags success
+    """
+
+    def __init__(
+        self,
+        expert_buffer: Optional[AnyExpertBuffer] = None,
+        buffer_getter: Optional[Callable[[], AnyExpertBuffer]] = None,
+        success_key: str = "success",
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if (expert_buffer is None) == (buffer_getter is None):
+            raise ValueError("give exactly one of expert_buffer and buffer_getter")
+        self._buffer = expert_buffer
+        self._buffer_getter = buffer_getter
+        self.success_key = success_key
+        self.episodes: dict[int, int] = {}
+        self.successes: dict[int, int] = {}
+        self.pushed_episodes = 0
+        self.pushed_transitions = 0
+        self.skipped_no_slot = 0
+        self._running: list[list[tuple[NpObs, np.ndarray]]] = []
+        self._last_seen_timesteps: Optional[int] = None
+
+    @property
+    def expert_buffer(self) -> AnyExpertBuffer:
+        if self._buffer is not None:
+            return self._buffer
+        assert self._buffer_getter is not None
+        return self._buffer_getter()
+
+    def _on_training_start(self) -> None:
+        n_envs = self.model.get_env().num_envs  # type: ignore[union-attr]
+        # A learn() that reset the envs (or a new env after load) starts every episode afresh.
+        if self._last_seen_timesteps != self.model.num_timesteps or len(self._running) != n_envs:
+            self._running = [[] for _ in range(n_envs)]
+
+    def _current_obs(self) -> NpObs:
+        model = self.model
+        if getattr(model, "_vec_normalize_env", None) is not None and model._last_original_obs is not None:
+            return model._last_original_obs  # type: ignore[return-value]
+        return model._last_obs  # type: ignore[return-value]
+
+    def _on_step(self) -> bool:
+        obs = self._current_obs()  # s_t: the model updates it after this call
+        actions = np.asarray(self.locals["buffer_actions"])
+        dones = self.locals["dones"]
+        infos = self.locals["infos"]
+        for i, done in enumerate(dones):
+            self._running[i].append((_env_slice(obs, i), np.array(actions[i], dtype=np.float32)))
+            if done:
+                self._finish_episode(i, infos[i])
+        self._last_seen_timesteps = self.model.num_timesteps
+        return True
+
+    def _finish_episode(self, env_idx: int, info: dict[str, Any]) -> None:
+        steps = self._running[env_idx]
+        self._running[env_idx] = []
+        if "instance_id" not in info:
+            return
+        iid = int(info["instance_id"])
+        success = bool(info.get(self.success_key, False)) and not info.get("TimeLimit.truncated", False)
+        self.episodes[iid] = self.episodes.get(iid, 0) + 1
+        if not success:
+            return
+        self.successes[iid] = self.successes.get(iid, 0) + 1
+        buffer = self.expert_buffer
+        if not buffer.has_slot(iid):
+            self.skipped_no_slot += 1
+            return
+        obs = _stack([s[0] for s in steps])
+        acts = np.stack([s[1] for s in steps])
+        buffer.add(obs, acts, iid, source=SELF_SOURCE)
+        self.pushed_episodes += 1
+        self.pushed_transitions += len(steps)
+
+    def success_rates(self) -> dict[int, float]:
+        """Per-instance success rate of the policy's training episodes so far."""
+        return {i: self.successes.get(i, 0) / n for i, n in sorted(self.episodes.items()) if n > 0}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Counters, for checkpoints (running episodes are not kept across a save)."""
+        return {
+            "episodes": {str(k): v for k, v in self.episodes.items()},
+            "successes": {str(k): v for k, v in self.successes.items()},
+            "pushed_episodes": self.pushed_episodes,
+            "pushed_transitions": self.pushed_transitions,
+            "skipped_no_slot": self.skipped_no_slot,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
+        self.episodes = {int(k): int(v) for k, v in state["episodes"].items()}
+        self.successes = {int(k): int(v) for k, v in state["successes"].items()}
+        self.pushed_episodes = int(state["pushed_episodes"])
+        self.pushed_transitions = int(state["pushed_transitions"])
+        self.skipped_no_slot = int(state["skipped_no_slot"])
+        self._running = []
+        self._last_seen_timesteps = None

@@ -1,0 +1,441 @@
+"""Demonstrations: validated per-instance trajectories, in ManiSkill's ``.h5`` + ``.json`` format.
+
+A file pair ``<name>.h5`` / ``<name>.json`` holds, per episode ``i``, the group
+``traj_{i}`` with ``actions (T, A)``, ``terminated (T,)``, ``truncated (T,)``,
+``success (T,)`` and ``obs`` (``(T + 1, ...)``: a dataset for state observations,
+a group of datasets for dict observations); the ``.json`` lists the episodes
+(``episode_id``, ``episode_seed``, ``reset_kwargs``, ``elapsed_steps``,
+``success``) and, for this project, the ``instance_id`` of each.
+
+:func:`load_demos` checks everything before it returns anything: a bad file is
+refused as a whole with a :class:`DemoFormatError` that names the file, the
+episode and the key.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
+
+import gymnasium as gym
+import h5py
+import numpy as np
+
+ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
+REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
+
+
+class DemoFormatError(ValueError):
+    """A demonstration file, or an in-memory trajectory, that cannot be used.
+
+    :param source: the file (or ``"<memory>"``)
+    :param episode: the episode id, if the fault belongs to one
+    :param key: the key at fault, if any
+    :param message: what was expected and what was found
+    """
+
+    def __init__(self, source: str, message: str, episode: Optional[int] = None, key: Optional[str] = None) -> None:
+        self.source = source
+        self.episode = episode
+        self.key = key
+        where = source
+        if episode is not None:
+            where += f", episode {episode}"
+        if key is not None:
+            where += f", key '{key}'"
+        super().__init__(f"{message} (in {where})")
+
+
+def _obs_len(obs: ObsArray) -> int:
+    if isinstance(obs, dict):
+        return len(next(iter(obs.values())))
+    return len(obs)
+
+
+def _obs_slice(obs: ObsArray, sl: slice) -> ObsArray:
+    if isinstance(obs, dict):
+        return {k: v[sl] for k, v in obs.items()}
+    return obs[sl]
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One episode: ``T`` actions and ``T + 1`` observations.
+
+    :param obs: observations ``(T + 1, ...)``, an array or a dict of arrays
+    :param actions: ``(T, A)`` float32
+    :param terminated: ``(T,)`` bool, True where the episode ended by success (no bootstrap)
+    :param truncated: ``(T,)`` bool, True where it was cut by a time limit (bootstrap)
+    :param success: ``(T,)`` bool
+    :param instance_id: the object instance the episode ran on
+    :param episode_id: its id in the source file
+    """
+
+    obs: ObsArray
+    actions: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    success: np.ndarray
+    instance_id: int
+    episode_id: int = 0
+    extra: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def is_success(self) -> bool:
+        """Whether the episode ended by success (terminated on its last step)."""
+        return bool(len(self) > 0 and self.terminated[-1] and self.success[-1])
+
+    def validate(self, source: str = "<memory>") -> None:
+        """Raise :class:`DemoFormatError` if the arrays do not form an episode."""
+        ep = self.episode_id
+        if self.actions.ndim != 2:
+            raise DemoFormatError(source, f"expected actions of shape (T, A), got {self.actions.shape}", ep, "actions")
+        t = self.actions.shape[0]
+        if t == 0:
+            raise DemoFormatError(source, "expected at least one step, got an empty episode", ep, "actions")
+        for name in ("terminated", "truncated", "success"):
+            arr = getattr(self, name)
+            if arr.shape != (t,):
+                raise DemoFormatError(source, f"expected shape ({t},) to match actions, got {arr.shape}", ep, name)
+        if not np.all(np.isfinite(self.actions)):
+            raise DemoFormatError(source, "expected finite values, found NaN or inf", ep, "actions")
+        items = self.obs.items() if isinstance(self.obs, dict) else [("obs", self.obs)]
+        for key, arr in items:
+            name = key if key == "obs" else f"obs/{key}"
+            if arr.shape[0] != t + 1:
+                raise DemoFormatError(source, f"expected {t + 1} observations (T + 1), got {arr.shape[0]}", ep, name)
+            if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+                raise DemoFormatError(source, "expected finite values, found NaN or inf", ep, name)
+        if np.any(self.terminated[:-1]) or np.any(self.truncated[:-1]):
+            raise DemoFormatError(source, "episode ends before its last step", ep, "terminated")
+
+
+class DemoDataset:
+    """A validated set of trajectories that share one observation and action layout.
+
+    :param trajectories: the episodes
+    :param source: where they came from, for error messages
+    """
+
+    def __init__(self, trajectories: Sequence[Trajectory], source: str = "<memory>") -> None:
+        if len(trajectories) == 0:
+            raise DemoFormatError(source, "expected at least one episode, got none")
+        self.source = source
+        first = trajectories[0]
+        for traj in trajectories:
+            traj.validate(source)
+            if traj.actions.shape[1] != first.actions.shape[1]:
+                raise DemoFormatError(
+                    source,
+                    f"expected action dimension {first.actions.shape[1]} like episode {first.episode_id}, "
+                    f"got {traj.actions.shape[1]}",
+                    traj.episode_id,
+                    "actions",
+                )
+            if isinstance(first.obs, dict) != isinstance(traj.obs, dict) or (
+                isinstance(first.obs, dict) and set(first.obs) != set(traj.obs)  # type: ignore[arg-type]
+            ):
+                raise DemoFormatError(source, "observation keys differ from the first episode's", traj.episode_id, "obs")
+        self.trajectories = list(trajectories)
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def __iter__(self):
+        return iter(self.trajectories)
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.trajectories[0].actions.shape[1])
+
+    @property
+    def n_transitions(self) -> int:
+        return sum(len(t) for t in self.trajectories)
+
+    @property
+    def instance_ids(self) -> list[int]:
+        return sorted({t.instance_id for t in self.trajectories})
+
+    def by_instance(self) -> dict[int, list[Trajectory]]:
+        """The trajectories grouped by instance id."""
+        groups: dict[int, list[Trajectory]] = {}
+        for traj in self.trajectories:
+            groups.setdefault(traj.instance_id, []).append(traj)
+        return dict(sorted(groups.items()))
+
+    def check_spaces(self, observation_space: gym.Space, action_space: gym.Space) -> None:
+        """Refuse demos whose shapes do not fit an env's spaces, naming the first episode that fails."""
+        traj = self.trajectories[0]
+        if action_space.shape != (self.action_dim,):
+            raise DemoFormatError(
+                self.source, f"expected action dimension {action_space.shape}, got ({self.action_dim},)",
+                traj.episode_id, "actions",
+            )
+        if isinstance(observation_space, gym.spaces.Dict):
+            if not isinstance(traj.obs, dict):
+                raise DemoFormatError(self.source, "expected dict observations, got an array", traj.episode_id, "obs")
+            missing = set(observation_space.spaces) - set(traj.obs)
+            if missing:
+                raise DemoFormatError(
+                    self.source, f"expected observation keys {sorted(observation_space.spaces)}, missing {sorted(missing)}",
+                    traj.episode_id, "obs",
+                )
+            for key, sub in observation_space.spaces.items():
+                if traj.obs[key].shape[1:] != sub.shape:
+                    raise DemoFormatError(
+                        self.source, f"expected per-step shape {sub.shape}, got {traj.obs[key].shape[1:]}",
+                        traj.episode_id, f"obs/{key}",
+                    )
+        else:
+            if isinstance(traj.obs, dict) or traj.obs.shape[1:] != observation_space.shape:
+                got = "a dict" if isinstance(traj.obs, dict) else traj.obs.shape[1:]
+                raise DemoFormatError(
+                    self.source, f"expected per-step observation shape {observation_space.shape}, got {got}",
+                    traj.episode_id, "obs",
+                )
+
+    def transitions(self, trajectories: Optional[Iterable[Trajectory]] = None) -> dict[str, Any]:
+        """Flatten episodes into transitions: ``obs``, ``next_obs``, ``actions``, ``dones`` (terminated only)."""
+        trajs = list(self.trajectories if trajectories is None else trajectories)
+        return trajectories_to_transitions(trajs)
+
+
+def trajectories_to_transitions(trajs: Sequence[Trajectory]) -> dict[str, Any]:
+    """Concatenate episodes into ``obs``, ``next_obs``, ``actions``, ``dones`` (terminated only)."""
+
+    def cat(parts: list[ObsArray]) -> ObsArray:
+        if isinstance(parts[0], dict):
+            return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}  # type: ignore[index]
+        return np.concatenate(parts)  # type: ignore[arg-type]
+
+    return {
+        "obs": cat([_obs_slice(t.obs, slice(0, len(t))) for t in trajs]),
+        "next_obs": cat([_obs_slice(t.obs, slice(1, len(t) + 1)) for t in trajs]),
+        "actions": np.concatenate([t.actions for t in trajs]).astype(np.float32),
+        "dones": np.concatenate([t.terminated for t in trajs]).astype(np.float32),
+    }
+
+
+# --- files ----------------------------------------------------------------------------
+def _json_path(h5_path: Path) -> Path:
+    return h5_path.with_suffix(".json")
+
+
+def _read_array(group: h5py.Group, key: str, source: str, episode: int) -> np.ndarray:
+    if key not in group:
+        raise DemoFormatError(source, f"expected dataset '{key}', found keys {sorted(group.keys())}", episode, key)
+    node = group[key]
+    if not isinstance(node, h5py.Dataset):
+        raise DemoFormatError(source, "expected a dataset, got a group", episode, key)
+    return node[()]
+
+
+def _read_obs(node: Union[h5py.Group, h5py.Dataset], source: str, episode: int, prefix: str = "obs") -> ObsArray:
+    if isinstance(node, h5py.Dataset):
+        return node[()]
+    out: dict[str, np.ndarray] = {}
+    for key in node.keys():
+        child = node[key]
+        if isinstance(child, h5py.Group):
+            raise DemoFormatError(
+                source, "expected flat observation groups (one dataset per key), got a nested group",
+                episode, f"{prefix}/{key}",
+            )
+        out[key] = child[()]
+    if not out:
+        raise DemoFormatError(source, "expected observation datasets, got an empty group", episode, prefix)
+    return out
+
+
+def _instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[int]) -> int:
+    if "instance_id" in episode:
+        return int(episode["instance_id"])
+    options = (episode.get("reset_kwargs") or {}).get("options") or {}
+    if "instance_id" in options:
+        return int(options["instance_id"])
+    if default is not None:
+        return default
+    raise DemoFormatError(
+        source, "expected an 'instance_id' (or reset_kwargs.options.instance_id); pass default_instance_id= "
+        "to load single-instance demos", int(episode.get("episode_id", -1)), "instance_id",
+    )
+
+
+def load_demos(path: Union[str, Path], default_instance_id: Optional[int] = None) -> DemoDataset:
+    """Read a ManiSkill-format demo file pair, with its observations, into a :class:`DemoDataset`.
+
+    :param path: the ``.h5`` file; its ``.json`` must lie beside it
+    :param default_instance_id: instance id for episodes that name none (ManiSkill's own demos)
+    :return: every episode of the file, validated
+    :raises DemoFormatError: for any fault, naming the file, episode and key; nothing is returned then
+    :raises FileNotFoundError: if either file is missing
+    """
+    h5_path = Path(path)
+    json_path = _json_path(h5_path)
+    for p in (h5_path, json_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"demo file not found: {p}")
+    src = str(h5_path)
+    try:
+        meta = json.loads(json_path.read_text())
+    except json.JSONDecodeError as err:
+        raise DemoFormatError(str(json_path), f"expected valid JSON, got a parse error: {err}") from err
+    episodes = meta.get("episodes")
+    if not isinstance(episodes, list) or not episodes:
+        raise DemoFormatError(str(json_path), "expected a non-empty 'episodes' list", key="episodes")
+
+    trajectories = []
+    try:
+        f = h5py.File(h5_path, "r")
+    except OSError as err:
+        raise DemoFormatError(src, f"expected an HDF5 file, could not open it: {err}") from err
+    with f:
+        for episode in episodes:
+            if "episode_id" not in episode:
+                raise DemoFormatError(str(json_path), "expected 'episode_id' in every episode entry", key="episode_id")
+            eid = int(episode["episode_id"])
+            name = f"traj_{eid}"
+            if name not in f:
+                raise DemoFormatError(src, f"expected group '{name}' listed in the .json, not in the .h5", eid, name)
+            group = f[name]
+            for key in REQUIRED_KEYS:
+                if key not in group:
+                    raise DemoFormatError(src, f"expected key '{key}', found {sorted(group.keys())}", eid, key)
+            actions = _read_array(group, "actions", src, eid)
+            terminated = _read_array(group, "terminated", src, eid).astype(bool)
+            truncated = _read_array(group, "truncated", src, eid).astype(bool)
+            success = _read_array(group, "success", src, eid).astype(bool) if "success" in group else terminated.copy()
+            obs = _read_obs(group["obs"], src, eid)
+            traj = Trajectory(
+                obs=obs,
+                actions=np.asarray(actions, dtype=np.float32),
+                terminated=terminated,
+                truncated=truncated,
+                success=success,
+                instance_id=_instance_id_of(episode, src, default_instance_id),
+                episode_id=eid,
+                extra={"episode_seed": episode.get("episode_seed")},
+            )
+            traj.validate(src)
+            steps = episode.get("elapsed_steps")
+            if steps is not None and int(steps) != len(traj):
+                raise DemoFormatError(
+                    str(json_path), f"expected elapsed_steps to equal the {len(traj)} actions in the .h5, got {steps}",
+                    eid, "elapsed_steps",
+                )
+            trajectories.append(traj)
+    dataset = DemoDataset(trajectories, source=src)
+    dataset.env_info = meta.get("env_info", {})  # type: ignore[attr-defined]
+    return dataset
+
+
+def save_demos(dataset: Union[DemoDataset, Sequence[Trajectory]], path: Union[str, Path], env_info: Optional[dict] = None) -> Path:
+    """Write trajectories as a ManiSkill-format ``.h5`` + ``.json`` pair.
+
+    The files are written under temporary names and moved into place at the end,
+    so an interrupted write never leaves a half file behind.
+
+    :return: the ``.h5`` path
+    """
+    trajs = list(dataset)
+    h5_path = Path(path)
+    h5_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp_h5 = h5_path.with_suffix(".h5.partial")
+    tmp_json = h5_path.with_suffix(".json.partial")
+    episodes = []
+    with h5py.File(tmp_h5, "w") as f:
+        for i, traj in enumerate(trajs):
+            g = f.create_group(f"traj_{i}")
+            g.create_dataset("actions", data=traj.actions.astype(np.float32))
+            g.create_dataset("terminated", data=traj.terminated.astype(bool))
+            g.create_dataset("truncated", data=traj.truncated.astype(bool))
+            g.create_dataset("success", data=traj.success.astype(bool))
+            if isinstance(traj.obs, dict):
+                og = g.create_group("obs")
+                for key, arr in traj.obs.items():
+                    og.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
+            else:
+                g.create_dataset("obs", data=traj.obs)
+            seed = traj.extra.get("episode_seed")
+            episodes.append(
+                {
+                    "episode_id": i,
+                    "episode_seed": seed,
+                    "instance_id": int(traj.instance_id),
+                    "reset_kwargs": {"seed": seed, "options": {"instance_id": int(traj.instance_id)}},
+                    "control_mode": (env_info or {}).get("env_kwargs", {}).get("control_mode"),
+                    "elapsed_steps": len(traj),
+                    "success": bool(traj.is_success),
+                }
+            )
+    tmp_json.write_text(json.dumps({"env_info": env_info or {}, "episodes": episodes}, indent=1))
+    tmp_h5.replace(h5_path)
+    tmp_json.replace(_json_path(h5_path))
+    return h5_path
+
+
+# --- recording an expert ----------------------------------------------------------------
+def _stack_obs(frames: list[Any]) -> ObsArray:
+    if isinstance(frames[0], dict):
+        return {k: np.stack([fr[k] for fr in frames]) for k in frames[0]}
+    return np.stack(frames)
+
+
+def record_expert_demos(
+    env: gym.Env,
+    episodes_per_instance: int,
+    split: str = "train",
+    seed: int = 0,
+    max_attempts_per_episode: int = 5,
+    progress: Optional[Callable[[int, int], None]] = None,
+) -> DemoDataset:
+    """Run the env's scripted expert and keep its successful episodes.
+
+    :param env: a project env (``env.unwrapped`` offers ``instance_ids`` and ``make_expert``),
+        wrapped in a time limit
+    :param episodes_per_instance: successful episodes wanted per instance
+    :param split: which instances
+    :param seed: seeds episode ``k`` of the run with ``seed + k``
+    :param max_attempts_per_episode: failed tries allowed per wanted episode before giving up on it
+    :param progress: called with (episodes done, episodes wanted)
+    """
+    base = env.unwrapped
+    ids = list(base.instance_ids(split))  # type: ignore[attr-defined]
+    expert = base.make_expert()  # type: ignore[attr-defined]
+    trajs: list[Trajectory] = []
+    wanted = len(ids) * episodes_per_instance
+    episode_seed = seed
+    for iid in ids:
+        got, tries = 0, 0
+        while got < episodes_per_instance and tries < episodes_per_instance * max_attempts_per_episode:
+            tries += 1
+            obs, _ = env.reset(seed=episode_seed, options={"instance_id": iid})
+            expert.reset()
+            frames, actions, terms, truncs, succ = [obs], [], [], [], []
+            while True:
+                action = expert.act()
+                obs, _, terminated, truncated, info = env.step(action)
+                frames.append(obs)
+                actions.append(np.asarray(action, np.float32))
+                terms.append(terminated)
+                truncs.append(truncated)
+                succ.append(bool(info.get("success", False)))
+                if terminated or truncated:
+                    break
+            traj = Trajectory(
+                obs=_stack_obs(frames), actions=np.stack(actions), terminated=np.array(terms),
+                truncated=np.array(truncs), success=np.array(succ), instance_id=iid,
+                episode_id=len(trajs), extra={"episode_seed": episode_seed},
+            )
+            episode_seed += 1
+            if traj.is_success:
+                trajs.append(traj)
+                got += 1
+                if progress is not None:
+                    progress(len(trajs), wanted)
+    return DemoDataset(trajs)

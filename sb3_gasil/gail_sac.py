@@ -1,0 +1,410 @@
+"""GAILSAC: generative adversarial (self-)imitation learning on top of SB3's SAC.
+
+Each iteration (one ``train`` call of SB3's off-policy loop):
+
+1. rollouts fill SAC's replay buffer and the generated buffer B_G
+   (:meth:`GAILSAC._store_transition`);
+2. ``gradient_steps`` SAC updates on replay batches whose reward is recomputed with
+   the current discriminator, ``-log D(s, a) + env_reward_coef * r_env``
+   (:class:`~sb3_gasil.buffers.GAILReplayBuffer`);
+3. ``n_disc_updates`` discriminator updates, expert vs generated, after which B_G is emptied
+   (:class:`~sb3_gasil.adversarial.DiscriminatorTrainer`).
+
+Method switches (the paper's Table III):
+
+=====================  ============================  ================  ===================
+method                 progressive_discriminator     self_imitation    instance_balanced
+=====================  ============================  ================  ===================
+I   GAIL + SAC         False                         False             False
+II  + progressive D    True                          False             False
+III + self-imitation   False                         True              False
+IV  + SI + CLIB        False                         True              True
+V   all                True                          True              True
+=====================  ============================  ================  ===================
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, ClassVar, Optional, TypeVar, Union
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.noise import ActionNoise
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_gasil.adversarial import DiscriminatorTrainer
+from sb3_gasil.buffers import (
+    DEMO_SOURCE,
+    AnyExpertBuffer,
+    ExpertBuffer,
+    GAILDictReplayBuffer,
+    GAILReplayBuffer,
+    GeneratedBuffer,
+    InstanceBalancedExpertBuffer,
+    is_relabelling_buffer,
+)
+from sb3_gasil.callbacks import SelfImitationCallback
+from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to_transitions
+from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.policies import PointCloudPolicy
+from sb3_gasil.schedules import ProgressiveSchedule
+
+SelfGAILSAC = TypeVar("SelfGAILSAC", bound="GAILSAC")
+DemoSource = Union[DemoDataset, str, pathlib.Path, None]
+
+METHODS = {
+    "I": dict(progressive_discriminator=False, self_imitation=False, instance_balanced=False),
+    "II": dict(progressive_discriminator=True, self_imitation=False, instance_balanced=False),
+    "III": dict(progressive_discriminator=False, self_imitation=True, instance_balanced=False),
+    "IV": dict(progressive_discriminator=False, self_imitation=True, instance_balanced=True),
+    "V": dict(progressive_discriminator=True, self_imitation=True, instance_balanced=True),
+}
+
+
+class GAILSAC(SAC):
+    """GAIL with SAC as the generator, with the paper's progressive discriminator,
+    self-imitation and instance-balanced expert buffer as switches.
+
+    Arguments shared with :class:`stable_baselines3.SAC` mean the same; their
+    defaults are the paper's (public code where the paper is silent). With 8
+    parallel envs, ``train_freq=1`` and ``gradient_steps=4`` give the paper's
+    4 SAC updates per 8 env steps.
+
+    :param expert_demos: demonstrations: a :class:`~sb3_gasil.demos.DemoDataset` or the path
+        of a ManiSkill-format ``.h5`` (``.json`` beside it). Never saved in the model zip;
+        pass it again to :meth:`load` (``GAILSAC.load(path, env, expert_demos=...)``).
+    :param n_disc_updates: discriminator updates per iteration (paper: 5)
+    :param disc_batch_size: samples per side per discriminator update (paper: 1024)
+    :param disc_learning_rate: discriminator learning rate (paper: 5e-4)
+    :param disc_weight_decay: Adam weight decay of the discriminator
+    :param disc_kwargs: keyword arguments of :class:`~sb3_gasil.discriminator.Discriminator`
+    :param env_reward_coef: weight of the env reward in the SAC reward (paper's dense variant: 0.5)
+    :param prefill_replay_with_demos: put the demonstrations in the replay buffer before training
+    :param generated_buffer_size: most transitions B_G holds between two discriminator phases
+    :param progressive_discriminator: grow D from max-pool to attention pooling (Method II)
+    :param progressive_schedule: :class:`~sb3_gasil.schedules.ProgressiveSchedule` keyword arguments
+    :param self_imitation: successful episodes join the expert buffer (Method III)
+    :param instance_balanced: one expert slot per training instance (CLIB, Method IV)
+    :param expert_buffer_size: capacity of the single FIFO expert buffer (paper: 6e5)
+    :param slot_capacity: capacity of each CLIB slot (paper: 6e3)
+    :param expert_instance_ids: CLIB slots; by default the instances of the demonstrations
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **SAC.policy_aliases,
+        "PointCloudPolicy": PointCloudPolicy,
+    }
+    adversary: DiscriminatorTrainer
+
+    def __init__(
+        self,
+        policy: Union[str, type[BasePolicy]],
+        env: Union[GymEnv, str],
+        expert_demos: DemoSource = None,
+        learning_rate: Union[float, Schedule] = 3e-4,
+        buffer_size: int = 600_000,
+        learning_starts: int = 4000,
+        batch_size: int = 1024,
+        tau: float = 0.005,
+        gamma: float = 0.95,
+        train_freq: Union[int, tuple[int, str]] = 1,
+        gradient_steps: int = 4,
+        action_noise: Optional[ActionNoise] = None,
+        replay_buffer_class: Optional[type[ReplayBuffer]] = None,
+        replay_buffer_kwargs: Optional[dict[str, Any]] = None,
+        optimize_memory_usage: bool = False,
+        ent_coef: Union[str, float] = "auto_1.0",
+        target_update_interval: int = 1,
+        target_entropy: Union[str, float] = "auto",
+        use_sde: bool = False,
+        sde_sample_freq: int = -1,
+        use_sde_at_warmup: bool = False,
+        stats_window_size: int = 100,
+        tensorboard_log: Optional[str] = None,
+        policy_kwargs: Optional[dict[str, Any]] = None,
+        verbose: int = 0,
+        seed: Optional[int] = None,
+        device: Union[th.device, str] = "auto",
+        n_disc_updates: int = 5,
+        disc_batch_size: int = 1024,
+        disc_learning_rate: float = 5e-4,
+        disc_weight_decay: float = 0.0,
+        disc_kwargs: Optional[dict[str, Any]] = None,
+        env_reward_coef: float = 0.0,
+        prefill_replay_with_demos: bool = False,
+        generated_buffer_size: int = 100_000,
+        progressive_discriminator: bool = False,
+        progressive_schedule: Optional[dict[str, Any]] = None,
+        self_imitation: bool = False,
+        instance_balanced: bool = False,
+        expert_buffer_size: int = 600_000,
+        slot_capacity: int = 6_000,
+        expert_instance_ids: Optional[list[int]] = None,
+        _init_setup_model: bool = True,
+    ) -> None:
+        self.expert_demos = expert_demos
+        self.n_disc_updates = n_disc_updates
+        self.disc_batch_size = disc_batch_size
+        self.disc_learning_rate = disc_learning_rate
+        self.disc_weight_decay = disc_weight_decay
+        self.disc_kwargs = dict(disc_kwargs or {})
+        self.env_reward_coef = env_reward_coef
+        self.prefill_replay_with_demos = prefill_replay_with_demos
+        self.generated_buffer_size = generated_buffer_size
+        self.progressive_discriminator = progressive_discriminator
+        self.progressive_schedule = dict(progressive_schedule or {})
+        self.self_imitation = self_imitation
+        self.instance_balanced = instance_balanced
+        self.expert_buffer_size = expert_buffer_size
+        self.slot_capacity = slot_capacity
+        self.expert_instance_ids = expert_instance_ids
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=tau,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            ent_coef=ent_coef,
+            target_update_interval=target_update_interval,
+            target_entropy=target_entropy,
+            use_sde=use_sde,
+            sde_sample_freq=sde_sample_freq,
+            use_sde_at_warmup=use_sde_at_warmup,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    # --- model set-up ------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            if isinstance(self.observation_space, spaces.Dict):
+                self.replay_buffer_class = GAILDictReplayBuffer
+            else:
+                self.replay_buffer_class = GAILReplayBuffer
+        elif not is_relabelling_buffer(self.replay_buffer_class):
+            raise TypeError(
+                f"replay_buffer_class: expected a GAILReplayBuffer/GAILDictReplayBuffer (or a subclass), "
+                f"got {self.replay_buffer_class.__name__}; its rewards would not come from the discriminator"
+            )
+        super()._setup_model()
+        if isinstance(self.expert_demos, (str, pathlib.Path)):
+            self.expert_demos = load_demos(self.expert_demos)
+        if self.expert_demos is not None:
+            self.expert_demos.check_spaces(self.observation_space, self.action_space)
+        self._setup_adversary()
+        if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
+            self._prefill_replay(self.expert_demos)
+
+    def _buffer_seed(self, offset: int) -> Optional[int]:
+        return None if self.seed is None else int(self.seed) + offset
+
+    def _setup_adversary(self) -> None:
+        disc_kwargs = dict(self.disc_kwargs)
+        disc_kwargs.setdefault("progressive", self.progressive_discriminator)
+        discriminator = Discriminator(self.observation_space, self.action_space, **disc_kwargs).to(self.device)  # type: ignore[arg-type]
+        demos = self._scaled_demos()
+        expert_buffer: AnyExpertBuffer
+        if self.instance_balanced:
+            ids = self.expert_instance_ids
+            if ids is None and demos is not None:
+                ids = demos.instance_ids
+            if ids is None:
+                raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
+            expert_buffer = InstanceBalancedExpertBuffer(
+                self.observation_space, self.action_space, ids, self.slot_capacity, demos, self.device,  # type: ignore[arg-type]
+                seed=self._buffer_seed(1),
+            )
+        else:
+            expert_buffer = ExpertBuffer(
+                self.observation_space, self.action_space, self.expert_buffer_size, demos, self.device,  # type: ignore[arg-type]
+                seed=self._buffer_seed(1),
+            )
+        generated = GeneratedBuffer(
+            self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
+            seed=self._buffer_seed(2),
+        )
+        schedule = ProgressiveSchedule(**self.progressive_schedule) if self.progressive_discriminator else None
+        self.adversary = DiscriminatorTrainer(
+            discriminator,
+            expert_buffer,
+            generated,
+            learning_rate=self.disc_learning_rate,
+            weight_decay=self.disc_weight_decay,
+            batch_size=self.disc_batch_size,
+            n_updates=self.n_disc_updates,
+            env_reward_coef=self.env_reward_coef,
+            schedule=schedule,
+        )
+        self._attach_reward()
+        self.self_imitation_callback: Optional[SelfImitationCallback] = (
+            SelfImitationCallback(buffer_getter=lambda: self.adversary.expert_buffer) if self.self_imitation else None
+        )
+
+    def _attach_reward(self) -> None:
+        self.replay_buffer.reward_fn = self.adversary.reward  # type: ignore[union-attr]
+
+    def _scaled_demos(self) -> Optional[DemoDataset]:
+        """The demonstrations with actions in the policy's [-1, 1] scale, as the buffers hold them."""
+        demos = self.expert_demos
+        if demos is None or not isinstance(demos, DemoDataset):
+            return None
+        low, high = self.action_space.low, self.action_space.high  # type: ignore[attr-defined]
+        if np.all(low == -1.0) and np.all(high == 1.0):
+            return demos
+        scaled = [
+            Trajectory(t.obs, self.policy.scale_action(t.actions).astype(np.float32), t.terminated, t.truncated,
+                       t.success, t.instance_id, t.episode_id, t.extra)
+            for t in demos
+        ]
+        return DemoDataset(scaled, source=demos.source)
+
+    def _prefill_replay(self, demos: DemoDataset) -> None:
+        """Add every demo transition to SAC's replay buffer (as the authors' public code does).
+
+        SB3's buffer takes ``n_envs`` transitions per ``add``; a last incomplete
+        chunk is filled with demo transitions drawn at random.
+        """
+        scaled = self._scaled_demos()
+        assert scaled is not None
+        data = trajectories_to_transitions(scaled.trajectories)
+        n = len(data["actions"])
+        k = self.n_envs
+        rng = np.random.default_rng(self._buffer_seed(3))
+        order = np.arange(n)
+        if n % k:
+            order = np.concatenate([order, rng.integers(n, size=k - n % k)])
+        for start in range(0, len(order), k):
+            idx = order[start : start + k]
+            obs = {key: v[idx] for key, v in data["obs"].items()} if isinstance(data["obs"], dict) else data["obs"][idx]
+            nxt = (
+                {key: v[idx] for key, v in data["next_obs"].items()}
+                if isinstance(data["next_obs"], dict)
+                else data["next_obs"][idx]
+            )
+            self.replay_buffer.add(  # type: ignore[union-attr]
+                obs, nxt, data["actions"][idx], np.zeros(k, np.float32), data["dones"][idx], [{} for _ in range(k)]
+            )
+
+    def set_expert_demos(self, demos: DemoSource) -> None:
+        """Replace the demonstrations (a dataset or a ``.h5`` path) and rebuild the expert buffer.
+
+        The discriminator, its optimizer and the schedule are kept.
+        """
+        if isinstance(demos, (str, pathlib.Path)):
+            demos = load_demos(demos)
+        if demos is not None:
+            demos.check_spaces(self.observation_space, self.action_space)
+        state = self.adversary.state_dict()
+        self.expert_demos = demos
+        self._setup_adversary()
+        self.adversary.load_state_dict(state)
+
+    @property
+    def expert_buffer(self) -> AnyExpertBuffer:
+        return self.adversary.expert_buffer
+
+    @property
+    def discriminator(self) -> Discriminator:
+        return self.adversary.discriminator
+
+    # --- learning hooks ------------------------------------------------------------------
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
+                     tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, BaseCallback]:
+        if self._vec_normalize_env is not None:
+            raise ValueError(
+                "GAILSAC does not support VecNormalize: the discriminator must see the same observations "
+                "in the expert, generated and replay buffers; normalise inside the env instead"
+            )
+        if len(self.adversary.expert_buffer) == 0:
+            raise ValueError(
+                "no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) or call set_expert_demos()"
+            )
+        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+
+    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
+        if self.self_imitation_callback is not None:
+            if callback is None:
+                callback = [self.self_imitation_callback]
+            elif isinstance(callback, list):
+                callback = [self.self_imitation_callback, *callback]
+            else:
+                callback = CallbackList([self.self_imitation_callback, callback])  # type: ignore[list-item]
+        return super()._init_callback(callback, progress_bar)
+
+    def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any,
+                          reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        # _last_obs is still s_t here; the parent moves it to s_{t+1}.
+        self.adversary.observe(self._last_obs, buffer_action)  # type: ignore[arg-type]
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        super().train(gradient_steps, batch_size)
+        self.adversary.train(self.num_timesteps, self.logger)
+
+    def dump_logs(self) -> None:
+        if self.self_imitation_callback is not None:
+            self._record_expert_buffer_stats()
+        super().dump_logs()
+
+    def _record_expert_buffer_stats(self) -> None:
+        buffer = self.adversary.expert_buffer
+        cb = self.self_imitation_callback
+        assert cb is not None
+        self.logger.record("clib/pushed_episodes", cb.pushed_episodes)
+        if isinstance(buffer, InstanceBalancedExpertBuffer):
+            for iid, slot in buffer.slots.items():
+                n_demo, n_self = slot.source_counts()
+                self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity)
+                self.logger.record(f"clib/self_share/{iid}", n_self / max(1, len(slot)))
+        else:
+            n_demo, n_self = buffer.storage.source_counts()
+            self.logger.record("clib/self_share/all", n_self / max(1, len(buffer)))
+        for iid, rate in cb.success_rates().items():
+            self.logger.record(f"clib/success_rate/{iid}", rate)
+
+    # --- persistence --------------------------------------------------------------------
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, variables = super()._get_torch_save_params()
+        state_dicts = [*state_dicts, "adversary"]
+        if self.self_imitation_callback is not None:
+            state_dicts.append("self_imitation_callback")
+        return state_dicts, variables
+
+    def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
+        super().load_replay_buffer(path, truncate_last_traj)
+        self._attach_reward()
+
+    def save_expert_buffer(self, path: Union[str, pathlib.Path]) -> None:
+        """Save B_E (demonstrations and self-imitation data) on its own, beside the model zip."""
+        self.adversary.expert_buffer.save(path)
+
+    def load_expert_buffer(self, path: Union[str, pathlib.Path]) -> None:
+        """Restore B_E saved by :meth:`save_expert_buffer`."""
+        cls = type(self.adversary.expert_buffer)
+        self.adversary.expert_buffer = cls.load(path, device=self.device)

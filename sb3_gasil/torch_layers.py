@@ -1,0 +1,263 @@
+"""Point-cloud layers: the K+2 PointNet backbone, its pooling heads, and the SB3 features extractor.
+
+The backbone turns an observation into K+4 feature tokens (the paper's Fig. 2):
+one PointNet per task part mask (on that part's points), one on the points of no
+part, one on all points, a trainable task embedding and a processed robot-state
+vector. Each point carries xyz, rgb and the masks; the robot state (and, for the
+discriminator, the action) is added to every point's first layer.
+
+Two facts make the backbone cheap:
+
+- A PointNet's first layer is linear, so ``W [p; s] = W_p p + W_s s``: the
+  per-sample term ``W_s s`` is computed once and broadcast to the points.
+- A part's PointNet only runs on that part's points: points are gathered into
+  one flat batch per PointNet and max-pooled per sample with ``scatter_reduce``.
+
+:meth:`PointCloudBackbone.forward_naive` computes the same tokens the plain way
+(every PointNet on every point, with the per-sample vector concatenated, then a
+masked max), and the tests hold the two equal.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
+
+HEADS = ("max", "attention", "progressive")
+
+
+def _point_features(obs: dict[str, th.Tensor]) -> th.Tensor:
+    """Per-point input: xyz, rgb in [0, 1], masks."""
+    rgb = obs[RGB_KEY].float() / 255.0
+    return th.cat([obs[XYZ_KEY].float(), rgb, obs[MASK_KEY].float()], dim=-1)
+
+
+class PointNet(nn.Module):
+    """A shared per-point MLP whose first layer takes a per-sample vector too.
+
+    :param point_dim: per-point input size
+    :param sample_dim: per-sample input size (robot state, action); 0 for none
+    :param hidden: widths of the hidden layers
+    :param out_dim: output width (the token width)
+    """
+
+    def __init__(self, point_dim: int, sample_dim: int, hidden: Sequence[int], out_dim: int) -> None:
+        super().__init__()
+        widths = [*hidden, out_dim]
+        self.point_in = nn.Linear(point_dim, widths[0])
+        self.sample_in = nn.Linear(sample_dim, widths[0], bias=False) if sample_dim > 0 else None
+        layers: list[nn.Module] = []
+        for w_in, w_out in zip(widths[:-1], widths[1:]):
+            layers += [nn.ReLU(), nn.Linear(w_in, w_out)]
+        self.rest = nn.Sequential(*layers)
+
+    def sample_term(self, sample: Optional[th.Tensor]) -> Optional[th.Tensor]:
+        return None if self.sample_in is None or sample is None else self.sample_in(sample)
+
+    def forward_points(self, points: th.Tensor, sample_term: Optional[th.Tensor]) -> th.Tensor:
+        """Per-point features; ``sample_term`` already broadcast to ``points``' leading shape."""
+        h = self.point_in(points)
+        if sample_term is not None:
+            h = h + sample_term
+        return self.rest(h)
+
+    def forward_concat(self, points: th.Tensor, sample: Optional[th.Tensor]) -> th.Tensor:
+        """The same features, the plain way: the per-sample vector concatenated to each point."""
+        if self.sample_in is None or sample is None:
+            return self.rest(self.point_in(points))
+        expanded = sample.unsqueeze(1).expand(-1, points.shape[1], -1)
+        weight = th.cat([self.point_in.weight, self.sample_in.weight], dim=1)
+        h = nn.functional.linear(th.cat([points, expanded], dim=-1), weight, self.point_in.bias)
+        return self.rest(h)
+
+
+class PointCloudBackbone(nn.Module):
+    """K+4 feature tokens from a point-cloud observation.
+
+    :param layout: the observation layout
+    :param extra_dim: size of a per-sample input beyond the robot state (the action, for a discriminator)
+    :param width: token width
+    :param pointnet_hidden: hidden widths of each PointNet
+    :param state_hidden: hidden widths of the robot-state MLP
+    """
+
+    def __init__(
+        self,
+        layout: PointCloudLayout,
+        extra_dim: int = 0,
+        width: int = 192,
+        pointnet_hidden: Sequence[int] = (64, 128),
+        state_hidden: Sequence[int] = (128,),
+    ) -> None:
+        super().__init__()
+        self.layout = layout
+        self.extra_dim = extra_dim
+        self.width = width
+        point_dim = 3 + 3 + layout.n_masks
+        sample_dim = layout.state_dim + extra_dim
+        self.pointnets = nn.ModuleList(
+            PointNet(point_dim, sample_dim, pointnet_hidden, width) for _ in range(layout.n_masks + 2)
+        )
+        state_layers: list[nn.Module] = []
+        w_in = sample_dim
+        for w in state_hidden:
+            state_layers += [nn.Linear(w_in, w), nn.ReLU()]
+            w_in = w
+        state_layers.append(nn.Linear(w_in, width))
+        self.state_mlp = nn.Sequential(*state_layers)
+        self.task_embedding = nn.Parameter(th.zeros(width))
+        nn.init.normal_(self.task_embedding, std=0.02)
+
+    @property
+    def n_tokens(self) -> int:
+        return self.layout.n_masks + 4
+
+    def _inputs(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor]) -> tuple[th.Tensor, th.Tensor, list[th.Tensor]]:
+        points = _point_features(obs)
+        sample = obs[STATE_KEY].float()
+        if self.extra_dim:
+            if extra is None:
+                raise ValueError(f"this backbone takes a per-sample input of size {self.extra_dim} (the action)")
+            sample = th.cat([sample, extra.float()], dim=-1)
+        masks = obs[MASK_KEY] > 0.5
+        part_sets = [masks[..., k] for k in range(self.layout.n_masks)]
+        part_sets.append(~masks.any(dim=-1))
+        return points, sample, part_sets
+
+    def _tail_tokens(self, sample: th.Tensor) -> list[th.Tensor]:
+        batch = sample.shape[0]
+        return [self.task_embedding.unsqueeze(0).expand(batch, -1), self.state_mlp(sample)]
+
+    def forward(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor] = None) -> th.Tensor:
+        """Tokens ``(B, K + 4, width)``, each PointNet on its own points only."""
+        points, sample, part_sets = self._inputs(obs, extra)
+        batch = points.shape[0]
+        tokens = []
+        for net, selected in zip(self.pointnets[:-1], part_sets):
+            batch_idx, point_idx = selected.nonzero(as_tuple=True)
+            term = net.sample_term(sample)
+            feats = net.forward_points(points[batch_idx, point_idx], None if term is None else term[batch_idx])
+            pooled = feats.new_full((batch, self.width), float("-inf"))
+            pooled = pooled.scatter_reduce(0, batch_idx.unsqueeze(1).expand(-1, self.width), feats, "amax")
+            # A part with no points in a sample contributes a zero token.
+            tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
+        net = self.pointnets[-1]
+        term = net.sample_term(sample)
+        feats = net.forward_points(points, None if term is None else term.unsqueeze(1))
+        tokens.append(feats.amax(dim=1))
+        tokens += self._tail_tokens(sample)
+        return th.stack(tokens, dim=1)
+
+    def forward_naive(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor] = None) -> th.Tensor:
+        """The same tokens, computed with every PointNet on every point and a masked max."""
+        points, sample, part_sets = self._inputs(obs, extra)
+        all_points = th.ones_like(part_sets[0])
+        tokens = []
+        for net, selected in zip(self.pointnets, [*part_sets, all_points]):
+            feats = net.forward_concat(points, sample if net.sample_in is not None else None)
+            pooled = feats.masked_fill(~selected.unsqueeze(-1), float("-inf")).amax(dim=1)
+            tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
+        tokens += self._tail_tokens(sample)
+        return th.stack(tokens, dim=1)
+
+
+class MaxPoolHead(nn.Module):
+    """Element-wise max over the tokens."""
+
+    def forward(self, tokens: th.Tensor) -> th.Tensor:
+        return tokens.amax(dim=1)
+
+
+class AttentionPoolHead(nn.Module):
+    """A Transformer encoder layer over the tokens, then attention pooling with a learned score.
+
+    :param width: token width
+    :param n_heads: attention heads
+    :param ff_dim: feed-forward width of the Transformer layer
+    """
+
+    def __init__(self, width: int, n_heads: int = 4, ff_dim: Optional[int] = None) -> None:
+        super().__init__()
+        self.encoder = nn.TransformerEncoderLayer(
+            d_model=width, nhead=n_heads, dim_feedforward=ff_dim or 2 * width, dropout=0.0, batch_first=True
+        )
+        self.score = nn.Linear(width, 1)
+
+    def forward(self, tokens: th.Tensor) -> th.Tensor:
+        encoded = self.encoder(tokens)
+        weights = th.softmax(self.score(encoded), dim=1)
+        return (weights * encoded).sum(dim=1)
+
+
+class ProgressiveHead(nn.Module):
+    """``(1 - alpha) * maxpool + alpha * attention-pool``, with alpha set from outside (a schedule).
+
+    At ``alpha == 0`` the output is exactly the max-pool output and at ``alpha == 1``
+    exactly the attention-pool output; the unused branch is then not computed.
+    """
+
+    def __init__(self, width: int, n_heads: int = 4, ff_dim: Optional[int] = None) -> None:
+        super().__init__()
+        self.max_pool = MaxPoolHead()
+        self.attention_pool = AttentionPoolHead(width, n_heads, ff_dim)
+        self.register_buffer("alpha", th.zeros(()))
+
+    def set_alpha(self, alpha: float) -> None:
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"alpha: expected a value in [0, 1], got {alpha}")
+        self.alpha.fill_(alpha)
+
+    def forward(self, tokens: th.Tensor) -> th.Tensor:
+        alpha = float(self.alpha)
+        if alpha == 0.0:
+            return self.max_pool(tokens)
+        if alpha == 1.0:
+            return self.attention_pool(tokens)
+        return (1.0 - alpha) * self.max_pool(tokens) + alpha * self.attention_pool(tokens)
+
+
+def make_head(kind: str, width: int, n_heads: int = 4, ff_dim: Optional[int] = None) -> nn.Module:
+    """``"max"``, ``"attention"`` or ``"progressive"``."""
+    if kind == "max":
+        return MaxPoolHead()
+    if kind == "attention":
+        return AttentionPoolHead(width, n_heads, ff_dim)
+    if kind == "progressive":
+        return ProgressiveHead(width, n_heads, ff_dim)
+    raise ValueError(f"head: expected one of {HEADS}, got {kind!r}")
+
+
+class PointCloudExtractor(BaseFeaturesExtractor):
+    """SB3 features extractor for the project's point-cloud layout: backbone, then a pooling head.
+
+    :param observation_space: a Dict space with the project's point-cloud keys
+    :param width: token width, also the feature size
+    :param pointnet_hidden: hidden widths of each PointNet
+    :param state_hidden: hidden widths of the robot-state MLP
+    :param head: ``"attention"`` (Transformer + attention pooling, the default for policy and critics),
+        ``"max"`` or ``"progressive"``
+    :param n_heads: attention heads
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        width: int = 192,
+        pointnet_hidden: Sequence[int] = (64, 128),
+        state_hidden: Sequence[int] = (128,),
+        head: str = "attention",
+        n_heads: int = 4,
+    ) -> None:
+        layout = PointCloudLayout.from_space(observation_space)
+        super().__init__(observation_space, features_dim=width)
+        self.backbone = PointCloudBackbone(layout, 0, width, pointnet_hidden, state_hidden)
+        self.head = make_head(head, width, n_heads)
+
+    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
+        return self.head(self.backbone(observations))
