@@ -113,6 +113,7 @@ class TransitionStorage:
         n = int(actions.shape[0])
         if n == 0:
             return
+        self.added_total += n
         if n > self.capacity:  # only the newest capacity items survive anyway
             obs = _obs_index(obs, slice(n - self.capacity, n))
             actions = actions[n - self.capacity :]
@@ -127,7 +128,6 @@ class TransitionStorage:
         self.source[idx] = source
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
-        self.added_total += n
 
     def order(self) -> np.ndarray:
         """Storage indices from oldest to newest."""

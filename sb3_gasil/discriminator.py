@@ -116,7 +116,7 @@ class Discriminator(nn.Module):
 
     @staticmethod
     def loss(logits_expert: th.Tensor, logits_generated: th.Tensor) -> th.Tensor:
-        """Binary cross-entropy: expert samples labelled 0, generated samples labelled 1."""
-        return F.binary_cross_entropy_with_logits(
-            logits_expert, th.zeros_like(logits_expert)
-        ) + F.binary_cross_entropy_with_logits(logits_generated, th.ones_like(logits_generated))
+        """Binary cross-entropy over a balanced batch: expert samples labelled 0, generated samples labelled 1."""
+        expert_term = F.binary_cross_entropy_with_logits(logits_expert, th.zeros_like(logits_expert))
+        generated_term = F.binary_cross_entropy_with_logits(logits_generated, th.ones_like(logits_generated))
+        return 0.5 * (expert_term + generated_term)

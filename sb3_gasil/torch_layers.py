@@ -206,7 +206,8 @@ class ProgressiveHead(nn.Module):
         super().__init__()
         self.max_pool = MaxPoolHead()
         self.attention_pool = AttentionPoolHead(width, n_heads, ff_dim)
-        self.register_buffer("alpha", th.zeros(()))
+        # float64 so that a checkpoint restores the scheduled value exactly.
+        self.register_buffer("alpha", th.zeros((), dtype=th.float64))
 
     def set_alpha(self, alpha: float) -> None:
         if not 0.0 <= alpha <= 1.0:

@@ -1,0 +1,144 @@
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos
+
+from .conftest import SMALL_CLOUD, make_env
+
+
+def test_round_trip_keeps_everything(cloud_demos, cloud_demo_file):
+    loaded = load_demos(cloud_demo_file)
+    assert len(loaded) == len(cloud_demos)
+    for a, b in zip(cloud_demos, loaded):
+        assert a.instance_id == b.instance_id
+        np.testing.assert_array_equal(a.actions, b.actions)
+        for key in a.obs:
+            np.testing.assert_array_equal(a.obs[key], b.obs[key])
+            assert a.obs[key].dtype == b.obs[key].dtype
+        assert b.is_success
+    assert loaded.instance_ids == [0, 1, 2, 3]
+    assert {k: len(v) for k, v in loaded.by_instance().items()} == {0: 2, 1: 2, 2: 2, 3: 2}
+    meta = json.loads(cloud_demo_file.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == "GASIL-FastDrawer-v0"
+    assert {"episode_id", "episode_seed", "reset_kwargs", "elapsed_steps", "success"} <= set(meta["episodes"][0])
+    env = make_env(**SMALL_CLOUD)
+    loaded.check_spaces(env.observation_space, env.action_space)
+
+
+def test_state_round_trip(state_demo_file, state_demos):
+    loaded = load_demos(state_demo_file)
+    assert loaded.n_transitions == state_demos.n_transitions
+    assert isinstance(loaded.trajectories[0].obs, np.ndarray)
+
+
+def _corrupt(path, fn):
+    with h5py.File(path, "r+") as f:
+        fn(f)
+
+
+@pytest.mark.parametrize(
+    "mutate, match, key",
+    [
+        (lambda f: f["traj_1"].__delitem__("actions"), "expected key 'actions'", "actions"),
+        (lambda f: f["traj_1"].__delitem__("terminated"), "expected key 'terminated'", "terminated"),
+        (lambda f: f["traj_1"].__delitem__("obs"), "expected key 'obs'", "obs"),
+        (
+            lambda f: (f["traj_1"].__delitem__("truncated"), f["traj_1"].create_dataset("truncated", data=np.zeros(2, bool))),
+            "expected shape",
+            "truncated",
+        ),
+        (
+            lambda f: _replace(f["traj_1"]["obs"], "xyz", lambda a: a[:-1]),
+            "observations \\(T \\+ 1\\)",
+            "obs/xyz",
+        ),
+        (
+            lambda f: _replace(f["traj_1"], "actions", lambda a: np.concatenate([a, a[:, :1]], axis=1)),
+            "expected action dimension 4",
+            "actions",
+        ),
+        (lambda f: _replace(f["traj_1"], "actions", lambda a: np.where(np.arange(a.size).reshape(a.shape) == 3, np.nan, a)), "finite", "actions"),
+        (lambda f: _replace(f["traj_1"]["obs"], "xyz", lambda a: np.full_like(a, np.inf)), "finite", "obs/xyz"),
+        (lambda f: f.__delitem__("traj_1"), "listed in the .json", "traj_1"),
+    ],
+)
+def test_bad_files_name_file_episode_and_key(cloud_demo_file, mutate, match, key):
+    _corrupt(cloud_demo_file, mutate)
+    with pytest.raises(DemoFormatError, match=match) as err:
+        load_demos(cloud_demo_file)
+    assert err.value.key == key
+    assert str(cloud_demo_file) in str(err.value)
+    assert err.value.episode == 1
+    assert "episode 1" in str(err.value)
+
+
+def _replace(group, name, fn):
+    data = fn(group[name][()])
+    del group[name]
+    group.create_dataset(name, data=data)
+
+
+def test_json_faults(cloud_demo_file):
+    meta_path = cloud_demo_file.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    meta["episodes"][2]["elapsed_steps"] = 999
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DemoFormatError, match="elapsed_steps") as err:
+        load_demos(cloud_demo_file)
+    assert err.value.episode == 2
+    meta_path.write_text("{not json")
+    with pytest.raises(DemoFormatError, match="valid JSON"):
+        load_demos(cloud_demo_file)
+    meta_path.unlink()
+    with pytest.raises(FileNotFoundError, match="drawer.json"):
+        load_demos(cloud_demo_file)
+
+
+def test_missing_instance_id(cloud_demo_file):
+    meta_path = cloud_demo_file.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    for ep in meta["episodes"]:
+        del ep["instance_id"]
+        ep["reset_kwargs"] = {}
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DemoFormatError, match="instance_id"):
+        load_demos(cloud_demo_file)
+    assert load_demos(cloud_demo_file, default_instance_id=0).instance_ids == [0]
+
+
+def test_not_hdf5(tmp_path, cloud_demo_file):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"garbage")
+    shutil.copy(cloud_demo_file.with_suffix(".json"), tmp_path / "bad.json")
+    with pytest.raises(DemoFormatError, match="HDF5"):
+        load_demos(bad)
+
+
+def test_check_spaces_refuses_other_env(cloud_demos):
+    env = make_env(obs_mode="pointcloud", n_points=64)
+    with pytest.raises(DemoFormatError, match=r"expected per-step shape \(64, .*got \(96"):
+        cloud_demos.check_spaces(env.observation_space, env.action_space)
+    with pytest.raises(DemoFormatError, match="dict observations"):
+        DemoDataset([t for t in _as_state(cloud_demos)]).check_spaces(env.observation_space, env.action_space)
+
+
+def _as_state(ds):
+    for t in ds:
+        yield Trajectory(t.obs["state"], t.actions, t.terminated, t.truncated, t.success, t.instance_id, t.episode_id)
+
+
+def test_dataset_refuses_mixed_action_dims(cloud_demos):
+    t0, t1 = cloud_demos.trajectories[:2]
+    odd = Trajectory(t1.obs, np.zeros((len(t1), 5), np.float32), t1.terminated, t1.truncated, t1.success, 1, episode_id=7)
+    with pytest.raises(DemoFormatError, match="action dimension") as err:
+        DemoDataset([t0, odd])
+    assert err.value.episode == 7
+
+
+def test_save_is_atomic(tmp_path, cloud_demos):
+    path = save_demos(cloud_demos, tmp_path / "a" / "d.h5")
+    assert sorted(p.name for p in path.parent.iterdir()) == ["d.h5", "d.json"]

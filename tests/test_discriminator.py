@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from torch.nn import functional as F
+
+from sb3_gasil.discriminator import Discriminator
+
+from .conftest import TINY_DISC, make_env
+
+
+def test_label_convention_and_stable_reward():
+    assert Discriminator.logits_generated_is_high
+    box = spaces.Box(-1, 1, (3,), np.float32)
+    d = Discriminator(box, spaces.Box(-1, 1, (2,), np.float32), mlp_hidden=(8,))
+    logits = th.tensor([[-200.0], [0.0], [200.0]])
+    with th.no_grad():
+        d.mlp[-1].weight.zero_()
+    for value in logits:
+        with th.no_grad():
+            d.mlp[-1].bias.copy_(value)
+        r = d.reward(th.zeros(1, 3), th.zeros(1, 2))
+        assert th.isfinite(r).all()
+        expected = -th.log(th.sigmoid(value.double())).float() if value > -50 else -value
+        assert th.allclose(r.squeeze(), expected.squeeze(), atol=1e-4)
+
+
+def test_loss_falls_on_separable_data_and_reward_prefers_expert():
+    th.manual_seed(0)
+    obs_space = spaces.Box(-5, 5, (4,), np.float32)
+    act_space = spaces.Box(-1, 1, (2,), np.float32)
+    d = Discriminator(obs_space, act_space, mlp_hidden=(32, 32))
+    opt = th.optim.Adam(d.parameters(), lr=1e-2)
+    expert_obs, gen_obs = th.randn(256, 4) + 2.0, th.randn(256, 4) - 2.0
+    acts = th.zeros(256, 2)
+    first = None
+    for _ in range(100):
+        loss = Discriminator.loss(d(expert_obs, acts), d(gen_obs, acts))
+        first = loss.item() if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.1 * first
+    assert d.reward(expert_obs, acts).mean() > d.reward(gen_obs, acts).mean() + 1.0
+
+
+def test_loss_is_bce_with_expert_zero_generated_one():
+    le, lg = th.tensor([[0.3], [-1.0]]), th.tensor([[2.0], [0.1]])
+    expected = 0.5 * (F.binary_cross_entropy(th.sigmoid(le), th.zeros_like(le)) + F.binary_cross_entropy(th.sigmoid(lg), th.ones_like(lg)))
+    assert th.allclose(Discriminator.loss(le, lg), expected, atol=1e-6)
+
+
+def test_pointcloud_discriminator_uses_action_per_point():
+    env = make_env(n_points=64)
+    d = Discriminator(env.observation_space, env.action_space, progressive=True, **TINY_DISC)
+    assert d.backbone is not None and d.backbone.extra_dim == 4
+    obs, _ = env.reset(seed=0)
+    batch = {k: th.as_tensor(np.stack([v, v])) for k, v in obs.items()}
+    acts = th.tensor([[1.0, 0, 0, 0], [-1.0, 0, 0, 0]])
+    out = d(batch, acts)
+    assert out.shape == (2, 1) and out[0] != out[1]
+    assert d.alpha == 0.0
+    d.set_alpha(0.5)
+    assert d.alpha == 0.5
+
+
+def test_progressive_needs_pointclouds():
+    env = make_env(obs_mode="state")
+    with pytest.raises(ValueError, match="point-cloud"):
+        Discriminator(env.observation_space, env.action_space, progressive=True)

@@ -1,0 +1,182 @@
+import copy
+import zipfile
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+from sb3_gasil import GAILSAC, METHODS
+from sb3_gasil.buffers import GAILDictReplayBuffer, GAILReplayBuffer
+from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory
+
+from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
+from .helpers import CountdownEnv
+
+FAST = dict(learning_starts=50, batch_size=32, disc_batch_size=32, buffer_size=2000, expert_buffer_size=2000)
+
+
+def _state_venv(n=2, seed=0):
+    venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(n)])
+    venv.seed(seed)
+    return venv
+
+
+def _cloud_venv(n=2, seed=0):
+    venv = DummyVecEnv([lambda: make_env(**SMALL_CLOUD) for _ in range(n)])
+    venv.seed(seed)
+    return venv
+
+
+def _cloud_model(demos, **kw):
+    return GAILSAC(
+        "PointCloudPolicy", _cloud_venv(), expert_demos=demos, seed=0,
+        policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]), disc_kwargs=TINY_DISC,
+        **{**FAST, **kw},
+    )
+
+
+def test_paper_defaults():
+    model = GAILSAC("MlpPolicy", _state_venv(), _init_setup_model=False)
+    assert (model.gamma, model.tau, model.batch_size, model.buffer_size) == (0.95, 0.005, 1024, 600_000)
+    assert (model.n_disc_updates, model.disc_batch_size, model.disc_learning_rate) == (5, 1024, 5e-4)
+    assert (model.gradient_steps, model.learning_starts, model.env_reward_coef) == (4, 4000, 0.0)
+
+
+def test_short_pointcloud_learn_end_to_end(cloud_demo_file):
+    model = _cloud_model(cloud_demo_file, **METHODS["V"], progressive_schedule=dict(stable_steps=5, growth_steps=10))
+    assert isinstance(model.replay_buffer, GAILDictReplayBuffer)
+    model.learn(80)
+    # Iterations run at 52, 54, ..., 80 env steps (2 envs, after learning_starts=50).
+    assert model.adversary.disc_updates_done == 5 * ((80 - 50) // 2)
+    assert model.adversary.alpha == 1.0
+    for key in ("disc/loss", "disc/acc_expert", "disc/acc_generated", "disc/expert_reward", "disc/alpha"):
+        assert key in model.logger.name_to_value, key
+    assert len(model.adversary.generated_buffer) == 0 or len(model.adversary.generated_buffer) <= 2
+
+
+def test_rewards_sampled_after_disc_update_reflect_new_discriminator(state_demos):
+    model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, seed=0, **FAST)
+    model.learn(60)
+    disc = model.adversary.discriminator
+    before = copy.deepcopy(disc)
+    for _ in range(3):
+        model.adversary.observe(*_gen_batch(model))
+        model.adversary.train()
+    batch = model.replay_buffer.sample(256)
+    with th.no_grad():
+        expected = th.nn.functional.softplus(-disc(batch.observations, batch.actions))
+        stale = th.nn.functional.softplus(-before(batch.observations, batch.actions))
+    assert th.allclose(batch.rewards, expected, atol=1e-6)
+    assert not th.allclose(batch.rewards, stale, atol=1e-4)
+
+
+def _gen_batch(model):
+    data = model.replay_buffer
+    n = data.size()
+    return data.observations[:n, 0], data.actions[:n, 0]
+
+
+def test_env_reward_coefficient_adds_env_reward(state_demos):
+    model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, env_reward_coef=0.5, seed=0, **FAST)
+    model.learn(60)
+    model.replay_buffer.rewards[:] = 2.0
+    batch = model.replay_buffer.sample(64)
+    with th.no_grad():
+        expected = model.adversary.discriminator.reward(batch.observations, batch.actions) + 1.0
+    assert th.allclose(batch.rewards, expected, atol=1e-6)
+
+
+def _countdown_demos():
+    obs = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32)
+    t = Trajectory(obs, np.zeros((2, 1), np.float32), np.array([False, True]), np.zeros(2, bool), np.array([False, True]), 0)
+    return DemoDataset([t])
+
+
+def test_terminal_success_vs_timeout_bootstrapping():
+    venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2}, max_steps=4, seed_offset=i) for i in range(2)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=_countdown_demos(), learning_starts=10_000, buffer_size=1000, seed=0)
+    model.learn(40)
+    rb = model.replay_buffer
+    n = rb.size()
+    obs, nxt = rb.observations[:n].reshape(-1, 3), rb.next_observations[:n].reshape(-1, 3)
+    dones, timeouts = rb.dones[:n].reshape(-1), rb.timeouts[:n].reshape(-1)
+    success = (nxt[:, 1] == 0) & (nxt[:, 0] == 2)
+    timeout = (nxt[:, 1] == 1) & (nxt[:, 0] == 4)
+    assert success.sum() > 3 and timeout.sum() > 3
+    # The terminal next-observation is the episode's last one, not the next episode's reset.
+    assert np.all(nxt[:, 2] == obs[:, 2])
+    assert np.all(dones[success] == 1) and np.all(timeouts[success] == 0)
+    assert np.all(dones[timeout] == 1) and np.all(timeouts[timeout] == 1)
+    assert np.all(dones[~(success | timeout)] == 0)
+    batch = model.replay_buffer.sample(512)
+    bn = batch.next_observations.numpy()
+    sampled_done = batch.dones.numpy().ravel()
+    assert np.all(sampled_done[(bn[:, 1] == 0) & (bn[:, 0] == 2)] == 1)  # success: no bootstrap
+    assert np.all(sampled_done[(bn[:, 1] == 1)] == 0)  # time-out and mid-episode: bootstrap
+
+
+def test_save_load_round_trip(tmp_path, cloud_demos):
+    model = _cloud_model(cloud_demos, **METHODS["V"], progressive_schedule=dict(stable_steps=5, growth_steps=1000))
+    model.learn(70)
+    path = tmp_path / "model.zip"
+    model.save(path)
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        assert "adversary.pth" in names
+        assert sum(i.file_size for i in zf.infolist()) < 5_000_000
+        data = zf.read("data").decode()
+        assert "expert_demos" not in data
+    loaded = GAILSAC.load(path, env=_cloud_venv(), expert_demos=cloud_demos)
+    obs = loaded.env.reset()
+    a1, _ = model.predict(obs, deterministic=True)
+    a2, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_allclose(a1, a2, atol=1e-6)
+    for (k1, v1), (k2, v2) in zip(model.adversary.discriminator.state_dict().items(), loaded.adversary.discriminator.state_dict().items()):
+        assert k1 == k2 and th.equal(v1, v2)
+    assert loaded.adversary.disc_updates_done == model.adversary.disc_updates_done
+    assert loaded.adversary.alpha == model.adversary.alpha > 0
+    assert loaded.adversary.discriminator.alpha == model.adversary.alpha
+    opt1, opt2 = model.adversary.optimizer.state_dict(), loaded.adversary.optimizer.state_dict()
+    assert all(th.equal(opt1["state"][k]["exp_avg"], opt2["state"][k]["exp_avg"]) for k in opt1["state"])
+    assert th.equal(model.log_ent_coef, loaded.log_ent_coef)
+    assert loaded.critic.optimizer.state_dict()["state"].keys() == model.critic.optimizer.state_dict()["state"].keys()
+    assert loaded.self_imitation_callback.state_dict() == model.self_imitation_callback.state_dict()
+    steps = loaded.num_timesteps
+    loaded.learn(20, reset_num_timesteps=False)
+    assert loaded.num_timesteps == steps + 20
+    assert loaded.adversary.disc_updates_done > model.adversary.disc_updates_done
+
+
+def test_load_without_demos_predicts_but_refuses_to_learn(tmp_path, state_demos):
+    model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, seed=0, **FAST)
+    model.learn(60)
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=_state_venv())
+    loaded.predict(loaded.env.reset())
+    with pytest.raises(ValueError, match="no expert demonstrations"):
+        loaded.learn(10)
+    loaded.set_expert_demos(state_demos)
+    loaded.learn(10, reset_num_timesteps=False)
+
+
+def test_prefill_puts_demos_in_replay(state_demos):
+    model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, prefill_replay_with_demos=True, **FAST)
+    n = state_demos.n_transitions
+    assert model.replay_buffer.size() * 2 == n + (n % 2)
+    assert isinstance(model.replay_buffer, GAILReplayBuffer)
+    # Every demo ends by success; a padded last chunk may repeat one more terminal step.
+    assert len(state_demos) <= model.replay_buffer.dones.sum() <= len(state_demos) + 1
+
+
+def test_boundary_errors(state_demos, cloud_demos):
+    with pytest.raises(ValueError, match="VecNormalize"):
+        GAILSAC("MlpPolicy", VecNormalize(_state_venv()), expert_demos=state_demos, **FAST).learn(10)
+    with pytest.raises(ValueError, match="no expert demonstrations"):
+        GAILSAC("MlpPolicy", _state_venv(), **FAST).learn(10)
+    with pytest.raises(DemoFormatError, match="expected dict observations"):
+        GAILSAC("MultiInputPolicy", _cloud_venv(), expert_demos=state_demos, **FAST)
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    with pytest.raises(TypeError, match="replay_buffer_class"):
+        GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, replay_buffer_class=ReplayBuffer, **FAST)

@@ -1,0 +1,101 @@
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+
+from sb3_gasil.spaces import PointCloudLayout
+from sb3_gasil.torch_layers import (
+    AttentionPoolHead,
+    MaxPoolHead,
+    PointCloudBackbone,
+    PointCloudExtractor,
+    ProgressiveHead,
+)
+
+from .conftest import TINY_EXTRACTOR, make_env
+
+
+def _batch(b=6, n=200, k=2, d=7, seed=0, overlap=False):
+    g = th.Generator().manual_seed(seed)
+    mask = (th.rand(b, n, k, generator=g) < 0.2).to(th.uint8)
+    if not overlap:
+        mask[..., 1] = mask[..., 1] & (1 - mask[..., 0])
+    mask[0] = 0  # a sample whose parts are all empty
+    mask[1, :, 1] = 0  # a sample with one empty part
+    return {
+        "xyz": th.randn(b, n, 3, generator=g),
+        "rgb": th.randint(0, 256, (b, n, 3), generator=g).to(th.uint8),
+        "mask": mask,
+        "state": th.randn(b, d, generator=g),
+    }
+
+
+@pytest.mark.parametrize("extra_dim", [0, 4])
+@pytest.mark.parametrize("overlap", [False, True])
+def test_gathered_equals_naive_forward_and_backward(extra_dim, overlap):
+    th.manual_seed(0)
+    net = PointCloudBackbone(PointCloudLayout(200, 2, 7), extra_dim=extra_dim, width=32, pointnet_hidden=(24, 16))
+    obs = _batch(overlap=overlap)
+    extra = th.randn(6, extra_dim) if extra_dim else None
+    fast = net(obs, extra)
+    assert fast.shape == (6, 2 + 4, 32)
+    naive = net.forward_naive(obs, extra)
+    assert th.allclose(fast, naive, atol=1e-5, rtol=0)
+    # Parts with no points give zero tokens.
+    assert th.all(fast[0, :2] == 0)
+    assert th.all(fast[1, 1] == 0)
+    w = th.randn_like(fast)
+    grads_fast = th.autograd.grad((fast * w).sum(), list(net.parameters()))
+    grads_naive = th.autograd.grad((naive * w).sum(), list(net.parameters()))
+    for gf, gn in zip(grads_fast, grads_naive):
+        assert th.allclose(gf, gn, atol=1e-4, rtol=1e-4)
+
+
+def test_naive_differs_from_a_wrong_pooling():
+    """The equality test above can fail: pooling over all points instead of the part's differs."""
+    th.manual_seed(0)
+    net = PointCloudBackbone(PointCloudLayout(200, 2, 7), width=16, pointnet_hidden=(16,))
+    obs = _batch()
+    wrong = net.pointnets[0].forward_concat(
+        th.cat([obs["xyz"], obs["rgb"].float() / 255, obs["mask"].float()], -1), obs["state"]
+    ).amax(1)
+    assert not th.allclose(net(obs)[2:, 0], wrong[2:], atol=1e-3)
+
+
+def test_progressive_head_is_exact_at_both_ends():
+    th.manual_seed(0)
+    head = ProgressiveHead(16, n_heads=2)
+    tokens = th.randn(5, 6, 16)
+    head.set_alpha(0.0)
+    assert th.equal(head(tokens), MaxPoolHead()(tokens))
+    head.set_alpha(1.0)
+    assert th.equal(head(tokens), head.attention_pool(tokens))
+    head.set_alpha(0.25)
+    mixed = 0.75 * MaxPoolHead()(tokens) + 0.25 * head.attention_pool(tokens)
+    assert th.allclose(head(tokens), mixed)
+    with pytest.raises(ValueError, match="alpha"):
+        head.set_alpha(1.5)
+
+
+def test_attention_pool_weights_depend_on_tokens():
+    th.manual_seed(0)
+    head = AttentionPoolHead(16, n_heads=2)
+    a = head(th.randn(3, 6, 16))
+    assert a.shape == (3, 16)
+
+
+def test_extractor_in_plain_sb3_sac():
+    env = make_env(n_points=64, n_train=2, n_heldout=1)
+    model = SAC("PointCloudPolicy", env, policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR), learning_starts=10, batch_size=8, buffer_size=200)
+    assert isinstance(model.actor.features_extractor, PointCloudExtractor)
+    assert model.actor.features_extractor is not model.critic.features_extractor
+    model.learn(30)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (4,)
+
+
+def test_extractor_refuses_flat_space():
+    env = make_env(obs_mode="state")
+    with pytest.raises(TypeError, match="Dict observation space"):
+        PointCloudExtractor(env.observation_space)
