@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PIP := .venv/bin/pip
 PKG := sb3_gasil
 
-.PHONY: install test test-slow lint format type bench train demos clean
+.PHONY: install test test-slow lint format type bench bench-quick train clean
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
@@ -32,6 +32,9 @@ type:
 
 bench:
 	$(PY) -m benchmarks.run_all
+
+bench-quick:
+	$(PY) -m benchmarks.run_all --quick
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:

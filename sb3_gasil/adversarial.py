@@ -154,6 +154,6 @@ class DiscriminatorTrainer:
         self.alpha = float(state["alpha"])
         self.discriminator.set_alpha(self.alpha)
 
-    def to(self, device: Union[str, th.device]) -> "DiscriminatorTrainer":
+    def to(self, device: Union[str, th.device]) -> DiscriminatorTrainer:
         self.discriminator.to(device)
         return self

@@ -342,7 +342,7 @@ class InstanceBalancedExpertBuffer(_SABuffer):
             extra = sorted(set(groups) - set(ids))
             if extra:
                 raise ValueError(f"demonstrations in {demos.source} name instances {extra} that have no slot")
-            for iid, trajs in groups.items():
+            for _iid, trajs in groups.items():
                 for traj in trajs:
                     self.add_trajectory(traj, source=DEMO_SOURCE)
 

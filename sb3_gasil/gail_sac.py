@@ -37,11 +37,9 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.buffers import (
-    DEMO_SOURCE,
     AnyExpertBuffer,
     ExpertBuffer,
     GAILDictReplayBuffer,
@@ -80,7 +78,10 @@ class GAILSAC(SAC):
     :param expert_demos: demonstrations: a :class:`~sb3_gasil.demos.DemoDataset` or the path
         of a ManiSkill-format ``.h5`` (``.json`` beside it). Never saved in the model zip;
         pass it again to :meth:`load` (``GAILSAC.load(path, env, expert_demos=...)``).
-    :param n_disc_updates: discriminator updates per iteration (paper: 5)
+    :param n_disc_updates: discriminator updates per discriminator phase (paper: 5)
+    :param disc_train_freq: iterations (``train`` calls) per discriminator phase; B_G collects the
+        rollouts of those iterations and is emptied after the phase. 1 is the paper's schedule; more
+        gives D a larger generated batch when few envs run per iteration
     :param disc_batch_size: samples per side per discriminator update (paper: 1024)
     :param disc_learning_rate: discriminator learning rate (paper: 5e-4)
     :param disc_weight_decay: Adam weight decay of the discriminator
@@ -133,6 +134,7 @@ class GAILSAC(SAC):
         seed: Optional[int] = None,
         device: Union[th.device, str] = "auto",
         n_disc_updates: int = 5,
+        disc_train_freq: int = 1,
         disc_batch_size: int = 1024,
         disc_learning_rate: float = 5e-4,
         disc_weight_decay: float = 0.0,
@@ -150,7 +152,11 @@ class GAILSAC(SAC):
         _init_setup_model: bool = True,
     ) -> None:
         self.expert_demos = expert_demos
+        if disc_train_freq < 1:
+            raise ValueError(f"disc_train_freq: expected >= 1, got {disc_train_freq}")
         self.n_disc_updates = n_disc_updates
+        self.disc_train_freq = disc_train_freq
+        self._iterations_since_disc_phase = 0
         self.disc_batch_size = disc_batch_size
         self.disc_learning_rate = disc_learning_rate
         self.disc_weight_decay = disc_weight_decay
@@ -362,7 +368,10 @@ class GAILSAC(SAC):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         super().train(gradient_steps, batch_size)
-        self.adversary.train(self.num_timesteps, self.logger)
+        self._iterations_since_disc_phase += 1
+        if self._iterations_since_disc_phase >= self.disc_train_freq:
+            self.adversary.train(self.num_timesteps, self.logger)
+            self._iterations_since_disc_phase = 0
 
     def dump_logs(self) -> None:
         if self.self_imitation_callback is not None:

@@ -57,7 +57,7 @@ class PointCloudLayout:
         )
 
     @classmethod
-    def from_space(cls, space: spaces.Space) -> "PointCloudLayout":
+    def from_space(cls, space: spaces.Space) -> PointCloudLayout:
         """Read the layout off an observation space, with a clear error if it is not one."""
         if not isinstance(space, spaces.Dict):
             raise TypeError(f"expected a Dict observation space with keys {POINTCLOUD_KEYS}, got {space}")

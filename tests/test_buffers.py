@@ -7,8 +7,6 @@ from gymnasium import spaces
 from scipy import stats
 
 from sb3_gasil.buffers import (
-    DEMO_SOURCE,
-    SELF_SOURCE,
     ExpertBuffer,
     GAILReplayBuffer,
     GeneratedBuffer,

@@ -76,7 +76,7 @@ def test_expert_solves_every_instance_and_terminates_on_success():
 def test_time_limit_truncates_without_success():
     env = make_env(obs_mode="state")
     env.reset(seed=0)
-    for t in range(100):
+    for _t in range(100):
         _, reward, terminated, truncated, info = env.step(np.zeros(4, np.float32))
         assert not terminated
     assert truncated and not info["success"] and reward == 0.0

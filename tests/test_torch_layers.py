@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 import torch as th
 from stable_baselines3 import SAC

@@ -59,7 +59,7 @@ class DrawerInstance:
     handle_rgb: tuple[int, int, int]
 
     @classmethod
-    def generate(cls, instance_id: int, category_seed: int) -> "DrawerInstance":
+    def generate(cls, instance_id: int, category_seed: int) -> DrawerInstance:
         """The instance ``instance_id`` of the category ``category_seed`` (same seed, same instance)."""
         rng = np.random.default_rng([category_seed, instance_id, 0xD7A3])
         depth = float(rng.uniform(0.35, 0.55))
@@ -252,7 +252,7 @@ class FastDrawerEnv(gym.Env):
             raise RuntimeError("call reset() first")
         return self._inst
 
-    def make_expert(self) -> "FastDrawerExpert":
+    def make_expert(self) -> FastDrawerExpert:
         return FastDrawerExpert(self)
 
     # --- gym API ----------------------------------------------------------------

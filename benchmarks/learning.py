@@ -1,0 +1,157 @@
+"""Held-out and train success on GASIL-FastDrawer-v0 after a fixed budget, per method and seed.
+
+Runs are independent processes (one torch thread each) so that seeds run side
+by side on the cores. Each run records the ``disc/expert_reward`` curve too.
+
+    python -m benchmarks.learning --methods I V --seeds 0 1 2 --steps 40000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+PROFILES: dict[str, dict[str, Any]] = {
+    # Privileged state observations: the GAIL machinery without the point-cloud network.
+    "state": dict(
+        env_kwargs=dict(obs_mode="state"),
+        policy="MlpPolicy",
+        hyper=dict(
+            learning_starts=2000, batch_size=256, disc_batch_size=256, gradient_steps=2, buffer_size=200_000,
+            prefill_replay_with_demos=True, policy_kwargs=dict(net_arch=[256, 256]),
+        ),
+    ),
+    # Small point clouds and widths, for the point-cloud networks on a CPU.
+    "quick": dict(
+        env_kwargs=dict(obs_mode="pointcloud", n_points=128),
+        policy="PointCloudPolicy",
+        hyper=dict(
+            learning_starts=2000, batch_size=128, disc_batch_size=128, gradient_steps=2, buffer_size=100_000,
+            prefill_replay_with_demos=True,
+            policy_kwargs=dict(net_arch=[128, 128], features_extractor_kwargs=dict(width=32, pointnet_hidden=[32], state_hidden=[32], n_heads=2)),
+            disc_kwargs=dict(width=32, pointnet_hidden=[32], mlp_hidden=[64], n_heads=2),
+        ),
+    ),
+}
+
+
+class _Curve:
+    """Collects (env steps, disc/expert_reward) after every discriminator phase."""
+
+    def __init__(self) -> None:
+        self.points: list[tuple[int, float]] = []
+
+
+def run_one(method: str, seed: int, steps: int, profile: str = "state", demos_per_instance: int = 5,
+            eval_episodes: int = 3, n_envs: int = 4, extra: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import sb3_gasil  # noqa: F401
+    from sb3_gasil import GAILSAC, METHODS
+    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
+
+    th.set_num_threads(1)
+    p = PROFILES[profile]
+    env_kwargs = p["env_kwargs"]
+    demos = record_expert_demos(gym.make("GASIL-FastDrawer-v0", **env_kwargs), demos_per_instance, seed=1_000_000)
+    venv = make_vec_env("GASIL-FastDrawer-v0", n_envs=n_envs, env_kwargs=env_kwargs, seed=seed)
+    hyper = {**p["hyper"], **(extra or {})}
+    model = GAILSAC(p["policy"], venv, expert_demos=demos, seed=seed, **METHODS[method], **hyper)
+
+    curve: list[tuple[int, float]] = []
+
+    class Record(BaseCallback):
+        def _on_rollout_end(self) -> None:
+            value = self.model.logger.name_to_value.get("disc/expert_reward")
+            if value is not None and (not curve or curve[-1][0] + 1000 <= self.num_timesteps):
+                curve.append((self.num_timesteps, float(value)))
+
+        def _on_step(self) -> bool:
+            return True
+
+    t0 = time.time()
+    model.learn(steps, callback=Record())
+    seconds = time.time() - t0
+    out: dict[str, Any] = {"method": method, "seed": seed, "steps": steps, "profile": profile, "train_seconds": seconds,
+                           "expert_reward_curve": curve}
+    for split in ("train", "heldout"):
+        ev = gym.make("GASIL-FastDrawer-v0", **env_kwargs, split=split)
+        ids = ev.unwrapped.instance_ids(split)
+        rates = evaluate_success(model_policy(model), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
+        out[f"success_{split}"] = float(np.mean(list(rates.values())))
+        out[f"per_instance_{split}"] = rates
+        if method == "I":
+            rnd = evaluate_success(random_policy(ev.action_space, seed), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
+            out[f"random_{split}"] = float(np.mean(list(rnd.values())))
+    cb = model.self_imitation_callback
+    if cb is not None:
+        out["pushed_episodes"] = cb.pushed_episodes
+        out["instance_shares"] = {str(k): v for k, v in model.expert_buffer.instance_shares().items()}
+    return out
+
+
+def _job(args: tuple) -> dict[str, Any]:
+    return run_one(*args[:-1], **args[-1])
+
+
+def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state", workers: int = 2,
+        out: Optional[Path] = None, **kwargs: Any) -> dict[str, Any]:
+    jobs = [(m, s, steps, profile, kwargs) for m in methods for s in seeds]
+    ctx = mp.get_context("spawn")
+    t0 = time.time()
+    with ctx.Pool(workers) as pool:
+        results = pool.map(_job, jobs, chunksize=1)
+    table: dict[str, Any] = {}
+    for m in methods:
+        rs = [r for r in results if r["method"] == m]
+        table[m] = {
+            "heldout_mean": float(np.mean([r["success_heldout"] for r in rs])),
+            "heldout_per_seed": [r["success_heldout"] for r in rs],
+            "train_mean": float(np.mean([r["success_train"] for r in rs])),
+            "train_per_seed": [r["success_train"] for r in rs],
+        }
+        if m == "I":
+            table["random"] = {
+                "heldout_mean": float(np.mean([r["random_heldout"] for r in rs])),
+                "train_mean": float(np.mean([r["random_train"] for r in rs])),
+            }
+    summary = {"profile": profile, "steps": steps, "seeds": seeds, "wall_seconds": time.time() - t0, "table": table,
+               "runs": results}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"learning_{profile}.json").write_text(json.dumps(summary, indent=1))
+        from sb3_gasil.plotting import plot_bars, plot_curves
+
+        plot_bars({m: table[m]["heldout_per_seed"] for m in methods}, out / f"learning_{profile}_heldout.png",
+                  "held-out success", f"FastDrawer, {steps} steps, {len(seeds)} seeds")
+        plot_curves({f"{r['method']} s{r['seed']}": r["expert_reward_curve"] for r in results},
+                    out / f"learning_{profile}_expert_reward.png", "-log D on policy data", "expert reward")
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--methods", nargs="+", default=["I"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--profile", default="state", choices=sorted(PROFILES))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", default="bench_results")
+    args = parser.parse_args()
+    summary = run(args.methods, args.seeds, args.steps, args.profile, args.workers, Path(args.out))
+    print(json.dumps(summary["table"], indent=1))
+    print(f"wall {summary['wall_seconds']:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,193 @@
+"""``sb3-gasil``: record demonstrations, train, evaluate.
+
+::
+
+    sb3-gasil demos --env GASIL-FastDrawer-v0 --episodes-per-instance 5 --out demos/fastdrawer.h5
+    sb3-gasil train --config zoo_configs/fastdrawer.yml [--method V] [--seed 0] [--out runs/x]
+    sb3-gasil evaluate --model runs/x/model.zip --env GASIL-FastDrawer-v0 --split heldout
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+
+def _parse_env_kwargs(items: Sequence[str]) -> dict[str, Any]:
+    """``key=value`` pairs, values parsed as YAML (so numbers and booleans keep their type)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"--env-kwargs: expected key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def _progress_bar(total: int, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", file=sys.stderr)
+
+
+def cmd_demos(args: argparse.Namespace) -> int:
+    from sb3_gasil.demos import record_expert_demos, save_demos
+
+    env_kwargs = _parse_env_kwargs(args.env_kwargs)
+    env = gym.make(args.env, **env_kwargs)
+    n_ids = len(env.unwrapped.instance_ids(args.split))  # type: ignore[attr-defined]
+    bar = _progress_bar(n_ids * args.episodes_per_instance, "demos")
+    done = [0]
+
+    def progress(n: int, total: int) -> None:
+        bar.update(n - done[0])
+        done[0] = n
+
+    t0 = time.time()
+    dataset = record_expert_demos(env, args.episodes_per_instance, args.split, args.seed, progress=progress)
+    bar.close()
+    env_info = {"env_id": args.env, "env_kwargs": env_kwargs, "max_episode_steps": env.spec.max_episode_steps if env.spec else None}
+    path = save_demos(dataset, args.out, env_info)
+    wanted = n_ids * args.episodes_per_instance
+    print(
+        f"wrote {len(dataset)} successful episodes ({dataset.n_transitions} transitions, {wanted - len(dataset)} "
+        f"short of {wanted}) over {len(dataset.instance_ids)} instances to {path} and {path.with_suffix('.json')} "
+        f"in {time.time() - t0:.1f} s"
+    )
+    return 0
+
+
+def load_config(path: Path) -> tuple[str, dict[str, Any]]:
+    """Read a zoo-style config: one top-level key, the env id, mapping to the run's settings."""
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise SystemExit(f"{path}: expected YAML, got a parse error: {err}") from err
+    if not isinstance(raw, dict) or len(raw) != 1:
+        raise SystemExit(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
+    env_id, cfg = next(iter(raw.items()))
+    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "n_timesteps", "method", "policy", "demos", "hyperparams", "eval", "log_interval"}
+    unknown = set(cfg) - known
+    if unknown:
+        raise SystemExit(f"{path}: unknown keys {sorted(unknown)} under {env_id}; known: {sorted(known)}")
+    return env_id, cfg
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import torch as th
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil import GAILSAC, METHODS
+    from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
+    from sb3_gasil.evaluation import evaluate_success, model_policy
+    from sb3_gasil.plotting import plot_training
+
+    env_id, cfg = load_config(Path(args.config))
+    method = args.method or cfg.get("method", "V")
+    if method not in METHODS:
+        raise SystemExit(f"--method: expected one of {sorted(METHODS)}, got {method!r}")
+    seed = args.seed
+    out = Path(args.out or f"runs/{env_id}_{method}_seed{seed}")
+    out.mkdir(parents=True, exist_ok=True)
+    if args.threads:
+        th.set_num_threads(args.threads)
+    env_kwargs = dict(cfg.get("env_kwargs", {}))
+    total = int(args.total_timesteps or cfg.get("n_timesteps", 50_000))
+
+    if args.demos:
+        demos = load_demos(args.demos)
+    else:
+        demo_cfg = cfg.get("demos", {})
+        demo_env = gym.make(env_id, **env_kwargs)
+        print(f"recording demonstrations on the spot ({demo_cfg.get('episodes_per_instance', 5)} per instance)...")
+        demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
+        save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
+
+    venv = make_vec_env(env_id, n_envs=int(cfg.get("n_envs", 4)), seed=seed, env_kwargs=env_kwargs)
+    hyper = dict(cfg.get("hyperparams", {}))
+    model = GAILSAC(cfg.get("policy", "PointCloudPolicy"), venv, expert_demos=demos, seed=seed, verbose=1,
+                    **METHODS[method], **hyper)
+    model.set_logger(configure(str(out), ["stdout", "csv"]))
+    t0 = time.time()
+    model.learn(total, progress_bar=args.progress_bar, log_interval=int(cfg.get("log_interval", 20)))
+    train_s = time.time() - t0
+    model.save(out / "model.zip")
+
+    eval_cfg = cfg.get("eval", {})
+    episodes = int(eval_cfg.get("episodes_per_instance", 3))
+    results: dict[str, Any] = {"env_id": env_id, "method": method, "seed": seed, "timesteps": total, "train_seconds": train_s}
+    for split in ("train", "heldout"):
+        ev = gym.make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
+        rates = evaluate_success(model_policy(model), ev, ev.unwrapped.instance_ids(split), episodes)  # type: ignore[attr-defined]
+        results[f"success_{split}"] = float(np.mean(list(rates.values())))
+        results[f"success_{split}_per_instance"] = rates
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    plot_training(out / "progress.csv", out / "training.png", title=f"{env_id} method {method} seed {seed}")
+    print(json.dumps({k: v for k, v in results.items() if not k.endswith("per_instance")}, indent=1))
+    print(f"model, results.json, progress.csv and training.png in {out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from sb3_gasil import GAILSAC
+    from sb3_gasil.evaluation import evaluate_success, model_policy
+
+    model = GAILSAC.load(args.model)
+    env = gym.make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
+    rates = evaluate_success(model_policy(model), env, env.unwrapped.instance_ids(args.split), args.episodes)  # type: ignore[attr-defined]
+    print(json.dumps({"split": args.split, "success": float(np.mean(list(rates.values()))), "per_instance": rates}, indent=1))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="sb3-gasil", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("demos", help="record scripted-expert demonstrations in ManiSkill's .h5 + .json format")
+    p.add_argument("--env", required=True, help="a registered env id of the project")
+    p.add_argument("--episodes-per-instance", type=int, default=5)
+    p.add_argument("--out", required=True, help="the .h5 path (the .json is written beside it)")
+    p.add_argument("--split", default="train", choices=["train", "heldout", "all"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_demos)
+
+    p = sub.add_parser("train", help="train GAILSAC from a zoo config (demos recorded on the spot if none given)")
+    p.add_argument("--config", default="zoo_configs/fastdrawer.yml")
+    p.add_argument("--method", choices=["I", "II", "III", "IV", "V"], default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--total-timesteps", type=int, default=None)
+    p.add_argument("--demos", default=None, help="a demo .h5; by default demos are recorded first")
+    p.add_argument("--out", default=None)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--progress-bar", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="success rate of a saved model per instance")
+    p.add_argument("--model", required=True)
+    p.add_argument("--env", required=True)
+    p.add_argument("--split", default="heldout", choices=["train", "heldout", "all"])
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_evaluate)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    import sb3_gasil  # noqa: F401  (registers the envs)
+
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_gasil import GAILSAC
+from sb3_gasil.buffers import SELF_SOURCE, InstanceBalancedExpertBuffer
+from sb3_gasil.demos import DemoDataset, Trajectory
+
+from .helpers import CountdownEnv
+
+
+class CountSuccesses(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.done_success = []
+
+    def _on_step(self):
+        for done, info in zip(self.locals["dones"], self.locals["infos"]):
+            if done and info["success"] and not info.get("TimeLimit.truncated", False):
+                self.done_success.append(info["instance_id"])
+        return True
+
+
+def _demos(ids):
+    trajs = []
+    for k, iid in enumerate(ids):
+        obs = np.array([[0, iid, -1], [1, iid, -1]], np.float32)
+        trajs.append(Trajectory(obs, np.zeros((1, 1), np.float32), np.array([True]), np.array([False]), np.array([True]), iid, k))
+    return DemoDataset(trajs)
+
+
+def _model(venv, ids, balanced=True):
+    return GAILSAC("MlpPolicy", venv, expert_demos=_demos(ids), self_imitation=True, instance_balanced=balanced,
+                   learning_starts=10_000, buffer_size=1000, slot_capacity=500, seed=0)
+
+
+def _self_rows(slot):
+    obs, _ = slot.get(slot.order())
+    return obs[slot.source[slot.order()] == SELF_SOURCE]
+
+
+def test_successes_from_several_envs_land_in_their_slots_and_timeouts_never_do():
+    # Instance 0 succeeds after 2 steps, instance 2 after 3; instance 1 always times out at 4.
+    venv = DummyVecEnv([
+        lambda i=i: CountdownEnv(instance_ids=(0, 1, 2), success_after={0: 2, 2: 3}, max_steps=4, seed_offset=i)
+        for i in range(3)
+    ])
+    model = _model(venv, [0, 1, 2])
+    counter = CountSuccesses()
+    model.learn(60, callback=counter)
+    buf = model.expert_buffer
+    assert isinstance(buf, InstanceBalancedExpertBuffer)
+    cb = model.self_imitation_callback
+    assert cb.pushed_episodes == len(counter.done_success) > 0
+    for iid, length in ((0, 2), (2, 3)):
+        rows = _self_rows(buf.slots[iid])
+        assert np.all(rows[:, 1] == iid)
+        episodes, steps = np.unique(rows[:, 2], return_counts=True)
+        assert np.all(steps == length), "whole episodes, s_0 .. s_{T-1}"
+        assert len(episodes) == counter.done_success.count(iid)
+        assert sorted(rows[rows[:, 2] == episodes[0], 0].tolist()) == list(range(length))
+    assert len(_self_rows(buf.slots[1])) == 0, "timed-out episodes never enter"
+    assert cb.successes.get(1, 0) == 0 and cb.episodes[1] > 0
+
+
+def test_no_episode_counted_twice_across_learn_calls_and_save(tmp_path):
+    make = lambda: DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 3, 1: 2}, max_steps=5, seed_offset=i) for i in range(2)])  # noqa: E731
+    model = _model(make(), [0, 1], balanced=False)
+    counter = CountSuccesses()
+    model.learn(21, callback=counter)
+    model.learn(21, callback=counter, reset_num_timesteps=False)
+    cb = model.self_imitation_callback
+    assert cb.pushed_episodes == len(counter.done_success)
+    storage = model.expert_buffer.storage
+    obs, _ = storage.get(storage.order())
+    rows = obs[storage.source[storage.order()] == SELF_SOURCE]
+    keys = {(r[2], r[0]) for r in rows}
+    assert len(keys) == len(rows), "no transition pushed twice"
+    # Each pushed episode is whole, also the one that spanned the two learn() calls.
+    for ep in np.unique(rows[:, 2]):
+        t = sorted(rows[rows[:, 2] == ep, 0].tolist())
+        assert t == list(range(len(t))) and len(t) in (2, 3)
+
+    model.save(tmp_path / "m.zip")
+    model.save_expert_buffer(tmp_path / "expert.pkl")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=make(), expert_demos=_demos([0, 1]))
+    loaded.load_expert_buffer(tmp_path / "expert.pkl")
+    assert loaded.self_imitation_callback.pushed_episodes == cb.pushed_episodes
+    assert len(loaded.expert_buffer) == len(model.expert_buffer)
+    counter2 = CountSuccesses()
+    loaded.learn(20, callback=counter2, reset_num_timesteps=False)
+    assert loaded.self_imitation_callback.pushed_episodes == cb.pushed_episodes + len(counter2.done_success)

@@ -1,0 +1,55 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sb3_gasil.cli import main
+from sb3_gasil.demos import load_demos
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_demos_subcommand_writes_maniskill_pair(tmp_path, capsys):
+    out = tmp_path / "demos" / "fastdrawer.h5"
+    rc = main(["demos", "--env", "GASIL-FastDrawer-v0", "--episodes-per-instance", "2", "--out", str(out),
+               "--env-kwargs", "n_points=64", "n_train=3", "n_heldout=1"])
+    assert rc == 0
+    assert out.is_file() and out.with_suffix(".json").is_file()
+    ds = load_demos(out)
+    assert len(ds) == 6 and ds.instance_ids == [0, 1, 2]
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_kwargs"] == {"n_points": 64, "n_train": 3, "n_heldout": 1}
+    assert "wrote 6 successful episodes" in capsys.readouterr().out
+
+
+def test_train_subcommand_on_a_tiny_config(tmp_path):
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 3, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 120\n  policy: MlpPolicy\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 1000}\n"
+        "  eval: {episodes_per_instance: 1}\n"
+    )
+    rc = main(["train", "--config", str(cfg), "--method", "IV", "--out", str(tmp_path / "run")])
+    assert rc == 0
+    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert results["method"] == "IV" and 0.0 <= results["success_heldout"] <= 1.0
+    assert (tmp_path / "run" / "model.zip").is_file()
+    assert (tmp_path / "run" / "progress.csv").is_file()
+
+
+def test_bad_config_is_refused(tmp_path):
+    cfg = tmp_path / "bad.yml"
+    cfg.write_text("GASIL-FastDrawer-v0:\n  n_envz: 2\n")
+    with pytest.raises(SystemExit, match="unknown keys \\['n_envz'\\]"):
+        main(["train", "--config", str(cfg)])
+
+
+def test_console_script_help():
+    exe = Path(sys.executable).parent / "sb3-gasil"
+    res = subprocess.run([str(exe), "--help"], capture_output=True, text=True, check=True)
+    assert "demos" in res.stdout and "train" in res.stdout

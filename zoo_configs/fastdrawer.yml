@@ -1,0 +1,24 @@
+# The embedded default of `make train`: GASIL-FastDrawer-v0 with procedurally
+# generated instances (42 train / 10 held-out) and scripted-expert demos recorded
+# on the spot. State observations keep it within CPU minutes; see
+# fastdrawer_pointcloud.yml for the point-cloud network.
+GASIL-FastDrawer-v0:
+  env_kwargs:
+    obs_mode: state
+  n_envs: 4
+  n_timesteps: 40000
+  method: V
+  policy: MlpPolicy
+  demos:
+    episodes_per_instance: 5
+  hyperparams:
+    learning_starts: 2000
+    batch_size: 256
+    disc_batch_size: 256
+    gradient_steps: 2
+    buffer_size: 200000
+    prefill_replay_with_demos: true
+    policy_kwargs:
+      net_arch: [256, 256]
+  eval:
+    episodes_per_instance: 3

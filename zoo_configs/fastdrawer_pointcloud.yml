@@ -1,0 +1,37 @@
+# GASIL-FastDrawer-v0 on point clouds with the K+2 PointNet + Transformer networks,
+# sized for a CPU ("quick" profile: 128 points, width 32). On a GPU, raise
+# n_points to 1200 and width to 192 (the paper's sizes).
+GASIL-FastDrawer-v0:
+  env_kwargs:
+    obs_mode: pointcloud
+    n_points: 128
+  n_envs: 4
+  n_timesteps: 40000
+  method: V
+  policy: PointCloudPolicy
+  demos:
+    episodes_per_instance: 5
+  hyperparams:
+    learning_starts: 2000
+    batch_size: 128
+    disc_batch_size: 128
+    gradient_steps: 2
+    buffer_size: 100000
+    prefill_replay_with_demos: true
+    progressive_schedule:
+      stable_steps: 2000
+      growth_steps: 3000
+    policy_kwargs:
+      net_arch: [128, 128]
+      features_extractor_kwargs:
+        width: 32
+        pointnet_hidden: [32]
+        state_hidden: [32]
+        n_heads: 2
+    disc_kwargs:
+      width: 32
+      pointnet_hidden: [32]
+      mlp_hidden: [64]
+      n_heads: 2
+  eval:
+    episodes_per_instance: 2
