@@ -3,6 +3,10 @@
 Runs are independent processes (one torch thread each) so that seeds run side
 by side on the cores. Each run records the ``disc/expert_reward`` curve too.
 
+The profiles use ``disc_reward_form="logit"``: FastDrawer episodes end at
+success, and the paper's ``-log D`` (never negative) pays the policy to put
+success off; ``-logit`` does not (see :mod:`sb3_gasil.discriminator`).
+
     python -m benchmarks.learning --methods I V --seeds 0 1 2 --steps 40000
 """
 
@@ -25,6 +29,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         hyper=dict(
             learning_starts=2000, batch_size=256, disc_batch_size=256, gradient_steps=2, buffer_size=200_000,
             prefill_replay_with_demos=True, policy_kwargs=dict(net_arch=[256, 256]),
+            disc_train_freq=8, disc_reward_form="logit",
         ),
     ),
     # Small point clouds and widths, for the point-cloud networks on a CPU.
@@ -33,7 +38,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         policy="PointCloudPolicy",
         hyper=dict(
             learning_starts=2000, batch_size=128, disc_batch_size=128, gradient_steps=2, buffer_size=100_000,
-            prefill_replay_with_demos=True,
+            prefill_replay_with_demos=True, disc_train_freq=8, disc_reward_form="logit",
             policy_kwargs=dict(net_arch=[128, 128], features_extractor_kwargs=dict(width=32, pointnet_hidden=[32], state_hidden=[32], n_heads=2)),
             disc_kwargs=dict(width=32, pointnet_hidden=[32], mlp_hidden=[64], n_heads=2),
         ),

@@ -17,7 +17,7 @@ import torch as th
 from stable_baselines3.common.logger import Logger
 
 from sb3_gasil.buffers import AnyExpertBuffer, GeneratedBuffer, NpObs, TensorObs
-from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.discriminator import REWARD_FORMS, Discriminator
 from sb3_gasil.schedules import ProgressiveSchedule
 
 
@@ -33,6 +33,8 @@ class DiscriminatorTrainer:
     :param n_updates: updates per iteration (paper: 5)
     :param env_reward_coef: weight of the env reward added to ``-log D`` (paper's dense variant: 0.5)
     :param schedule: sets the discriminator's alpha (progressive growing); ``None`` keeps alpha at 0
+    :param reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` or ``"log_one_minus_d"``
+        (see :mod:`sb3_gasil.discriminator`)
     """
 
     def __init__(
@@ -46,7 +48,10 @@ class DiscriminatorTrainer:
         n_updates: int = 5,
         env_reward_coef: float = 0.0,
         schedule: Optional[ProgressiveSchedule] = None,
+        reward_form: str = "neg_log_d",
     ) -> None:
+        if reward_form not in REWARD_FORMS:
+            raise ValueError(f"reward_form: expected one of {REWARD_FORMS}, got {reward_form!r}")
         if batch_size < 1 or n_updates < 0:
             raise ValueError(f"expected batch_size >= 1 and n_updates >= 0, got {batch_size}, {n_updates}")
         self.discriminator = discriminator
@@ -56,6 +61,7 @@ class DiscriminatorTrainer:
         self.n_updates = n_updates
         self.env_reward_coef = env_reward_coef
         self.schedule = schedule
+        self.reward_form = reward_form
         self.optimizer = th.optim.Adam(discriminator.parameters(), lr=learning_rate, weight_decay=weight_decay)
         self.disc_updates_done = 0
         self.alpha = 0.0
@@ -76,7 +82,7 @@ class DiscriminatorTrainer:
         """``-log D(s, a) (+ env_reward_coef * r_env)``, shape ``(B, 1)``, with the current D."""
         was_training = self.discriminator.training
         self.discriminator.eval()
-        rewards = self.discriminator.reward(obs, actions)
+        rewards = self.discriminator.reward(obs, actions, self.reward_form)
         self.discriminator.train(was_training)
         if self.env_reward_coef and env_rewards is not None:
             rewards = rewards + self.env_reward_coef * env_rewards.reshape(rewards.shape)

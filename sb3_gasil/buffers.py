@@ -21,11 +21,12 @@ from typing import Any, Callable, NamedTuple, Optional, Sequence, Union
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import BaseBuffer, DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_gasil.demos import DemoDataset, Trajectory
+from sb3_gasil.storage import PointCloudCodec, assign_obs, index_obs, make_codec, obs_nbytes
 
 NpObs = Union[np.ndarray, dict[str, np.ndarray]]
 TensorObs = Union[th.Tensor, dict[str, th.Tensor]]
@@ -74,6 +75,111 @@ class GAILDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
         return self._relabel(super().sample(batch_size, env))
 
 
+class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
+    """A replay buffer for point-cloud observations in compact form, SB3's contract kept.
+
+    Same constructor and samples as :class:`DictReplayBuffer`; inside, each
+    observation is stored once, compressed by
+    :class:`~sb3_gasil.storage.PointCloudCodec` (xyz int16, masks as bits), and
+    the next observation of a transition is the following slot's observation,
+    except where the episode ended (success or time-out): there the true
+    terminal observation is kept aside, so no next observation is ever wrong.
+    ``optimize_memory_usage`` is implied; the slot at ``pos`` is never sampled.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        device: Union[th.device, str] = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
+        # DictReplayBuffer.__init__ would allocate full-size float arrays: set up BaseBuffer only.
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        if self.buffer_size < 2:
+            raise ValueError(f"buffer_size: expected at least 2 per env, got {buffer_size} for {n_envs} envs")
+        self.codec = PointCloudCodec(observation_space)
+        self.optimize_memory_usage = True
+        self.handle_timeout_termination = handle_timeout_termination
+        flat = self.codec.empty(self.buffer_size * n_envs)
+        self.observations = {k: v.reshape(self.buffer_size, n_envs, *v.shape[1:]) for k, v in flat.items()}
+        self.actions = np.zeros(
+            (self.buffer_size, n_envs, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype)
+        )
+        self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
+        self.terminal_next: dict[tuple[int, int], dict[str, np.ndarray]] = {}
+
+    def add(  # type: ignore[override]
+        self,
+        obs: dict[str, np.ndarray],
+        next_obs: dict[str, np.ndarray],
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        pos = self.pos
+        enc, enc_next = self.codec.encode(obs), self.codec.encode(next_obs)
+        nxt = (pos + 1) % self.buffer_size
+        for k in self.observations:
+            self.observations[k][pos] = enc[k]
+            self.observations[k][nxt] = enc_next[k]  # overwritten by the same obs next step unless done
+        for e in range(self.n_envs):
+            self.terminal_next.pop((pos, e), None)
+            if done[e]:
+                self.terminal_next[(pos, e)] = {k: v[e].copy() for k, v in enc_next.items()}
+        self.actions[pos] = np.array(action).reshape((self.n_envs, self.action_dim))
+        self.rewards[pos] = np.array(reward)
+        self.dones[pos] = np.array(done)
+        if self.handle_timeout_termination:
+            self.timeouts[pos] = np.array([info.get("TimeLimit.truncated", False) for info in infos])
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        if self.full:
+            batch_inds = (np.random.randint(1, self.buffer_size, size=batch_size) + self.pos) % self.buffer_size
+        else:
+            batch_inds = np.random.randint(0, self.pos, size=batch_size)
+        return self._relabel(self._get_samples(batch_inds, env))
+
+    def _get_samples(  # type: ignore[override]
+        self, batch_inds: np.ndarray, env: Optional[VecNormalize] = None
+    ) -> DictReplayBufferSamples:
+        env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+        obs = self.codec.decode({k: v[batch_inds, env_indices] for k, v in self.observations.items()})
+        next_idx = (batch_inds + 1) % self.buffer_size
+        nxt = {k: v[next_idx, env_indices] for k, v in self.observations.items()}
+        for j in np.flatnonzero(self.dones[batch_inds, env_indices]):
+            terminal = self.terminal_next[(int(batch_inds[j]), int(env_indices[j]))]
+            for k in nxt:
+                nxt[k][j] = terminal[k]
+        next_obs = self.codec.decode(nxt)
+        dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
+        return DictReplayBufferSamples(
+            observations={k: self.to_torch(v) for k, v in obs.items()},
+            actions=self.to_torch(self.actions[batch_inds, env_indices]),
+            next_observations={k: self.to_torch(v) for k, v in next_obs.items()},
+            dones=self.to_torch(dones).reshape(-1, 1),
+            rewards=self.to_torch(self.rewards[batch_inds, env_indices].reshape(-1, 1)),
+        )
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held: the arrays and the kept terminal observations."""
+        arrays = obs_nbytes(self.observations) + self.actions.nbytes + self.rewards.nbytes
+        arrays += self.dones.nbytes + self.timeouts.nbytes
+        return int(arrays + sum(obs_nbytes(t) for t in self.terminal_next.values()))
+
+
 def is_relabelling_buffer(buffer_class: type) -> bool:
     return issubclass(buffer_class, _RelabelMixin)
 
@@ -87,18 +193,16 @@ class TransitionStorage:
     :param capacity: transitions kept; the oldest are overwritten first
     """
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, capacity: int) -> None:
+    def __init__(
+        self, observation_space: spaces.Space, action_space: spaces.Box, capacity: int, compact: bool = True
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity: expected >= 1, got {capacity}")
         self.observation_space = observation_space
         self.action_space = action_space
         self.capacity = int(capacity)
-        if isinstance(observation_space, spaces.Dict):
-            self.obs: NpObs = {
-                k: np.zeros((self.capacity, *s.shape), dtype=s.dtype) for k, s in observation_space.spaces.items()
-            }
-        else:
-            self.obs = np.zeros((self.capacity, *observation_space.shape), dtype=observation_space.dtype)
+        self.codec = make_codec(observation_space, compact)
+        self.obs: NpObs = self.codec.empty(self.capacity)
         self.actions = np.zeros((self.capacity, *action_space.shape), dtype=np.float32)
         self.source = np.zeros(self.capacity, dtype=np.int8)
         self.pos = 0
@@ -115,15 +219,11 @@ class TransitionStorage:
             return
         self.added_total += n
         if n > self.capacity:  # only the newest capacity items survive anyway
-            obs = _obs_index(obs, slice(n - self.capacity, n))
+            obs = index_obs(obs, slice(n - self.capacity, n))
             actions = actions[n - self.capacity :]
             n = self.capacity
         idx = (self.pos + np.arange(n)) % self.capacity
-        if isinstance(self.obs, dict):
-            for k, arr in self.obs.items():
-                arr[idx] = obs[k]  # type: ignore[index]
-        else:
-            self.obs[idx] = obs
+        assign_obs(self.obs, idx, self.codec.encode(obs))
         self.actions[idx] = actions
         self.source[idx] = source
         self.pos = int((self.pos + n) % self.capacity)
@@ -135,7 +235,8 @@ class TransitionStorage:
         return (start + np.arange(self.size)) % self.capacity
 
     def get(self, idx: np.ndarray) -> tuple[NpObs, np.ndarray]:
-        return _obs_index(self.obs, idx), self.actions[idx]
+        """Decoded observations and actions at storage indices ``idx``."""
+        return self.codec.decode(index_obs(self.obs, idx)), self.actions[idx]
 
     def clear(self) -> None:
         self.pos = 0
@@ -149,14 +250,7 @@ class TransitionStorage:
 
     @property
     def nbytes(self) -> int:
-        obs_bytes = sum(a.nbytes for a in self.obs.values()) if isinstance(self.obs, dict) else self.obs.nbytes
-        return int(obs_bytes + self.actions.nbytes + self.source.nbytes)
-
-
-def _obs_index(obs: NpObs, idx: Any) -> NpObs:
-    if isinstance(obs, dict):
-        return {k: v[idx] for k, v in obs.items()}
-    return obs[idx]
+        return obs_nbytes(self.obs) + int(self.actions.nbytes + self.source.nbytes)
 
 
 class SASamples(NamedTuple):
@@ -273,7 +367,7 @@ class ExpertBuffer(_SABuffer):
 
     def add_trajectory(self, traj: Trajectory, source: int = SELF_SOURCE) -> None:
         """Append a whole episode's (s_t, a_t) pairs."""
-        self.add(_obs_index(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
+        self.add(index_obs(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
 
     def add(self, obs: NpObs, actions: np.ndarray, instance_id: int, source: int = SELF_SOURCE) -> None:
         n = min(int(actions.shape[0]), self.storage.capacity)
@@ -357,7 +451,7 @@ class InstanceBalancedExpertBuffer(_SABuffer):
         return int(instance_id) in self.slots
 
     def add_trajectory(self, traj: Trajectory, source: int = SELF_SOURCE) -> None:
-        self.add(_obs_index(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
+        self.add(index_obs(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
 
     def add(self, obs: NpObs, actions: np.ndarray, instance_id: int, source: int = SELF_SOURCE) -> None:
         if int(instance_id) not in self.slots:

@@ -9,6 +9,11 @@ generated samples and to 0 on expert samples, so the reward
 
 is high where the policy looks like the expert. It is computed from the logit
 (never from a rounded probability), so it stays finite and exact for any logit.
+
+``-log D`` is never negative, so in a task whose episodes end at success it pays
+the policy to put success off. :data:`REWARD_FORMS` offers the usual alternatives:
+``"logit"`` (``log(1 - D) - log D = -logit``, the AIRL form, negative away from
+the expert) and ``"log_one_minus_d"`` (``log(1 - D)``, never positive).
 """
 
 from __future__ import annotations
@@ -25,6 +30,18 @@ from sb3_gasil.spaces import PointCloudLayout, is_pointcloud_space
 from sb3_gasil.torch_layers import MaxPoolHead, PointCloudBackbone, ProgressiveHead
 
 TensorObs = Union[th.Tensor, dict[str, th.Tensor]]
+REWARD_FORMS = ("neg_log_d", "logit", "log_one_minus_d")
+
+
+def reward_from_logits(logits: th.Tensor, form: str = "neg_log_d") -> th.Tensor:
+    """The GAIL reward of D's logits (high logit = generated), in one of :data:`REWARD_FORMS`."""
+    if form == "neg_log_d":
+        return F.softplus(-logits)  # -log sigmoid(l)
+    if form == "logit":
+        return -logits  # log(1 - D) - log D
+    if form == "log_one_minus_d":
+        return -F.softplus(logits)  # log(1 - sigmoid(l))
+    raise ValueError(f"reward form: expected one of {REWARD_FORMS}, got {form!r}")
 
 
 def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -110,9 +127,9 @@ class Discriminator(nn.Module):
         """Logits ``(B, 1)``; high means *generated*."""
         return self.mlp(self.features(obs, actions))
 
-    def reward(self, obs: TensorObs, actions: th.Tensor) -> th.Tensor:
-        """``-log D(s, a)``, shape ``(B, 1)``, computed stably from the logits."""
-        return F.softplus(-self.forward(obs, actions))
+    def reward(self, obs: TensorObs, actions: th.Tensor, form: str = "neg_log_d") -> th.Tensor:
+        """``-log D(s, a)`` (or another of :data:`REWARD_FORMS`), shape ``(B, 1)``, computed stably from the logits."""
+        return reward_from_logits(self.forward(obs, actions), form)
 
     @staticmethod
     def loss(logits_expert: th.Tensor, logits_generated: th.Tensor) -> th.Tensor:

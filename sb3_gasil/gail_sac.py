@@ -42,6 +42,7 @@ from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.buffers import (
     AnyExpertBuffer,
     ExpertBuffer,
+    GAILCompactDictReplayBuffer,
     GAILDictReplayBuffer,
     GAILReplayBuffer,
     GeneratedBuffer,
@@ -53,6 +54,7 @@ from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to
 from sb3_gasil.discriminator import Discriminator
 from sb3_gasil.policies import PointCloudPolicy
 from sb3_gasil.schedules import ProgressiveSchedule
+from sb3_gasil.spaces import is_pointcloud_space
 
 SelfGAILSAC = TypeVar("SelfGAILSAC", bound="GAILSAC")
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -86,6 +88,8 @@ class GAILSAC(SAC):
     :param disc_learning_rate: discriminator learning rate (paper: 5e-4)
     :param disc_weight_decay: Adam weight decay of the discriminator
     :param disc_kwargs: keyword arguments of :class:`~sb3_gasil.discriminator.Discriminator`
+    :param disc_reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` (``-logit``, AIRL)
+        or ``"log_one_minus_d"``; see :mod:`sb3_gasil.discriminator`
     :param env_reward_coef: weight of the env reward in the SAC reward (paper's dense variant: 0.5)
     :param prefill_replay_with_demos: put the demonstrations in the replay buffer before training
     :param generated_buffer_size: most transitions B_G holds between two discriminator phases
@@ -96,6 +100,8 @@ class GAILSAC(SAC):
     :param expert_buffer_size: capacity of the single FIFO expert buffer (paper: 6e5)
     :param slot_capacity: capacity of each CLIB slot (paper: 6e3)
     :param expert_instance_ids: CLIB slots; by default the instances of the demonstrations
+    :param compact_storage: keep point clouds compact in every buffer (int16 xyz, bit masks;
+        see :mod:`sb3_gasil.storage`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -139,6 +145,7 @@ class GAILSAC(SAC):
         disc_learning_rate: float = 5e-4,
         disc_weight_decay: float = 0.0,
         disc_kwargs: Optional[dict[str, Any]] = None,
+        disc_reward_form: str = "neg_log_d",
         env_reward_coef: float = 0.0,
         prefill_replay_with_demos: bool = False,
         generated_buffer_size: int = 100_000,
@@ -149,6 +156,7 @@ class GAILSAC(SAC):
         expert_buffer_size: int = 600_000,
         slot_capacity: int = 6_000,
         expert_instance_ids: Optional[list[int]] = None,
+        compact_storage: bool = True,
         _init_setup_model: bool = True,
     ) -> None:
         self.expert_demos = expert_demos
@@ -162,6 +170,7 @@ class GAILSAC(SAC):
         self.disc_weight_decay = disc_weight_decay
         self.disc_kwargs = dict(disc_kwargs or {})
         self.env_reward_coef = env_reward_coef
+        self.disc_reward_form = disc_reward_form
         self.prefill_replay_with_demos = prefill_replay_with_demos
         self.generated_buffer_size = generated_buffer_size
         self.progressive_discriminator = progressive_discriminator
@@ -171,6 +180,7 @@ class GAILSAC(SAC):
         self.expert_buffer_size = expert_buffer_size
         self.slot_capacity = slot_capacity
         self.expert_instance_ids = expert_instance_ids
+        self.compact_storage = compact_storage
         super().__init__(
             policy,
             env,
@@ -206,7 +216,9 @@ class GAILSAC(SAC):
     # --- model set-up ------------------------------------------------------------------
     def _setup_model(self) -> None:
         if self.replay_buffer_class is None:
-            if isinstance(self.observation_space, spaces.Dict):
+            if self.compact_storage and is_pointcloud_space(self.observation_space):
+                self.replay_buffer_class = GAILCompactDictReplayBuffer
+            elif isinstance(self.observation_space, spaces.Dict):
                 self.replay_buffer_class = GAILDictReplayBuffer
             else:
                 self.replay_buffer_class = GAILReplayBuffer
@@ -263,6 +275,7 @@ class GAILSAC(SAC):
             n_updates=self.n_disc_updates,
             env_reward_coef=self.env_reward_coef,
             schedule=schedule,
+            reward_form=self.disc_reward_form,
         )
         self._attach_reward()
         self.self_imitation_callback: Optional[SelfImitationCallback] = (
@@ -290,28 +303,50 @@ class GAILSAC(SAC):
     def _prefill_replay(self, demos: DemoDataset) -> None:
         """Add every demo transition to SAC's replay buffer (as the authors' public code does).
 
-        SB3's buffer takes ``n_envs`` transitions per ``add``; a last incomplete
-        chunk is filled with demo transitions drawn at random.
+        SB3's buffer takes one transition per env column per ``add``: the episodes are
+        dealt to ``n_envs`` streams and added in order, as if the envs had run them.
+        A stream that runs out early is padded with copies of random demo steps,
+        marked as time-outs so that they bootstrap and keep their own next observation.
         """
         scaled = self._scaled_demos()
         assert scaled is not None
-        data = trajectories_to_transitions(scaled.trajectories)
-        n = len(data["actions"])
         k = self.n_envs
+        dealt = [scaled.trajectories[i::k] for i in range(min(k, len(scaled)))]
+        streams = [trajectories_to_transitions(trajs) for trajs in dealt]
+        lengths = [len(s["actions"]) for s in streams]
+        last = []  # where each stream's episodes end
+        for trajs, length in zip(dealt, lengths):
+            ends = np.zeros(length, bool)
+            ends[np.cumsum([len(t) for t in trajs]) - 1] = True
+            last.append(ends)
+        everything = trajectories_to_transitions(scaled.trajectories)
         rng = np.random.default_rng(self._buffer_seed(3))
-        order = np.arange(n)
-        if n % k:
-            order = np.concatenate([order, rng.integers(n, size=k - n % k)])
-        for start in range(0, len(order), k):
-            idx = order[start : start + k]
-            obs = {key: v[idx] for key, v in data["obs"].items()} if isinstance(data["obs"], dict) else data["obs"][idx]
-            nxt = (
-                {key: v[idx] for key, v in data["next_obs"].items()}
-                if isinstance(data["next_obs"], dict)
-                else data["next_obs"][idx]
-            )
+
+        def pick(source: Any, i: int) -> Any:
+            return {key: v[i] for key, v in source.items()} if isinstance(source, dict) else source[i]
+
+        def stack(items: list[Any]) -> Any:
+            if isinstance(items[0], dict):
+                return {key: np.stack([it[key] for it in items]) for key in items[0]}
+            return np.stack(items)
+
+        for t in range(max(lengths)):
+            obs, nxt, act, done, infos = [], [], [], [], []
+            for e in range(k):
+                if e < len(streams) and t < lengths[e]:
+                    src, i, end = streams[e], t, bool(last[e][t])
+                    terminated = bool(src["dones"][i])
+                    truncated = end and not terminated
+                else:
+                    src, i = everything, int(rng.integers(len(everything["actions"])))
+                    terminated, truncated = False, True
+                obs.append(pick(src["obs"], i))
+                nxt.append(pick(src["next_obs"], i))
+                act.append(src["actions"][i])
+                done.append(terminated or truncated)
+                infos.append({"TimeLimit.truncated": truncated})
             self.replay_buffer.add(  # type: ignore[union-attr]
-                obs, nxt, data["actions"][idx], np.zeros(k, np.float32), data["dones"][idx], [{} for _ in range(k)]
+                stack(obs), stack(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos
             )
 
     def set_expert_demos(self, demos: DemoSource) -> None:

@@ -11,6 +11,7 @@ from sb3_gasil.spaces import PointCloudLayout
 from .conftest import make_env
 
 
+@pytest.mark.filterwarnings("ignore:Your observation .* has an unconventional shape")  # a custom extractor reads them
 @pytest.mark.parametrize("obs_mode", ["pointcloud", "state"])
 def test_check_env_passes(obs_mode):
     check_env(FastDrawerEnv(obs_mode=obs_mode, n_points=128), warn=True)

@@ -7,7 +7,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.buffers import GAILDictReplayBuffer, GAILReplayBuffer
+from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILReplayBuffer
 from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
@@ -45,7 +45,7 @@ def test_paper_defaults():
 
 def test_short_pointcloud_learn_end_to_end(cloud_demo_file):
     model = _cloud_model(cloud_demo_file, **METHODS["V"], progressive_schedule=dict(stable_steps=5, growth_steps=10))
-    assert isinstance(model.replay_buffer, GAILDictReplayBuffer)
+    assert isinstance(model.replay_buffer, GAILCompactDictReplayBuffer)
     model.learn(80)
     # Iterations run at 52, 54, ..., 80 env steps (2 envs, after learning_starts=50).
     assert model.adversary.disc_updates_done == 5 * ((80 - 50) // 2)
@@ -160,13 +160,20 @@ def test_load_without_demos_predicts_but_refuses_to_learn(tmp_path, state_demos)
     loaded.learn(10, reset_num_timesteps=False)
 
 
-def test_prefill_puts_demos_in_replay(state_demos):
+def test_prefill_puts_every_demo_transition_in_replay(state_demos):
     model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, prefill_replay_with_demos=True, **FAST)
-    n = state_demos.n_transitions
-    assert model.replay_buffer.size() * 2 == n + (n % 2)
     assert isinstance(model.replay_buffer, GAILReplayBuffer)
-    # Every demo ends by success; a padded last chunk may repeat one more terminal step.
-    assert len(state_demos) <= model.replay_buffer.dones.sum() <= len(state_demos) + 1
+    rb = model.replay_buffer
+    n = rb.size()
+    stored = {(tuple(o), tuple(a)) for o, a in zip(rb.observations[:n].reshape(n * 2, -1), rb.actions[:n].reshape(n * 2, -1))}
+    for traj in state_demos:
+        for t in range(len(traj)):
+            assert (tuple(traj.obs[t]), tuple(traj.actions[t])) in stored
+    real_ends = (rb.dones[:n] == 1) & (rb.timeouts[:n] == 0)
+    assert real_ends.sum() == len(state_demos)  # each demo ends by success: no bootstrap
+    padded = rb.timeouts[:n] == 1  # padding steps bootstrap
+    assert np.all(rb.dones[:n][padded] == 1)
+    assert n * 2 == state_demos.n_transitions + padded.sum()
 
 
 def test_boundary_errors(state_demos, cloud_demos):

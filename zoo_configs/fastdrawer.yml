@@ -18,6 +18,8 @@ GASIL-FastDrawer-v0:
     gradient_steps: 2
     buffer_size: 200000
     prefill_replay_with_demos: true
+    disc_train_freq: 8          # B_G gathers 8 iterations (32 env steps) per discriminator phase
+    disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
     policy_kwargs:
       net_arch: [256, 256]
   eval:

@@ -18,6 +18,8 @@ GASIL-FastDrawer-v0:
     gradient_steps: 2
     buffer_size: 100000
     prefill_replay_with_demos: true
+    disc_train_freq: 8          # B_G gathers 8 iterations (32 env steps) per discriminator phase
+    disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
     progressive_schedule:
       stable_steps: 2000
       growth_steps: 3000

@@ -1,0 +1,24 @@
+"""Learning checks. The full ones are slow (make test-slow); a miniature runs by default."""
+
+import numpy as np
+import pytest
+
+from benchmarks.learning import run_one
+
+
+def test_learning_pipeline_in_miniature():
+    out = run_one("I", seed=0, steps=600, profile="state", demos_per_instance=1, eval_episodes=1, n_envs=2,
+                  extra=dict(learning_starts=300, batch_size=32, disc_batch_size=32))
+    assert 0.0 <= out["success_heldout"] <= 1.0
+    assert out["random_heldout"] <= 0.2
+    assert out["expert_reward_curve"] or out["steps"] < 1000
+    assert len(out["per_instance_heldout"]) == 10
+
+
+@pytest.mark.slow
+def test_gailsac_beats_random_on_heldout_instances_over_three_seeds():
+    results = [run_one("I", seed=s, steps=40_000, profile="state") for s in (0, 1, 2)]
+    heldout = np.array([r["success_heldout"] for r in results])
+    random = np.array([r["random_heldout"] for r in results])
+    assert heldout.mean() >= random.mean() + 0.15, (heldout, random)
+    assert np.all(heldout > random), (heldout, random)
