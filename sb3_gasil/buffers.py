@@ -133,7 +133,10 @@ class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
         for e in range(self.n_envs):
             self.terminal_next.pop((pos, e), None)
             if done[e]:
-                self.terminal_next[(pos, e)] = {k: v[e].copy() for k, v in enc_next.items()}
+                # Keys that did not change over the last step (often rgb, masks) are read from obs instead.
+                self.terminal_next[(pos, e)] = {
+                    k: v[e].copy() for k, v in enc_next.items() if not np.array_equal(v[e], enc[k][e])
+                }
         self.actions[pos] = np.array(action).reshape((self.n_envs, self.action_dim))
         self.rewards[pos] = np.array(reward)
         self.dones[pos] = np.array(done)
@@ -155,14 +158,14 @@ class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
         self, batch_inds: np.ndarray, env: Optional[VecNormalize] = None
     ) -> DictReplayBufferSamples:
         env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-        obs = self.codec.decode({k: v[batch_inds, env_indices] for k, v in self.observations.items()})
+        stored = {k: v[batch_inds, env_indices] for k, v in self.observations.items()}
         next_idx = (batch_inds + 1) % self.buffer_size
         nxt = {k: v[next_idx, env_indices] for k, v in self.observations.items()}
         for j in np.flatnonzero(self.dones[batch_inds, env_indices]):
             terminal = self.terminal_next[(int(batch_inds[j]), int(env_indices[j]))]
             for k in nxt:
-                nxt[k][j] = terminal[k]
-        next_obs = self.codec.decode(nxt)
+                nxt[k][j] = terminal[k] if k in terminal else stored[k][j]
+        obs, next_obs = self.codec.decode(stored), self.codec.decode(nxt)
         dones = self.dones[batch_inds, env_indices] * (1 - self.timeouts[batch_inds, env_indices])
         return DictReplayBufferSamples(
             observations={k: self.to_torch(v) for k, v in obs.items()},

@@ -27,7 +27,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_gasil.spaces import PointCloudLayout, is_pointcloud_space
-from sb3_gasil.torch_layers import MaxPoolHead, PointCloudBackbone, ProgressiveHead
+from sb3_gasil.torch_layers import FlatTokenBackbone, MaxPoolHead, PointCloudBackbone, ProgressiveHead
 
 TensorObs = Union[th.Tensor, dict[str, th.Tensor]]
 REWARD_FORMS = ("neg_log_d", "logit", "log_one_minus_d")
@@ -59,7 +59,9 @@ class Discriminator(nn.Module):
     On the project's point-cloud layout it uses the K+2 PointNet backbone with
     the action fed to every point, then a max-pool head (Method I) or the
     progressive head (Method II). On a flat Box space it is an MLP on
-    ``[obs, action]``.
+    ``[obs, action]``, or, with ``flat_tokens > 0``, ``flat_tokens`` MLP branches
+    whose outputs are pooled by the same heads (so the progressive head also runs
+    on state observations).
 
     :param observation_space: the env's observation space
     :param action_space: the env's (Box) action space
@@ -68,6 +70,8 @@ class Discriminator(nn.Module):
     :param pointnet_hidden: hidden widths of each PointNet
     :param mlp_hidden: hidden widths of the MLP that maps features to the logit
     :param n_heads: attention heads of the progressive head
+    :param flat_tokens: on flat observations, the number of token branches (0: a plain MLP)
+    :param flat_hidden: hidden widths of each token branch
     """
 
     logits_generated_is_high = True
@@ -81,6 +85,8 @@ class Discriminator(nn.Module):
         pointnet_hidden: Sequence[int] = (64, 128),
         mlp_hidden: Sequence[int] = (256, 256),
         n_heads: int = 4,
+        flat_tokens: int = 0,
+        flat_hidden: Sequence[int] = (64,),
     ) -> None:
         super().__init__()
         self.observation_space = observation_space
@@ -90,16 +96,22 @@ class Discriminator(nn.Module):
         self.is_pointcloud = is_pointcloud_space(observation_space)
         if self.is_pointcloud:
             layout = PointCloudLayout.from_space(observation_space)
-            self.backbone: Optional[PointCloudBackbone] = PointCloudBackbone(
+            self.backbone: Optional[nn.Module] = PointCloudBackbone(
                 layout, extra_dim=self.action_dim, width=width, pointnet_hidden=pointnet_hidden
             )
             self.head: nn.Module = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
             feature_dim = width
+        elif flat_tokens > 0:
+            self.backbone = FlatTokenBackbone(
+                get_flattened_obs_dim(observation_space), self.action_dim, flat_tokens, width, flat_hidden
+            )
+            self.head = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
+            feature_dim = width
         else:
             if progressive:
                 raise ValueError(
-                    "progressive=True needs the point-cloud observation layout (keys xyz, rgb, mask, state); "
-                    f"got {observation_space}"
+                    "progressive=True needs the point-cloud observation layout (keys xyz, rgb, mask, state), "
+                    f"or flat_tokens > 0 on flat observations; got {observation_space}"
                 )
             self.backbone = None
             self.head = nn.Identity()

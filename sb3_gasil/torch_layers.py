@@ -167,6 +167,46 @@ class PointCloudBackbone(nn.Module):
         return th.stack(tokens, dim=1)
 
 
+class FlatTokenBackbone(nn.Module):
+    """Tokens for flat (state) observations: ``n_tokens`` MLP branches on ``[obs, extra]``.
+
+    The analogue of the point-cloud backbone for a state vector, so that the
+    max-pool, attention and progressive heads (and so Methods II and V) also run
+    on state observations.
+
+    :param in_dim: flattened observation size
+    :param extra_dim: per-sample extra input (the action, for a discriminator)
+    :param n_tokens: branches, one token each
+    :param width: token width
+    :param hidden: hidden widths of each branch
+    """
+
+    def __init__(self, in_dim: int, extra_dim: int = 0, n_tokens: int = 4, width: int = 64, hidden: Sequence[int] = (64,)) -> None:
+        super().__init__()
+        if n_tokens < 1:
+            raise ValueError(f"n_tokens: expected >= 1, got {n_tokens}")
+        self.extra_dim = extra_dim
+        self.n_tokens = n_tokens
+        self.width = width
+        self.branches = nn.ModuleList()
+        for _ in range(n_tokens):
+            layers: list[nn.Module] = []
+            w_in = in_dim + extra_dim
+            for w in hidden:
+                layers += [nn.Linear(w_in, w), nn.ReLU()]
+                w_in = w
+            layers.append(nn.Linear(w_in, width))
+            self.branches.append(nn.Sequential(*layers))
+
+    def forward(self, obs: th.Tensor, extra: Optional[th.Tensor] = None) -> th.Tensor:
+        x = th.flatten(obs, start_dim=1).float()
+        if self.extra_dim:
+            if extra is None:
+                raise ValueError(f"this backbone takes a per-sample input of size {self.extra_dim} (the action)")
+            x = th.cat([x, extra.float()], dim=1)
+        return th.stack([branch(x) for branch in self.branches], dim=1)
+
+
 class MaxPoolHead(nn.Module):
     """Element-wise max over the tokens."""
 
@@ -244,6 +284,7 @@ class PointCloudExtractor(BaseFeaturesExtractor):
     :param head: ``"attention"`` (Transformer + attention pooling, the default for policy and critics),
         ``"max"`` or ``"progressive"``
     :param n_heads: attention heads
+    :param action_dim: for a critic, the action size: the action then joins every point's input
     """
 
     def __init__(
@@ -254,11 +295,13 @@ class PointCloudExtractor(BaseFeaturesExtractor):
         state_hidden: Sequence[int] = (128,),
         head: str = "attention",
         n_heads: int = 4,
+        action_dim: int = 0,
     ) -> None:
         layout = PointCloudLayout.from_space(observation_space)
         super().__init__(observation_space, features_dim=width)
-        self.backbone = PointCloudBackbone(layout, 0, width, pointnet_hidden, state_hidden)
+        self.action_dim = action_dim
+        self.backbone = PointCloudBackbone(layout, action_dim, width, pointnet_hidden, state_hidden)
         self.head = make_head(head, width, n_heads)
 
-    def forward(self, observations: dict[str, th.Tensor]) -> th.Tensor:  # type: ignore[override]
-        return self.head(self.backbone(observations))
+    def forward(self, observations: dict[str, th.Tensor], actions: Optional[th.Tensor] = None) -> th.Tensor:  # type: ignore[override]
+        return self.head(self.backbone(observations, actions))

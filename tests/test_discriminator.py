@@ -64,7 +64,14 @@ def test_pointcloud_discriminator_uses_action_per_point():
     assert d.alpha == 0.5
 
 
-def test_progressive_needs_pointclouds():
+def test_progressive_needs_pointclouds_or_flat_tokens():
     env = make_env(obs_mode="state")
-    with pytest.raises(ValueError, match="point-cloud"):
+    with pytest.raises(ValueError, match="flat_tokens > 0"):
         Discriminator(env.observation_space, env.action_space, progressive=True)
+    d = Discriminator(env.observation_space, env.action_space, progressive=True, flat_tokens=3, width=16, mlp_hidden=(16,))
+    obs = th.randn(5, env.observation_space.shape[0])
+    d.set_alpha(0.0)
+    max_only = d.mlp(d.backbone(obs, th.zeros(5, 4)).amax(1))
+    assert th.allclose(d(obs, th.zeros(5, 4)), max_only)
+    d.set_alpha(1.0)
+    assert not th.allclose(d(obs, th.zeros(5, 4)), max_only)

@@ -50,11 +50,13 @@ def test_transition_storage_is_compact_for_pointclouds(rng):
     assert np.abs(back["xyz"] - obs["xyz"]).max() <= XYZ_MAX_ERROR_M + 1e-7
 
 
-def _fill(buffers, rng, steps, n_envs):
+def _fill(buffers, rng, steps, n_envs, constant_rgb=False):
     obs = _obs(rng, n_envs)
     t = np.zeros(n_envs, int)
     for _ in range(steps):
         nxt = _obs(rng, n_envs)
+        if constant_rgb:  # unchanged keys of terminal observations are not kept twice
+            nxt["rgb"], nxt["mask"] = obs["rgb"].copy(), obs["mask"].copy()
         t += 1
         done = rng.random(n_envs) < 0.15
         timeout = done & (rng.random(n_envs) < 0.5)
@@ -68,13 +70,13 @@ def _fill(buffers, rng, steps, n_envs):
         obs = {k: np.where(done.reshape(-1, *[1] * (v.ndim - 1)), reset[k], nxt[k]) for k, v in nxt.items()}
 
 
-@pytest.mark.parametrize("n_envs, steps", [(1, 30), (3, 30), (3, 100)])
-def test_compact_replay_matches_sb3_dict_buffer(rng, n_envs, steps):
+@pytest.mark.parametrize("n_envs, steps, constant_rgb", [(1, 30, False), (3, 30, False), (3, 100, False), (2, 80, True)])
+def test_compact_replay_matches_sb3_dict_buffer(rng, n_envs, steps, constant_rgb):
     space, act = LAYOUT.space(), spaces.Box(-1, 1, (4,), np.float32)
     ours = GAILCompactDictReplayBuffer(60 * n_envs, space, act, device="cpu", n_envs=n_envs)
     ours.reward_fn = lambda o, a, r: r
     ref = DictReplayBuffer(60 * n_envs, space, act, device="cpu", n_envs=n_envs)
-    _fill([ours, ref], rng, steps, n_envs)
+    _fill([ours, ref], rng, steps, n_envs, constant_rgb)
     assert ours.size() == ref.size() and ours.pos == ref.pos and ours.full == ref.full
     valid = np.array([i for i in range(ref.buffer_size if ref.full else ref.pos) if i != ours.pos or not ours.full])
     np.random.seed(3)

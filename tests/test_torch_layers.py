@@ -2,6 +2,7 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 
+from sb3_gasil.policies import PointCloudCritic
 from sb3_gasil.spaces import PointCloudLayout
 from sb3_gasil.torch_layers import (
     AttentionPoolHead,
@@ -88,6 +89,10 @@ def test_extractor_in_plain_sb3_sac():
     model = SAC("PointCloudPolicy", env, policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR), learning_starts=10, batch_size=8, buffer_size=200)
     assert isinstance(model.actor.features_extractor, PointCloudExtractor)
     assert model.actor.features_extractor is not model.critic.features_extractor
+    # The critics see the action on every point; the actor's extractor takes none.
+    assert isinstance(model.critic, PointCloudCritic) and isinstance(model.critic_target, PointCloudCritic)
+    assert model.critic.features_extractor.backbone.extra_dim == 4
+    assert model.actor.features_extractor.backbone.extra_dim == 0
     model.learn(30)
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
@@ -98,3 +103,10 @@ def test_extractor_refuses_flat_space():
     env = make_env(obs_mode="state")
     with pytest.raises(TypeError, match="Dict observation space"):
         PointCloudExtractor(env.observation_space)
+
+
+def test_shared_extractor_falls_back_to_concatenated_action():
+    env = make_env(n_points=64, n_train=2, n_heldout=1)
+    model = SAC("PointCloudPolicy", env, buffer_size=100,
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, share_features_extractor=True))
+    assert not isinstance(model.critic, PointCloudCritic)
