@@ -10,7 +10,7 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks import env_speed, extractor_speed, gail_overhead, learning
+from benchmarks import env_speed, extractor_speed, gail_overhead, learning, storage_bytes
 
 
 def main() -> None:
@@ -21,7 +21,13 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for name, fn in (("env_speed", env_speed.run), ("extractor_speed", extractor_speed.run), ("gail_overhead", gail_overhead.run)):
+    benches = (
+        ("env_speed", env_speed.run),
+        ("extractor_speed", extractor_speed.run),
+        ("gail_overhead", gail_overhead.run),
+        ("storage_bytes", storage_bytes.run),
+    )
+    for name, fn in benches:
         t0 = time.time()
         result = fn(quick=args.quick)
         (out / f"{name}.json").write_text(json.dumps(result, indent=1))

@@ -10,8 +10,9 @@ Two facts make the backbone cheap:
 
 - A PointNet's first layer is linear, so ``W [p; s] = W_p p + W_s s``: the
   per-sample term ``W_s s`` is computed once and broadcast to the points.
-- A part's PointNet only runs on that part's points: points are gathered into
-  one flat batch per PointNet and max-pooled per sample with ``scatter_reduce``.
+- A part's PointNet only runs on that part's points: each sample's points of the
+  part are gathered to the front (padded to the largest count in the batch) and
+  max-pooled with the padding masked out.
 
 :meth:`PointCloudBackbone.forward_naive` computes the same tokens the plain way
 (every PointNet on every point, with the per-sample vector concatenated, then a
@@ -135,16 +136,26 @@ class PointCloudBackbone(nn.Module):
         return [self.task_embedding.unsqueeze(0).expand(batch, -1), self.state_mlp(sample)]
 
     def forward(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor] = None) -> th.Tensor:
-        """Tokens ``(B, K + 4, width)``, each PointNet on its own points only."""
+        """Tokens ``(B, K + 4, width)``, each PointNet on its own points only.
+
+        A part's points are moved to the front of each sample (a stable sort of the
+        selection), the first ``max count`` of them gathered, and the padding masked
+        out of the max: dense work on about the part's own points.
+        """
         points, sample, part_sets = self._inputs(obs, extra)
-        batch = points.shape[0]
         tokens = []
         for net, selected in zip(self.pointnets[:-1], part_sets):
-            batch_idx, point_idx = selected.nonzero(as_tuple=True)
+            counts = selected.sum(dim=1)
+            n_max = int(counts.max()) if counts.numel() else 0
+            if n_max == 0:
+                tokens.append(points.new_zeros(points.shape[0], self.width))
+                continue
+            order = th.argsort((~selected).to(th.int8), dim=1, stable=True)[:, :n_max]
+            gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
             term = net.sample_term(sample)
-            feats = net.forward_points(points[batch_idx, point_idx], None if term is None else term[batch_idx])
-            pooled = feats.new_full((batch, self.width), float("-inf"))
-            pooled = pooled.scatter_reduce(0, batch_idx.unsqueeze(1).expand(-1, self.width), feats, "amax")
+            feats = net.forward_points(gathered, None if term is None else term.unsqueeze(1))
+            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
+            pooled = feats.masked_fill(~valid.unsqueeze(-1), float("-inf")).amax(dim=1)
             # A part with no points in a sample contributes a zero token.
             tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
         net = self.pointnets[-1]
