@@ -32,6 +32,8 @@ register_policy_alias()
 
 __all__ = [
     "GAILSAC",
+    "GAILTQC",
+    "AdversarialImitationMixin",
     "METHODS",
     "DemoDataset",
     "DemoFormatError",

@@ -2,73 +2,35 @@
 
 Each iteration (one ``train`` call of SB3's off-policy loop):
 
-1. rollouts fill SAC's replay buffer and the generated buffer B_G
-   (:meth:`GAILSAC._store_transition`);
+1. rollouts fill SAC's replay buffer and the generated buffer B_G;
 2. ``gradient_steps`` SAC updates on replay batches whose reward is recomputed with
    the current discriminator, ``-log D(s, a) + env_reward_coef * r_env``
    (:class:`~sb3_gasil.buffers.GAILReplayBuffer`);
 3. ``n_disc_updates`` discriminator updates, expert vs generated, after which B_G is emptied
    (:class:`~sb3_gasil.adversarial.DiscriminatorTrainer`).
 
-Method switches (the paper's Table III):
-
-=====================  ============================  ================  ===================
-method                 progressive_discriminator     self_imitation    instance_balanced
-=====================  ============================  ================  ===================
-I   GAIL + SAC         False                         False             False
-II  + progressive D    True                          False             False
-III + self-imitation   False                         True              False
-IV  + SI + CLIB        False                         True              True
-V   all                True                          True              True
-=====================  ============================  ================  ===================
+The hooks that do it live in :class:`~sb3_gasil.gail.AdversarialImitationMixin`;
+the method switches are listed in :data:`~sb3_gasil.gail.METHODS`.
 """
 
 from __future__ import annotations
 
-import pathlib
-from typing import Any, ClassVar, Optional, TypeVar, Union
+from typing import Any, ClassVar, Optional, Union
 
-import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_gasil.adversarial import DiscriminatorTrainer
-from sb3_gasil.buffers import (
-    AnyExpertBuffer,
-    ExpertBuffer,
-    GAILCompactDictReplayBuffer,
-    GAILDictReplayBuffer,
-    GAILReplayBuffer,
-    GeneratedBuffer,
-    InstanceBalancedExpertBuffer,
-    is_relabelling_buffer,
-)
-from sb3_gasil.callbacks import SelfImitationCallback
-from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to_transitions
-from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.gail import METHODS, AdversarialImitationMixin, DemoSource
 from sb3_gasil.policies import PointCloudPolicy
-from sb3_gasil.schedules import ProgressiveSchedule
-from sb3_gasil.spaces import is_pointcloud_space
 
-SelfGAILSAC = TypeVar("SelfGAILSAC", bound="GAILSAC")
-DemoSource = Union[DemoDataset, str, pathlib.Path, None]
-
-METHODS = {
-    "I": dict(progressive_discriminator=False, self_imitation=False, instance_balanced=False),
-    "II": dict(progressive_discriminator=True, self_imitation=False, instance_balanced=False),
-    "III": dict(progressive_discriminator=False, self_imitation=True, instance_balanced=False),
-    "IV": dict(progressive_discriminator=False, self_imitation=True, instance_balanced=True),
-    "V": dict(progressive_discriminator=True, self_imitation=True, instance_balanced=True),
-}
+__all__ = ["GAILSAC", "METHODS"]
 
 
-class GAILSAC(SAC):
+class GAILSAC(AdversarialImitationMixin, SAC):
     """GAIL with SAC as the generator, with the paper's progressive discriminator,
     self-imitation and instance-balanced expert buffer as switches.
 
@@ -108,7 +70,6 @@ class GAILSAC(SAC):
         **SAC.policy_aliases,
         "PointCloudPolicy": PointCloudPolicy,
     }
-    adversary: DiscriminatorTrainer
 
     def __init__(
         self,
@@ -159,29 +120,29 @@ class GAILSAC(SAC):
         compact_storage: bool = True,
         _init_setup_model: bool = True,
     ) -> None:
-        self.expert_demos = expert_demos
-        if disc_train_freq < 1:
-            raise ValueError(f"disc_train_freq: expected >= 1, got {disc_train_freq}")
-        self.n_disc_updates = n_disc_updates
-        self.disc_train_freq = disc_train_freq
-        self._iterations_since_disc_phase = 0
-        self.disc_batch_size = disc_batch_size
-        self.disc_learning_rate = disc_learning_rate
-        self.disc_weight_decay = disc_weight_decay
-        self.disc_kwargs = dict(disc_kwargs or {})
-        self.env_reward_coef = env_reward_coef
-        self.disc_reward_form = disc_reward_form
-        self.prefill_replay_with_demos = prefill_replay_with_demos
-        self.generated_buffer_size = generated_buffer_size
-        self.progressive_discriminator = progressive_discriminator
-        self.progressive_schedule = dict(progressive_schedule or {})
-        self.self_imitation = self_imitation
-        self.instance_balanced = instance_balanced
-        self.expert_buffer_size = expert_buffer_size
-        self.slot_capacity = slot_capacity
-        self.expert_instance_ids = expert_instance_ids
-        self.compact_storage = compact_storage
-        super().__init__(
+        self._init_adversarial(
+            expert_demos=expert_demos,
+            n_disc_updates=n_disc_updates,
+            disc_train_freq=disc_train_freq,
+            disc_batch_size=disc_batch_size,
+            disc_learning_rate=disc_learning_rate,
+            disc_weight_decay=disc_weight_decay,
+            disc_kwargs=disc_kwargs,
+            disc_reward_form=disc_reward_form,
+            env_reward_coef=env_reward_coef,
+            prefill_replay_with_demos=prefill_replay_with_demos,
+            generated_buffer_size=generated_buffer_size,
+            progressive_discriminator=progressive_discriminator,
+            progressive_schedule=progressive_schedule,
+            self_imitation=self_imitation,
+            instance_balanced=instance_balanced,
+            expert_buffer_size=expert_buffer_size,
+            slot_capacity=slot_capacity,
+            expert_instance_ids=expert_instance_ids,
+            compact_storage=compact_storage,
+        )
+        SAC.__init__(
+            self,
             policy,
             env,
             learning_rate=learning_rate,
@@ -212,243 +173,3 @@ class GAILSAC(SAC):
         )
         if _init_setup_model:
             self._setup_model()
-
-    # --- model set-up ------------------------------------------------------------------
-    def _setup_model(self) -> None:
-        if self.replay_buffer_class is None:
-            if self.compact_storage and is_pointcloud_space(self.observation_space):
-                self.replay_buffer_class = GAILCompactDictReplayBuffer
-            elif isinstance(self.observation_space, spaces.Dict):
-                self.replay_buffer_class = GAILDictReplayBuffer
-            else:
-                self.replay_buffer_class = GAILReplayBuffer
-        elif not is_relabelling_buffer(self.replay_buffer_class):
-            raise TypeError(
-                f"replay_buffer_class: expected a GAILReplayBuffer/GAILDictReplayBuffer (or a subclass), "
-                f"got {self.replay_buffer_class.__name__}; its rewards would not come from the discriminator"
-            )
-        super()._setup_model()
-        if isinstance(self.expert_demos, (str, pathlib.Path)):
-            self.expert_demos = load_demos(self.expert_demos)
-        if self.expert_demos is not None:
-            self.expert_demos.check_spaces(self.observation_space, self.action_space)
-        self._setup_adversary()
-        if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
-            self._prefill_replay(self.expert_demos)
-
-    def _buffer_seed(self, offset: int) -> Optional[int]:
-        return None if self.seed is None else int(self.seed) + offset
-
-    def _setup_adversary(self) -> None:
-        disc_kwargs = dict(self.disc_kwargs)
-        disc_kwargs.setdefault("progressive", self.progressive_discriminator)
-        discriminator = Discriminator(self.observation_space, self.action_space, **disc_kwargs).to(self.device)  # type: ignore[arg-type]
-        demos = self._scaled_demos()
-        expert_buffer: AnyExpertBuffer
-        if self.instance_balanced:
-            ids = self.expert_instance_ids
-            if ids is None and demos is not None:
-                ids = demos.instance_ids
-            if ids is None:
-                raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
-            expert_buffer = InstanceBalancedExpertBuffer(
-                self.observation_space, self.action_space, ids, self.slot_capacity, demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
-        else:
-            expert_buffer = ExpertBuffer(
-                self.observation_space, self.action_space, self.expert_buffer_size, demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
-        generated = GeneratedBuffer(
-            self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
-            seed=self._buffer_seed(2),
-        )
-        schedule = ProgressiveSchedule(**self.progressive_schedule) if self.progressive_discriminator else None
-        self.adversary = DiscriminatorTrainer(
-            discriminator,
-            expert_buffer,
-            generated,
-            learning_rate=self.disc_learning_rate,
-            weight_decay=self.disc_weight_decay,
-            batch_size=self.disc_batch_size,
-            n_updates=self.n_disc_updates,
-            env_reward_coef=self.env_reward_coef,
-            schedule=schedule,
-            reward_form=self.disc_reward_form,
-        )
-        self._attach_reward()
-        self.self_imitation_callback: Optional[SelfImitationCallback] = (
-            SelfImitationCallback(buffer_getter=lambda: self.adversary.expert_buffer) if self.self_imitation else None
-        )
-
-    def _attach_reward(self) -> None:
-        self.replay_buffer.reward_fn = self.adversary.reward  # type: ignore[union-attr]
-
-    def _scaled_demos(self) -> Optional[DemoDataset]:
-        """The demonstrations with actions in the policy's [-1, 1] scale, as the buffers hold them."""
-        demos = self.expert_demos
-        if demos is None or not isinstance(demos, DemoDataset):
-            return None
-        low, high = self.action_space.low, self.action_space.high  # type: ignore[attr-defined]
-        if np.all(low == -1.0) and np.all(high == 1.0):
-            return demos
-        scaled = [
-            Trajectory(t.obs, self.policy.scale_action(t.actions).astype(np.float32), t.terminated, t.truncated,
-                       t.success, t.instance_id, t.episode_id, t.extra)
-            for t in demos
-        ]
-        return DemoDataset(scaled, source=demos.source)
-
-    def _prefill_replay(self, demos: DemoDataset) -> None:
-        """Add every demo transition to SAC's replay buffer (as the authors' public code does).
-
-        SB3's buffer takes one transition per env column per ``add``: the episodes are
-        dealt to ``n_envs`` streams and added in order, as if the envs had run them.
-        A stream that runs out early is padded with copies of random demo steps,
-        marked as time-outs so that they bootstrap and keep their own next observation.
-        """
-        scaled = self._scaled_demos()
-        assert scaled is not None
-        k = self.n_envs
-        dealt = [scaled.trajectories[i::k] for i in range(min(k, len(scaled)))]
-        streams = [trajectories_to_transitions(trajs) for trajs in dealt]
-        lengths = [len(s["actions"]) for s in streams]
-        last = []  # where each stream's episodes end
-        for trajs, length in zip(dealt, lengths):
-            ends = np.zeros(length, bool)
-            ends[np.cumsum([len(t) for t in trajs]) - 1] = True
-            last.append(ends)
-        everything = trajectories_to_transitions(scaled.trajectories)
-        rng = np.random.default_rng(self._buffer_seed(3))
-
-        def pick(source: Any, i: int) -> Any:
-            return {key: v[i] for key, v in source.items()} if isinstance(source, dict) else source[i]
-
-        def stack(items: list[Any]) -> Any:
-            if isinstance(items[0], dict):
-                return {key: np.stack([it[key] for it in items]) for key in items[0]}
-            return np.stack(items)
-
-        for t in range(max(lengths)):
-            obs, nxt, act, done, infos = [], [], [], [], []
-            for e in range(k):
-                if e < len(streams) and t < lengths[e]:
-                    src, i, end = streams[e], t, bool(last[e][t])
-                    terminated = bool(src["dones"][i])
-                    truncated = end and not terminated
-                else:
-                    src, i = everything, int(rng.integers(len(everything["actions"])))
-                    terminated, truncated = False, True
-                obs.append(pick(src["obs"], i))
-                nxt.append(pick(src["next_obs"], i))
-                act.append(src["actions"][i])
-                done.append(terminated or truncated)
-                infos.append({"TimeLimit.truncated": truncated})
-            self.replay_buffer.add(  # type: ignore[union-attr]
-                stack(obs), stack(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos
-            )
-
-    def set_expert_demos(self, demos: DemoSource) -> None:
-        """Replace the demonstrations (a dataset or a ``.h5`` path) and rebuild the expert buffer.
-
-        The discriminator, its optimizer and the schedule are kept.
-        """
-        if isinstance(demos, (str, pathlib.Path)):
-            demos = load_demos(demos)
-        if demos is not None:
-            demos.check_spaces(self.observation_space, self.action_space)
-        state = self.adversary.state_dict()
-        self.expert_demos = demos
-        self._setup_adversary()
-        self.adversary.load_state_dict(state)
-
-    @property
-    def expert_buffer(self) -> AnyExpertBuffer:
-        return self.adversary.expert_buffer
-
-    @property
-    def discriminator(self) -> Discriminator:
-        return self.adversary.discriminator
-
-    # --- learning hooks ------------------------------------------------------------------
-    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, reset_num_timesteps: bool = True,
-                     tb_log_name: str = "run", progress_bar: bool = False) -> tuple[int, BaseCallback]:
-        if self._vec_normalize_env is not None:
-            raise ValueError(
-                "GAILSAC does not support VecNormalize: the discriminator must see the same observations "
-                "in the expert, generated and replay buffers; normalise inside the env instead"
-            )
-        if len(self.adversary.expert_buffer) == 0:
-            raise ValueError(
-                "no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) or call set_expert_demos()"
-            )
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
-
-    def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
-        if self.self_imitation_callback is not None:
-            if callback is None:
-                callback = [self.self_imitation_callback]
-            elif isinstance(callback, list):
-                callback = [self.self_imitation_callback, *callback]
-            else:
-                callback = CallbackList([self.self_imitation_callback, callback])  # type: ignore[list-item]
-        return super()._init_callback(callback, progress_bar)
-
-    def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any,
-                          reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
-        # _last_obs is still s_t here; the parent moves it to s_{t+1}.
-        self.adversary.observe(self._last_obs, buffer_action)  # type: ignore[arg-type]
-        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
-
-    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        super().train(gradient_steps, batch_size)
-        self._iterations_since_disc_phase += 1
-        if self._iterations_since_disc_phase >= self.disc_train_freq:
-            self.adversary.train(self.num_timesteps, self.logger)
-            self._iterations_since_disc_phase = 0
-
-    def dump_logs(self) -> None:
-        if self.self_imitation_callback is not None:
-            self._record_expert_buffer_stats()
-        super().dump_logs()
-
-    def _record_expert_buffer_stats(self) -> None:
-        buffer = self.adversary.expert_buffer
-        cb = self.self_imitation_callback
-        assert cb is not None
-        self.logger.record("clib/pushed_episodes", cb.pushed_episodes)
-        if isinstance(buffer, InstanceBalancedExpertBuffer):
-            for iid, slot in buffer.slots.items():
-                n_demo, n_self = slot.source_counts()
-                self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity)
-                self.logger.record(f"clib/self_share/{iid}", n_self / max(1, len(slot)))
-        else:
-            n_demo, n_self = buffer.storage.source_counts()
-            self.logger.record("clib/self_share/all", n_self / max(1, len(buffer)))
-        for iid, rate in cb.success_rates().items():
-            self.logger.record(f"clib/success_rate/{iid}", rate)
-
-    # --- persistence --------------------------------------------------------------------
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback"]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts, variables = super()._get_torch_save_params()
-        state_dicts = [*state_dicts, "adversary"]
-        if self.self_imitation_callback is not None:
-            state_dicts.append("self_imitation_callback")
-        return state_dicts, variables
-
-    def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
-        super().load_replay_buffer(path, truncate_last_traj)
-        self._attach_reward()
-
-    def save_expert_buffer(self, path: Union[str, pathlib.Path]) -> None:
-        """Save B_E (demonstrations and self-imitation data) on its own, beside the model zip."""
-        self.adversary.expert_buffer.save(path)
-
-    def load_expert_buffer(self, path: Union[str, pathlib.Path]) -> None:
-        """Restore B_E saved by :meth:`save_expert_buffer`."""
-        cls = type(self.adversary.expert_buffer)
-        self.adversary.expert_buffer = cls.load(path, device=self.device)

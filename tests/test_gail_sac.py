@@ -187,3 +187,20 @@ def test_boundary_errors(state_demos, cloud_demos):
 
     with pytest.raises(TypeError, match="replay_buffer_class"):
         GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, replay_buffer_class=ReplayBuffer, **FAST)
+
+
+def test_the_adversarial_part_drives_tqc_too(tmp_path, state_demos):
+    from sb3_contrib import TQC
+
+    from sb3_gasil.gail_tqc import GAILTQC
+
+    model = GAILTQC("MlpPolicy", _state_venv(), expert_demos=state_demos, instance_balanced=True, self_imitation=True,
+                    seed=0, **FAST)
+    assert isinstance(model, TQC) and isinstance(model.replay_buffer, GAILReplayBuffer)
+    model.learn(70)
+    assert model.adversary.disc_updates_done == 5 * ((70 - 50) // 2)
+    model.save(tmp_path / "tqc.zip")
+    loaded = GAILTQC.load(tmp_path / "tqc.zip", env=_state_venv(), expert_demos=state_demos)
+    obs = loaded.env.reset()
+    np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0], atol=1e-6)
+    assert loaded.adversary.disc_updates_done == model.adversary.disc_updates_done
