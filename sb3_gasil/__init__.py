@@ -22,7 +22,9 @@ from sb3_gasil.buffers import (  # noqa: E402
 from sb3_gasil.callbacks import SelfImitationCallback  # noqa: E402
 from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos  # noqa: E402
 from sb3_gasil.discriminator import Discriminator  # noqa: E402
-from sb3_gasil.gail_sac import GAILSAC, METHODS  # noqa: E402
+from sb3_gasil.gail import METHODS, AdversarialImitationMixin  # noqa: E402
+from sb3_gasil.gail_sac import GAILSAC  # noqa: E402
+from sb3_gasil.gail_tqc import GAILTQC  # noqa: E402
 from sb3_gasil.policies import PointCloudPolicy, register_policy_alias  # noqa: E402
 from sb3_gasil.schedules import ProgressiveSchedule  # noqa: E402
 from sb3_gasil.torch_layers import PointCloudExtractor  # noqa: E402
