@@ -48,6 +48,7 @@ from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to
 from sb3_gasil.discriminator import Discriminator
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
+from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
 
@@ -92,6 +93,7 @@ class AdversarialImitationMixin:
         slot_capacity: int = 6_000,
         expert_instance_ids: Optional[list[int]] = None,
         compact_storage: bool = True,
+        grow_generator: bool = False,
     ) -> None:
         self.expert_demos = expert_demos
         if disc_train_freq < 1:
@@ -115,9 +117,18 @@ class AdversarialImitationMixin:
         self.slot_capacity = slot_capacity
         self.expert_instance_ids = expert_instance_ids
         self.compact_storage = compact_storage
+        self.grow_generator = grow_generator
+        if grow_generator and not progressive_discriminator:
+            raise ValueError("grow_generator=True grows policy and critics with the discriminator's schedule: "
+                             "it needs progressive_discriminator=True")
 
     # --- model set-up ------------------------------------------------------------------
     def _setup_model(self) -> None:
+        if self.grow_generator:
+            # The paper's Table II ablation: policy and critics grow from max-pooling too.
+            extractor_kwargs = dict(self.policy_kwargs.get("features_extractor_kwargs") or {})  # type: ignore[attr-defined]
+            extractor_kwargs["head"] = "progressive"
+            self.policy_kwargs = {**self.policy_kwargs, "features_extractor_kwargs": extractor_kwargs}  # type: ignore[attr-defined]
         if self.replay_buffer_class is None:
             if self.compact_storage and is_pointcloud_space(self.observation_space):
                 self.replay_buffer_class = GAILCompactDictReplayBuffer
@@ -310,6 +321,16 @@ class AdversarialImitationMixin:
         if self._iterations_since_disc_phase >= self.disc_train_freq:
             self.adversary.train(self.num_timesteps, self.logger)
             self._iterations_since_disc_phase = 0
+            if self.grow_generator:
+                self._sync_generator_alpha()
+
+    def _sync_generator_alpha(self) -> None:
+        """Give every progressive head of the policy and critics the discriminator's alpha."""
+        heads = [m for m in self.policy.modules() if isinstance(m, ProgressiveHead)]  # type: ignore[attr-defined]
+        if not heads:
+            raise TypeError("grow_generator=True needs a policy built on PointCloudExtractor (\"PointCloudPolicy\")")
+        for head in heads:
+            head.set_alpha(self.adversary.alpha)
 
     def dump_logs(self) -> None:
         if self.self_imitation_callback is not None:

@@ -64,6 +64,8 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     :param expert_instance_ids: CLIB slots; by default the instances of the demonstrations
     :param compact_storage: keep point clouds compact in every buffer (int16 xyz, bit masks;
         see :mod:`sb3_gasil.storage`)
+    :param grow_generator: grow the policy's and critics' heads on the discriminator's schedule
+        too (the paper's Table II ablation; needs ``"PointCloudPolicy"``)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -118,6 +120,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         slot_capacity: int = 6_000,
         expert_instance_ids: Optional[list[int]] = None,
         compact_storage: bool = True,
+        grow_generator: bool = False,
         _init_setup_model: bool = True,
     ) -> None:
         self._init_adversarial(
@@ -140,6 +143,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
             slot_capacity=slot_capacity,
             expert_instance_ids=expert_instance_ids,
             compact_storage=compact_storage,
+            grow_generator=grow_generator,
         )
         SAC.__init__(
             self,

@@ -90,3 +90,20 @@ def test_no_episode_counted_twice_across_learn_calls_and_save(tmp_path):
     counter2 = CountSuccesses()
     loaded.learn(20, callback=counter2, reset_num_timesteps=False)
     assert loaded.self_imitation_callback.pushed_episodes == cb.pushed_episodes + len(counter2.done_success)
+
+
+def test_per_instance_buffer_statistics_are_logged(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil.plotting import read_progress
+
+    venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2, 1: 3}, max_steps=4, seed_offset=i) for i in range(2)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=_demos([0, 1]), self_imitation=True, instance_balanced=True,
+                    learning_starts=20, batch_size=8, disc_batch_size=8, buffer_size=500, slot_capacity=50, seed=0)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(60, log_interval=1)
+    cols = read_progress(tmp_path / "progress.csv")
+    for key in ("clib/slot_fill/0", "clib/self_share/1", "clib/success_rate/0", "clib/pushed_episodes", "disc/expert_reward"):
+        assert key in cols, key
+    assert np.nanmax(cols["clib/success_rate/0"]) == 1.0
+    assert 0 < np.nanmax(cols["clib/self_share/0"]) < 1

@@ -204,3 +204,20 @@ def test_the_adversarial_part_drives_tqc_too(tmp_path, state_demos):
     obs = loaded.env.reset()
     np.testing.assert_allclose(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0], atol=1e-6)
     assert loaded.adversary.disc_updates_done == model.adversary.disc_updates_done
+
+
+def test_grow_generator_follows_the_discriminator_schedule(tmp_path, cloud_demos):
+    from sb3_gasil.torch_layers import ProgressiveHead
+
+    model = _cloud_model(cloud_demos, **METHODS["II"], grow_generator=True,
+                         progressive_schedule=dict(stable_steps=5, growth_steps=100))
+    heads = [m for m in model.policy.modules() if isinstance(m, ProgressiveHead)]
+    assert len(heads) == 3  # actor, critic, critic target
+    model.learn(70)
+    assert 0 < model.adversary.alpha < 1
+    assert all(h.alpha.item() == model.adversary.alpha for h in heads)
+    model.save(tmp_path / "g.zip")
+    loaded = GAILSAC.load(tmp_path / "g.zip", env=_cloud_venv(), expert_demos=cloud_demos)
+    assert all(m.alpha.item() == model.adversary.alpha for m in loaded.policy.modules() if isinstance(m, ProgressiveHead))
+    with pytest.raises(ValueError, match="progressive_discriminator=True"):
+        GAILSAC("MlpPolicy", _state_venv(), grow_generator=True)
