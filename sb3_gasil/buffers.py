@@ -125,7 +125,7 @@ class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         pos = self.pos
-        enc, enc_next = self.codec.encode(obs), self.codec.encode(next_obs)
+        enc, enc_next = self.codec.encode(obs), self.codec.encode(next_obs)  # type: ignore[arg-type]
         nxt = (pos + 1) % self.buffer_size
         for k in self.observations:
             self.observations[k][pos] = enc[k]
@@ -226,7 +226,7 @@ class TransitionStorage:
             actions = actions[n - self.capacity :]
             n = self.capacity
         idx = (self.pos + np.arange(n)) % self.capacity
-        assign_obs(self.obs, idx, self.codec.encode(obs))
+        assign_obs(self.obs, idx, self.codec.encode(obs))  # type: ignore[arg-type]
         self.actions[idx] = actions
         self.source[idx] = source
         self.pos = int((self.pos + n) % self.capacity)
@@ -239,7 +239,7 @@ class TransitionStorage:
 
     def get(self, idx: np.ndarray) -> tuple[NpObs, np.ndarray]:
         """Decoded observations and actions at storage indices ``idx``."""
-        return self.codec.decode(index_obs(self.obs, idx)), self.actions[idx]
+        return self.codec.decode(index_obs(self.obs, idx)), self.actions[idx]  # type: ignore[arg-type]
 
     def clear(self) -> None:
         self.pos = 0

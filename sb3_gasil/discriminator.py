@@ -121,7 +121,7 @@ class Discriminator(nn.Module):
     @property
     def alpha(self) -> float:
         """The progressive head's blend (0 = max-pool only); 0 for a non-progressive D."""
-        return float(self.head.alpha) if isinstance(self.head, ProgressiveHead) else 0.0
+        return float(self.head.alpha) if isinstance(self.head, ProgressiveHead) else 0.0  # type: ignore[arg-type]
 
     def set_alpha(self, alpha: float) -> None:
         if isinstance(self.head, ProgressiveHead):

@@ -24,7 +24,7 @@ V   all                True                          True              True
 from __future__ import annotations
 
 import pathlib
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
 from gymnasium import spaces
@@ -52,7 +52,12 @@ from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
 
-METHODS = {
+if TYPE_CHECKING:  # the mixin is only ever combined with an off-policy algorithm
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm as _AlgorithmBase
+else:
+    _AlgorithmBase = object
+
+METHODS: dict[str, dict[str, Any]] = {
     "I": dict(progressive_discriminator=False, self_imitation=False, instance_balanced=False),
     "II": dict(progressive_discriminator=True, self_imitation=False, instance_balanced=False),
     "III": dict(progressive_discriminator=False, self_imitation=True, instance_balanced=False),
@@ -61,7 +66,7 @@ METHODS = {
 }
 
 
-class AdversarialImitationMixin:
+class AdversarialImitationMixin(_AlgorithmBase):
     """GAIL (with progressive D, self-imitation and CLIB) for an SB3 off-policy algorithm.
 
     Put it before the algorithm in the bases and call :meth:`_init_adversarial`

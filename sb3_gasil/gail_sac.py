@@ -147,7 +147,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         )
         SAC.__init__(
             self,
-            policy,
+            policy,  # type: ignore[arg-type]
             env,
             learning_rate=learning_rate,
             buffer_size=buffer_size,

@@ -37,6 +37,6 @@ class GAILTQC(AdversarialImitationMixin, TQC):
     ) -> None:
         gail_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIL_ARGS}
         self._init_adversarial(expert_demos=expert_demos, **gail_kwargs)
-        TQC.__init__(self, policy, env, _init_setup_model=False, **kwargs)
+        TQC.__init__(self, policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()

@@ -58,7 +58,7 @@ class PointCloudPolicy(MultiInputPolicy):
         **kwargs: Any,
     ) -> None:
         self.critic_action_per_point = critic_action_per_point and not share_features_extractor
-        super().__init__(
+        super().__init__(  # type: ignore[misc]
             *args,
             features_extractor_class=features_extractor_class,
             features_extractor_kwargs=features_extractor_kwargs,
@@ -75,7 +75,7 @@ class PointCloudPolicy(MultiInputPolicy):
         if not self.critic_action_per_point or not issubclass(self.features_extractor_class, PointCloudExtractor):
             return super().make_critic(features_extractor)
         extractor = self.features_extractor_class(
-            self.observation_space, action_dim=int(self.action_space.shape[0]), **self.features_extractor_kwargs  # type: ignore[index]
+            self.observation_space, action_dim=int(self.action_space.shape[0]), **self.features_extractor_kwargs  # type: ignore[index, arg-type]
         )
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, extractor)
         return PointCloudCritic(**critic_kwargs).to(self.device)

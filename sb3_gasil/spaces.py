@@ -64,15 +64,13 @@ class PointCloudLayout:
         missing = [k for k in POINTCLOUD_KEYS if k not in space.spaces]
         if missing:
             raise KeyError(f"observation space lacks point-cloud keys {missing}; it has {list(space.spaces)}")
-        xyz, rgb, mask, state = (space.spaces[k] for k in POINTCLOUD_KEYS)
-        n = xyz.shape[0]
-        if xyz.shape != (n, 3) or rgb.shape != (n, 3) or mask.shape[0] != n or len(mask.shape) != 2:
-            raise ValueError(
-                f"inconsistent point-cloud shapes: xyz {xyz.shape}, rgb {rgb.shape}, mask {mask.shape}"
-            )
-        if len(state.shape) != 1:
-            raise ValueError(f"expected a 1-D state space, got shape {state.shape}")
-        return cls(int(n), int(mask.shape[1]), int(state.shape[0]))
+        xyz, rgb, mask, state = (tuple(space.spaces[k].shape or ()) for k in POINTCLOUD_KEYS)
+        n = xyz[0] if xyz else 0
+        if xyz != (n, 3) or rgb != (n, 3) or len(mask) != 2 or mask[0] != n:
+            raise ValueError(f"inconsistent point-cloud shapes: xyz {xyz}, rgb {rgb}, mask {mask}")
+        if len(state) != 1:
+            raise ValueError(f"expected a 1-D state space, got shape {state}")
+        return cls(int(n), int(mask[1]), int(state[0]))
 
 
 def is_pointcloud_space(space: spaces.Space) -> bool:

@@ -38,8 +38,8 @@ class IdentityCodec:
     def empty(self, n: int) -> NpObs:
         space = self.observation_space
         if isinstance(space, spaces.Dict):
-            return {k: np.zeros((n, *s.shape), dtype=s.dtype) for k, s in space.spaces.items()}
-        return np.zeros((n, *space.shape), dtype=space.dtype)
+            return {k: np.zeros((n, *(s.shape or ())), dtype=s.dtype) for k, s in space.spaces.items()}
+        return np.zeros((n, *(space.shape or ())), dtype=space.dtype)
 
     def encode(self, obs: NpObs) -> NpObs:
         return obs

@@ -21,7 +21,7 @@ masked max), and the tests hold the two equal.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Optional, Sequence, cast
 
 import torch as th
 from gymnasium import spaces
@@ -119,6 +119,11 @@ class PointCloudBackbone(nn.Module):
     def n_tokens(self) -> int:
         return self.layout.n_masks + 4
 
+    @property
+    def nets(self) -> list[PointNet]:
+        """The K + 2 PointNets: one per part, the rest of the points, all points."""
+        return [cast(PointNet, net) for net in self.pointnets]
+
     def _inputs(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor]) -> tuple[th.Tensor, th.Tensor, list[th.Tensor]]:
         points = _point_features(obs)
         sample = obs[STATE_KEY].float()
@@ -144,7 +149,7 @@ class PointCloudBackbone(nn.Module):
         """
         points, sample, part_sets = self._inputs(obs, extra)
         tokens = []
-        for net, selected in zip(self.pointnets[:-1], part_sets):
+        for net, selected in zip(self.nets[:-1], part_sets):
             counts = selected.sum(dim=1)
             n_max = int(counts.max()) if counts.numel() else 0
             if n_max == 0:
@@ -158,7 +163,7 @@ class PointCloudBackbone(nn.Module):
             pooled = feats.masked_fill(~valid.unsqueeze(-1), float("-inf")).amax(dim=1)
             # A part with no points in a sample contributes a zero token.
             tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
-        net = self.pointnets[-1]
+        net = self.nets[-1]
         term = net.sample_term(sample)
         feats = net.forward_points(points, None if term is None else term.unsqueeze(1))
         tokens.append(feats.amax(dim=1))
@@ -170,7 +175,7 @@ class PointCloudBackbone(nn.Module):
         points, sample, part_sets = self._inputs(obs, extra)
         all_points = th.ones_like(part_sets[0])
         tokens = []
-        for net, selected in zip(self.pointnets, [*part_sets, all_points]):
+        for net, selected in zip(self.nets, [*part_sets, all_points]):
             feats = net.forward_concat(points, sample if net.sample_in is not None else None)
             pooled = feats.masked_fill(~selected.unsqueeze(-1), float("-inf")).amax(dim=1)
             tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
@@ -263,10 +268,10 @@ class ProgressiveHead(nn.Module):
     def set_alpha(self, alpha: float) -> None:
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"alpha: expected a value in [0, 1], got {alpha}")
-        self.alpha.fill_(alpha)
+        cast(th.Tensor, self.alpha).fill_(alpha)
 
     def forward(self, tokens: th.Tensor) -> th.Tensor:
-        alpha = float(self.alpha)
+        alpha = float(cast(th.Tensor, self.alpha))
         if alpha == 0.0:
             return self.max_pool(tokens)
         if alpha == 1.0:
