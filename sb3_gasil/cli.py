@@ -81,12 +81,23 @@ def load_config(path: Path) -> tuple[str, dict[str, Any]]:
     return env_id, cfg
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    import torch as th
+def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
+    """The GAILSAC model a zoo config describes, on its vectorised env."""
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.logger import configure
 
     from sb3_gasil import GAILSAC, METHODS
+
+    venv = make_vec_env(env_id, n_envs=int(cfg.get("n_envs", 4)), seed=seed, env_kwargs=dict(cfg.get("env_kwargs", {})))
+    hyper = dict(cfg.get("hyperparams", {}))
+    return GAILSAC(cfg.get("policy", "PointCloudPolicy"), venv, expert_demos=demos, seed=seed, verbose=verbose,
+                   **METHODS[method], **hyper)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import torch as th
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil import METHODS
     from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.plotting import plot_training
@@ -112,10 +123,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
         save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
 
-    venv = make_vec_env(env_id, n_envs=int(cfg.get("n_envs", 4)), seed=seed, env_kwargs=env_kwargs)
-    hyper = dict(cfg.get("hyperparams", {}))
-    model = GAILSAC(cfg.get("policy", "PointCloudPolicy"), venv, expert_demos=demos, seed=seed, verbose=1,
-                    **METHODS[method], **hyper)
+    model = build_model(env_id, cfg, method, seed, demos)
     model.set_logger(configure(str(out), ["stdout", "csv"]))
     t0 = time.time()
     model.learn(total, progress_bar=args.progress_bar, log_interval=int(cfg.get("log_interval", 20)))

@@ -22,5 +22,13 @@ GASIL-FastDrawer-v0:
     disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
     policy_kwargs:
       net_arch: [256, 256]
+    # On state observations the discriminator pools 4 MLP branches, so that the
+    # progressive head (Methods II, V) has tokens to attend over.
+    disc_kwargs:
+      flat_tokens: 4
+      width: 64
+      flat_hidden: [128]
+      mlp_hidden: [128]
+      n_heads: 2
   eval:
     episodes_per_instance: 3
