@@ -139,9 +139,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         results[f"success_{split}"] = float(np.mean(list(rates.values())))
         results[f"success_{split}_per_instance"] = rates
     (out / "results.json").write_text(json.dumps(results, indent=1))
-    plot_training(out / "progress.csv", out / "training.png", title=f"{env_id} method {method} seed {seed}")
+    plot = plot_training(out / "progress.csv", out / "training.png", title=f"{env_id} method {method} seed {seed}")
     print(json.dumps({k: v for k, v in results.items() if not k.endswith("per_instance")}, indent=1))
-    print(f"model, results.json, progress.csv and training.png in {out}")
+    print(f"model.zip, results.json, progress.csv{' and training.png' if plot else ''} in {out}")
     return 0
 
 

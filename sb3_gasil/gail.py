@@ -350,13 +350,14 @@ class AdversarialImitationMixin(_AlgorithmBase):
         if isinstance(buffer, InstanceBalancedExpertBuffer):
             for iid, slot in buffer.slots.items():
                 n_demo, n_self = slot.source_counts()
-                self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity)
-                self.logger.record(f"clib/self_share/{iid}", n_self / max(1, len(slot)))
+                # Per-instance values go to csv/tensorboard only: 42 rows would drown the stdout table.
+                self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity, exclude="stdout")
+                self.logger.record(f"clib/self_share/{iid}", n_self / max(1, len(slot)), exclude="stdout")
         else:
             n_demo, n_self = buffer.storage.source_counts()
             self.logger.record("clib/self_share/all", n_self / max(1, len(buffer)))
         for iid, rate in cb.success_rates().items():
-            self.logger.record(f"clib/success_rate/{iid}", rate)
+            self.logger.record(f"clib/success_rate/{iid}", rate, exclude="stdout")
 
     # --- persistence --------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:

@@ -44,7 +44,9 @@ def plot_training(progress_csv: PathLike, out: PathLike, title: str = "") -> Opt
         ("disc/alpha", "alpha"),
         ("rollout/success_rate", "training success rate"),
     ]
-    panels = [p for p in panels if p[0] in cols]
+    panels = [p for p in panels if p[0] in cols and any(v == v for v in cols[p[0]])]
+    if not panels:
+        return None
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels):
         ax.plot(steps, cols[key])
