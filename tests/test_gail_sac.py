@@ -221,3 +221,17 @@ def test_grow_generator_follows_the_discriminator_schedule(tmp_path, cloud_demos
     assert all(m.alpha.item() == model.adversary.alpha for m in loaded.policy.modules() if isinstance(m, ProgressiveHead))
     with pytest.raises(ValueError, match="progressive_discriminator=True"):
         GAILSAC("MlpPolicy", _state_venv(), grow_generator=True)
+
+
+def test_subprocess_vector_env(state_demos):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # "module:id" makes each worker process import sb3_gasil, which registers the env there.
+    venv = make_vec_env("sb3_gasil:GASIL-FastDrawer-v0", n_envs=2, env_kwargs=SMALL_STATE, vec_env_cls=SubprocVecEnv, seed=0)
+    try:
+        model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, self_imitation=True, instance_balanced=True, **FAST)
+        model.learn(70)
+        assert model.adversary.disc_updates_done > 0
+    finally:
+        venv.close()
