@@ -114,6 +114,7 @@ def run_one(method: str, seed: int, steps: int, profile: str = "state", demos_pe
     if cb is not None:
         out["pushed_episodes"] = cb.pushed_episodes
         out["instance_shares"] = {str(k): v for k, v in model.expert_buffer.instance_shares().items()}
+        out["sampling_shares"] = {str(k): v for k, v in model.expert_buffer.sampling_shares().items()}
     return out
 
 

@@ -62,12 +62,20 @@ def plot(path: Path) -> list[Path]:
     if "III" in runs_by_method and "IV" in runs_by_method:
         fig, axes = plt.subplots(1, 2, figsize=(12, 3.5))
         for ax, method in zip(axes, ("III", "IV")):
-            shares = runs_by_method[method][0].get("instance_shares", {})
-            ids = sorted(shares, key=int)
-            ax.bar(ids, [shares[i] for i in ids])
-            ax.set_title(f"Method {method}: expert-buffer share per instance (seed {runs_by_method[method][0]['seed']})")
+            run = runs_by_method[method][0]
+            held = run.get("instance_shares", {})
+            ids = sorted(held, key=int)
+            # What the discriminator sees: a single FIFO samples as it stores; CLIB samples each filled slot equally.
+            sampled = run.get("sampling_shares") or (
+                {i: 1.0 / len(ids) for i in ids} if method == "IV" else held
+            )
+            x = np.arange(len(ids))
+            ax.bar(x - 0.2, [held[i] for i in ids], 0.4, label="share held")
+            ax.bar(x + 0.2, [sampled[i] for i in ids], 0.4, label="share of each batch")
+            ax.set_xticks(x, ids, fontsize=6)
+            ax.set_title(f"Method {method}: expert buffer per instance (seed {run['seed']})")
             ax.set_xlabel("instance")
-            ax.tick_params(axis="x", labelsize=6)
+            ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(f"{stem}_buffer_shares.png", dpi=100)
         written.append(Path(f"{stem}_buffer_shares.png"))

@@ -388,6 +388,10 @@ class ExpertBuffer(_SABuffer):
         ids, counts = np.unique(held, return_counts=True)
         return {int(i): float(c) / max(1, len(held)) for i, c in zip(ids, counts)}
 
+    def sampling_shares(self) -> dict[int, float]:
+        """Expected fraction of a batch drawn from each instance (uniform over transitions: the storage share)."""
+        return self.instance_shares()
+
     def has_slot(self, instance_id: int) -> bool:
         return True
 
@@ -482,8 +486,14 @@ class InstanceBalancedExpertBuffer(_SABuffer):
         return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device))
 
     def instance_shares(self) -> dict[int, float]:
+        """Fraction of the held transitions in each slot."""
         total = max(1, len(self))
         return {i: len(s) / total for i, s in self.slots.items()}
+
+    def sampling_shares(self) -> dict[int, float]:
+        """Expected fraction of a batch drawn from each slot: equal over the non-empty slots."""
+        filled = [i for i, s in self.slots.items() if len(s) > 0]
+        return {i: (1.0 / len(filled) if i in filled else 0.0) for i in self.slots}
 
 
 AnyExpertBuffer = Union[ExpertBuffer, InstanceBalancedExpertBuffer]

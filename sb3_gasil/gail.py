@@ -271,16 +271,20 @@ class AdversarialImitationMixin(_AlgorithmBase):
     def set_expert_demos(self, demos: DemoSource) -> None:
         """Replace the demonstrations (a dataset or a ``.h5`` path) and rebuild the expert buffer.
 
-        The discriminator, its optimizer and the schedule are kept.
+        The discriminator, its optimizer, the schedule and the self-imitation counters are kept;
+        self-imitation data in the old buffer is dropped with it.
         """
         if isinstance(demos, (str, pathlib.Path)):
             demos = load_demos(demos)
         if demos is not None:
             demos.check_spaces(self.observation_space, self.action_space)
         state = self.adversary.state_dict()
+        counters = self.self_imitation_callback.state_dict() if self.self_imitation_callback is not None else None
         self.expert_demos = demos
         self._setup_adversary()
         self.adversary.load_state_dict(state)
+        if counters is not None and self.self_imitation_callback is not None:
+            self.self_imitation_callback.load_state_dict(counters)
 
     @property
     def expert_buffer(self) -> AnyExpertBuffer:
