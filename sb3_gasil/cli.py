@@ -5,6 +5,7 @@
     sb3-gasil demos --env GASIL-FastDrawer-v0 --episodes-per-instance 5 --out demos/fastdrawer.h5
     sb3-gasil train --config zoo_configs/fastdrawer.yml [--method V] [--seed 0] [--out runs/x]
     sb3-gasil evaluate --model runs/x/model.zip --env GASIL-FastDrawer-v0 --split heldout
+    sb3-gasil tune --config zoo_configs/fastdrawer.yml --trials 20 --storage sqlite:///gasil.db
 """
 
 from __future__ import annotations
@@ -145,6 +146,36 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    import optuna
+
+    from sb3_gasil.demos import load_demos, record_expert_demos
+    from sb3_gasil.tuning import make_objective
+
+    env_id, cfg = load_config(Path(args.config))
+    if args.method:
+        cfg["method"] = args.method
+    if args.demos:
+        demos = load_demos(args.demos)
+    else:
+        n = int(cfg.get("demos", {}).get("episodes_per_instance", 5))
+        demos = record_expert_demos(gym.make(env_id, **cfg.get("env_kwargs", {})), n)
+    study = optuna.create_study(
+        direction="maximize",
+        study_name=args.study_name,
+        storage=args.storage,
+        load_if_exists=True,
+        pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=1),
+    )
+    objective = make_objective(env_id, cfg, demos, args.total_timesteps, args.eval_freq)
+    study.optimize(objective, n_trials=args.trials, show_progress_bar=args.progress_bar)
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if done:
+        print(json.dumps({"best_value": study.best_value, "best_params": study.best_params}, indent=1))
+    print(f"{len(study.trials)} trials in study '{args.study_name}' ({len(done)} complete)")
+    return 0
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_gasil import GAILSAC
     from sb3_gasil.evaluation import evaluate_success, model_policy
@@ -179,6 +210,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--progress-bar", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("tune", help="Optuna sweep of the discriminator settings, pruned on held-out success")
+    p.add_argument("--config", default="zoo_configs/fastdrawer.yml")
+    p.add_argument("--method", choices=["I", "II", "III", "IV", "V"], default=None)
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--total-timesteps", type=int, default=None, help="budget per trial")
+    p.add_argument("--eval-freq", type=int, default=5000, help="env steps between pruning checks")
+    p.add_argument("--storage", default=None, help="an Optuna storage URL, e.g. sqlite:///gasil.db")
+    p.add_argument("--study-name", default="sb3-gasil")
+    p.add_argument("--demos", default=None)
+    p.add_argument("--progress-bar", action="store_true")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("evaluate", help="success rate of a saved model per instance")
     p.add_argument("--model", required=True)

@@ -1,0 +1,103 @@
+"""Optuna sweeps of GAILSAC's adversarial hyperparameters, with pruning on held-out success.
+
+::
+
+    study = optuna.create_study(direction="maximize", pruner=optuna.pruners.MedianPruner(n_warmup_steps=2),
+                                storage="sqlite:///gasil.db", study_name="drawer", load_if_exists=True)
+    study.optimize(make_objective("GASIL-FastDrawer-v0", cfg, demos), n_trials=20)
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional
+
+import gymnasium as gym
+import numpy as np
+import optuna
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_gasil.evaluation import evaluate_success, model_policy
+
+
+def sample_adversarial_params(trial: optuna.Trial) -> dict[str, Any]:
+    """A search space over the discriminator side of GAILSAC."""
+    return {
+        "disc_learning_rate": trial.suggest_float("disc_learning_rate", 1e-5, 1e-3, log=True),
+        "n_disc_updates": trial.suggest_int("n_disc_updates", 1, 10),
+        "disc_train_freq": trial.suggest_categorical("disc_train_freq", [1, 4, 8, 16]),
+        "disc_reward_form": trial.suggest_categorical("disc_reward_form", ["neg_log_d", "logit", "log_one_minus_d"]),
+    }
+
+
+class TrialEvalCallback(BaseCallback):
+    """Every ``eval_freq`` env steps, report held-out success to the trial and stop if Optuna prunes it.
+
+    :param trial: the running trial
+    :param eval_env: a single env of the category, split ``heldout``
+    :param eval_freq: env steps between evaluations
+    :param episodes_per_instance: evaluation episodes per held-out instance
+    """
+
+    def __init__(self, trial: optuna.Trial, eval_env: gym.Env, eval_freq: int, episodes_per_instance: int = 1) -> None:
+        super().__init__()
+        self.trial = trial
+        self.eval_env = eval_env
+        self.eval_freq = eval_freq
+        self.episodes_per_instance = episodes_per_instance
+        self.last_success = 0.0
+        self.evaluations = 0
+        self.pruned = False
+        self._next_eval = eval_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps < self._next_eval:
+            return True
+        self._next_eval += self.eval_freq
+        ids = self.eval_env.unwrapped.instance_ids("heldout")  # type: ignore[attr-defined]
+        rates = evaluate_success(model_policy(self.model), self.eval_env, ids, self.episodes_per_instance)
+        self.last_success = float(np.mean(list(rates.values())))
+        self.evaluations += 1
+        self.trial.report(self.last_success, self.evaluations)
+        if self.trial.should_prune():
+            self.pruned = True
+            return False
+        return True
+
+
+def make_objective(
+    env_id: str,
+    cfg: dict[str, Any],
+    demos: Any,
+    n_timesteps: Optional[int] = None,
+    eval_freq: int = 5000,
+    episodes_per_instance: int = 1,
+    sampler: Callable[[optuna.Trial], dict[str, Any]] = sample_adversarial_params,
+) -> Callable[[optuna.Trial], float]:
+    """An objective that trains one GAILSAC per trial from a zoo config and returns held-out success.
+
+    :param env_id: the env
+    :param cfg: the config's settings (as :func:`sb3_gasil.cli.load_config` returns them); a trial's
+        sampled values override its ``hyperparams``
+    :param demos: demonstrations shared by all trials
+    :param n_timesteps: budget per trial (default: the config's ``n_timesteps``)
+    :param eval_freq: env steps between intermediate evaluations (Optuna's pruning points)
+    :param episodes_per_instance: evaluation episodes per held-out instance
+    :param sampler: maps a trial to GAILSAC keyword arguments
+    """
+    from sb3_gasil.cli import build_model
+
+    budget = int(n_timesteps or cfg.get("n_timesteps", 50_000))
+
+    def objective(trial: optuna.Trial) -> float:
+        trial_cfg = {**cfg, "hyperparams": {**cfg.get("hyperparams", {}), **sampler(trial)}}
+        model = build_model(env_id, trial_cfg, cfg.get("method", "I"), seed=trial.number, demos=demos, verbose=0)
+        eval_env = gym.make(env_id, **{**cfg.get("env_kwargs", {}), "split": "heldout"})
+        callback = TrialEvalCallback(trial, eval_env, eval_freq, episodes_per_instance)
+        model.learn(budget, callback=callback)
+        if callback.pruned:
+            raise optuna.TrialPruned()
+        ids = eval_env.unwrapped.instance_ids("heldout")  # type: ignore[attr-defined]
+        rates = evaluate_success(model_policy(model), eval_env, ids, episodes_per_instance)
+        return float(np.mean(list(rates.values())))
+
+    return objective

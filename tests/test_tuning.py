@@ -1,0 +1,53 @@
+import optuna
+import pytest
+
+from sb3_gasil.cli import main
+from sb3_gasil.tuning import TrialEvalCallback, make_objective, sample_adversarial_params
+
+from .conftest import SMALL_STATE
+
+CFG = {
+    "env_kwargs": SMALL_STATE,
+    "n_envs": 2,
+    "method": "IV",
+    "policy": "MlpPolicy",
+    "hyperparams": dict(learning_starts=60, batch_size=16, disc_batch_size=16, buffer_size=1000),
+}
+
+
+def test_objective_reports_and_can_be_pruned(state_demos):
+    objective = make_objective("GASIL-FastDrawer-v0", CFG, state_demos, n_timesteps=160, eval_freq=80)
+    study = optuna.create_study(direction="maximize", pruner=optuna.pruners.ThresholdPruner(lower=2.0))
+    study.optimize(objective, n_trials=2)
+    assert all(t.state == optuna.trial.TrialState.PRUNED for t in study.trials)
+    assert all(len(t.intermediate_values) == 1 for t in study.trials)
+    study = optuna.create_study(direction="maximize")
+    study.optimize(objective, n_trials=1)
+    trial = study.trials[0]
+    assert trial.state == optuna.trial.TrialState.COMPLETE and 0.0 <= trial.value <= 1.0
+    assert set(trial.params) == {"disc_learning_rate", "n_disc_updates", "disc_train_freq", "disc_reward_form"}
+
+
+def test_search_space_is_valid():
+    trial = optuna.trial.FixedTrial(
+        {"disc_learning_rate": 1e-4, "n_disc_updates": 3, "disc_train_freq": 8, "disc_reward_form": "logit"}
+    )
+    assert sample_adversarial_params(trial)["disc_train_freq"] == 8
+    assert TrialEvalCallback  # exported for custom objectives
+
+
+def test_tune_subcommand_with_sqlite_storage(tmp_path):
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 100\n  policy: MlpPolicy\n  method: I\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 500}\n"
+    )
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    assert main(["tune", "--config", str(cfg), "--trials", "1", "--eval-freq", "1000", "--storage", storage]) == 0
+    study = optuna.load_study(study_name="sb3-gasil", storage=storage)
+    assert len(study.trials) == 1
+    with pytest.raises(SystemExit):
+        main(["tune", "--config", str(cfg), "--method", "VI"])
