@@ -7,7 +7,8 @@ GASIL-FastDrawer-v0:
     obs_mode: state
   n_envs: 4
   n_timesteps: 40000
-  method: V
+  # Method I did best on this category at 40k steps (README, "Benchmarks"); --method V for all techniques.
+  method: I
   policy: MlpPolicy
   demos:
     episodes_per_instance: 5

@@ -7,7 +7,8 @@ GASIL-FastDrawer-v0:
     n_points: 128
   n_envs: 4
   n_timesteps: 40000
-  method: V
+  # Method I did best on this category at 40k steps (README, "Benchmarks"); --method V for all techniques.
+  method: I
   policy: PointCloudPolicy
   demos:
     episodes_per_instance: 5
