@@ -32,18 +32,6 @@ PROFILES: dict[str, dict[str, Any]] = {
             disc_train_freq=8, disc_reward_form="logit",
         ),
     ),
-    # State observations with a token discriminator (4 MLP branches pooled by the max-pool or
-    # progressive head), so that all of Methods I-V run on state observations.
-    "state_tokens": dict(
-        env_kwargs=dict(obs_mode="state"),
-        policy="MlpPolicy",
-        hyper=dict(
-            learning_starts=2000, batch_size=256, disc_batch_size=256, gradient_steps=2, buffer_size=200_000,
-            prefill_replay_with_demos=True, policy_kwargs=dict(net_arch=[256, 256]),
-            disc_train_freq=8, disc_reward_form="logit",
-            disc_kwargs=dict(flat_tokens=4, width=64, flat_hidden=[128], mlp_hidden=[128], n_heads=2),
-        ),
-    ),
     # Small point clouds and widths, for the point-cloud networks on a CPU.
     "quick": dict(
         env_kwargs=dict(obs_mode="pointcloud", n_points=128),
@@ -63,6 +51,17 @@ class _Curve:
 
     def __init__(self) -> None:
         self.points: list[tuple[int, float]] = []
+
+
+# State observations with a token discriminator (4 MLP branches pooled by the max-pool or
+# progressive head), so that all of Methods I-V run on state observations.
+PROFILES["state_tokens"] = {
+    **PROFILES["state"],
+    "hyper": {
+        **PROFILES["state"]["hyper"],
+        "disc_kwargs": dict(flat_tokens=4, width=64, flat_hidden=[128], mlp_hidden=[128], n_heads=2),
+    },
+}
 
 
 def run_one(method: str, seed: int, steps: int, profile: str = "state", demos_per_instance: int = 5,

@@ -14,18 +14,13 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, NpObs
+from sb3_gasil.storage import index_obs, stack_obs
 
 
-def _env_slice(obs: NpObs, i: int) -> NpObs:
-    if isinstance(obs, dict):
-        return {k: np.array(v[i]) for k, v in obs.items()}
-    return np.array(obs[i])
-
-
-def _stack(frames: list[NpObs]) -> NpObs:
-    if isinstance(frames[0], dict):
-        return {k: np.stack([f[k] for f in frames]) for k in frames[0]}  # type: ignore[index]
-    return np.stack(frames)  # type: ignore[arg-type]
+def _env_copy(obs: NpObs, i: int) -> NpObs:
+    """Env ``i``'s observation, copied: the vector env reuses its buffers on the next step."""
+    view = index_obs(obs, i)
+    return {k: v.copy() for k, v in view.items()} if isinstance(view, dict) else view.copy()
 
 
 class SelfImitationCallback(BaseCallback):
@@ -86,7 +81,7 @@ class SelfImitationCallback(BaseCallback):
         dones = self.locals["dones"]
         infos = self.locals["infos"]
         for i, done in enumerate(dones):
-            self._running[i].append((_env_slice(obs, i), np.array(actions[i], dtype=np.float32)))
+            self._running[i].append((_env_copy(obs, i), np.array(actions[i], dtype=np.float32)))
             if done:
                 self._finish_episode(i, infos[i])
         self._last_seen_timesteps = self.model.num_timesteps
@@ -107,7 +102,7 @@ class SelfImitationCallback(BaseCallback):
         if not buffer.has_slot(iid):
             self.skipped_no_slot += 1
             return
-        obs = _stack([s[0] for s in steps])
+        obs = stack_obs([s[0] for s in steps])
         acts = np.stack([s[1] for s in steps])
         buffer.add(obs, acts, iid, source=SELF_SOURCE)
         self.pushed_episodes += 1

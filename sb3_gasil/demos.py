@@ -23,6 +23,8 @@ import gymnasium as gym
 import h5py
 import numpy as np
 
+from sb3_gasil.storage import index_obs, stack_obs
+
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
 
@@ -52,12 +54,6 @@ def _obs_len(obs: ObsArray) -> int:
     if isinstance(obs, dict):
         return len(next(iter(obs.values())))
     return len(obs)
-
-
-def _obs_slice(obs: ObsArray, sl: slice) -> ObsArray:
-    if isinstance(obs, dict):
-        return {k: v[sl] for k, v in obs.items()}
-    return obs[sl]
 
 
 @dataclass(frozen=True)
@@ -214,8 +210,8 @@ def trajectories_to_transitions(trajs: Sequence[Trajectory]) -> dict[str, Any]:
         return np.concatenate(parts)  # type: ignore[arg-type]
 
     return {
-        "obs": cat([_obs_slice(t.obs, slice(0, len(t))) for t in trajs]),
-        "next_obs": cat([_obs_slice(t.obs, slice(1, len(t) + 1)) for t in trajs]),
+        "obs": cat([index_obs(t.obs, slice(0, len(t))) for t in trajs]),
+        "next_obs": cat([index_obs(t.obs, slice(1, len(t) + 1)) for t in trajs]),
         "actions": np.concatenate([t.actions for t in trajs]).astype(np.float32),
         "dones": np.concatenate([t.terminated for t in trajs]).astype(np.float32),
     }
@@ -380,12 +376,6 @@ def save_demos(dataset: Union[DemoDataset, Sequence[Trajectory]], path: Union[st
 
 
 # --- recording an expert ----------------------------------------------------------------
-def _stack_obs(frames: list[Any]) -> ObsArray:
-    if isinstance(frames[0], dict):
-        return {k: np.stack([fr[k] for fr in frames]) for k in frames[0]}
-    return np.stack(frames)
-
-
 def record_expert_demos(
     env: gym.Env,
     episodes_per_instance: int,
@@ -428,7 +418,7 @@ def record_expert_demos(
                 if terminated or truncated:
                     break
             traj = Trajectory(
-                obs=_stack_obs(frames), actions=np.stack(actions), terminated=np.array(terms),
+                obs=stack_obs(frames), actions=np.stack(actions), terminated=np.array(terms),
                 truncated=np.array(truncs), success=np.array(succ), instance_id=iid,
                 episode_id=len(trajs), extra={"episode_seed": episode_seed},
             )

@@ -48,6 +48,7 @@ from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to
 from sb3_gasil.discriminator import Discriminator
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
+from sb3_gasil.storage import index_obs, stack_obs
 from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -241,14 +242,6 @@ class AdversarialImitationMixin(_AlgorithmBase):
         everything = trajectories_to_transitions(scaled.trajectories)
         rng = np.random.default_rng(self._buffer_seed(3))
 
-        def pick(source: Any, i: int) -> Any:
-            return {key: v[i] for key, v in source.items()} if isinstance(source, dict) else source[i]
-
-        def stack(items: list[Any]) -> Any:
-            if isinstance(items[0], dict):
-                return {key: np.stack([it[key] for it in items]) for key in items[0]}
-            return np.stack(items)
-
         for t in range(max(lengths)):
             obs, nxt, act, done, infos = [], [], [], [], []
             for e in range(k):
@@ -259,13 +252,13 @@ class AdversarialImitationMixin(_AlgorithmBase):
                 else:
                     src, i = everything, int(rng.integers(len(everything["actions"])))
                     terminated, truncated = False, True
-                obs.append(pick(src["obs"], i))
-                nxt.append(pick(src["next_obs"], i))
+                obs.append(index_obs(src["obs"], i))
+                nxt.append(index_obs(src["next_obs"], i))
                 act.append(src["actions"][i])
                 done.append(terminated or truncated)
                 infos.append({"TimeLimit.truncated": truncated})
             self.replay_buffer.add(  # type: ignore[union-attr]
-                stack(obs), stack(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos
+                stack_obs(obs), stack_obs(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos,  # type: ignore[arg-type]
             )
 
     def set_expert_demos(self, demos: DemoSource) -> None:

@@ -114,6 +114,13 @@ def index_obs(obs: NpObs, idx: Any) -> NpObs:
     return obs[idx]
 
 
+def stack_obs(frames: list[NpObs]) -> NpObs:
+    """Stack per-step observations (arrays or dicts of arrays) along a new first axis."""
+    if isinstance(frames[0], dict):
+        return {k: np.stack([f[k] for f in frames]) for k in frames[0]}  # type: ignore[index]
+    return np.stack(frames)  # type: ignore[arg-type]
+
+
 def assign_obs(target: NpObs, idx: Any, value: NpObs) -> None:
     if isinstance(target, dict):
         for k, arr in target.items():
