@@ -1,0 +1,151 @@
+"""Scripted experts for the SAPIEN tasks, reading privileged state.
+
+They drive each Panda's TCP with end-effector delta actions (a displacement
+of up to 10 cm a step, for the cabinets also a rotation of up to 0.1 rad,
+then the gripper command: +1 open, -1 closed) through a short sequence of
+waypoints chosen from the instance:
+
+- cabinets: the hand turns to face the target plate, its fingers across the
+  handle (vertical for a horizontal bar or a knob, horizontal for a vertical
+  bar), comes in front of the handle, closes on it, then follows the handle
+  outwards (a drawer) or round the hinge (a door, the hand turning with it)
+  until the part is open, and holds still;
+- chairs: both arms press on the back and push the chair towards the goal,
+  steering by pushing harder on the side away from the goal's bearing;
+- buckets: both arms pinch the rim at opposite sides, lift, carry the bucket
+  over the platform and set it down.
+
+Only single-scene envs (``num_envs=1``) are driven; the expert returns numpy
+actions for the flattened action space.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sb3_gasil.envs.maniskill.instances import CabinetInstance
+
+STEP_M = 0.1  # metres per unit of a pd_ee_delta_pos(e) action
+STEP_RAD = 0.1  # radians per unit of a pd_ee_delta_pose rotation
+OPEN, CLOSED = 1.0, -1.0
+
+
+def _np(x: Any) -> np.ndarray:
+    return np.asarray(x.detach().cpu().numpy() if hasattr(x, "detach") else x, dtype=np.float64)
+
+
+def move_action(tcp: np.ndarray, target: np.ndarray, max_step: float = 0.05) -> np.ndarray:
+    """A displacement action towards ``target``, at most ``max_step`` metres."""
+    delta = target - tcp
+    n = np.linalg.norm(delta)
+    if n > max_step:
+        delta = delta * (max_step / n)
+    return np.clip(delta / STEP_M, -1.0, 1.0)
+
+
+def rotation_action(current: np.ndarray, desired: np.ndarray) -> np.ndarray:
+    """A ``pd_ee_delta_pose`` rotation action turning ``current`` towards ``desired`` (3x3, base frame).
+
+    ManiSkill scales the rotation part by ``rot_lower = -0.1``, hence the sign.
+    """
+    rotvec = Rotation.from_matrix(desired @ current.T).as_rotvec()
+    return np.clip(-rotvec / STEP_RAD, -1.0, 1.0)
+
+
+def _quat_matrix(q: Any) -> np.ndarray:
+    w, x, y, z = _np(q)
+    return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+class _Waypoints:
+    """A phase machine: ``phase`` names the current step, ``t`` counts steps spent in it."""
+
+    def __init__(self) -> None:
+        self.phase = "align"
+        self.t = 0
+
+    def goto(self, phase: str) -> None:
+        self.phase, self.t = phase, 0
+
+
+class CabinetExpert:
+    """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = _Waypoints()
+
+    def _inst(self) -> CabinetInstance:
+        return self.env.instances[0]
+
+    def _tcp(self) -> tuple[np.ndarray, np.ndarray]:
+        pose = self.env.agent.tcp.pose
+        return _np(pose.p[0]), _quat_matrix(pose.q[0])
+
+    def _handle_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """The handle's grasp centre and its outward normal (horizontal), world frame."""
+        m = _np(self.env.cabinets[0].target_handle.pose.to_transformation_matrix()[0])
+        n = m[:3, 0].copy()
+        n[2] = 0.0
+        return _np(self.env.handle_grasp_point()[0]), n / np.linalg.norm(n)
+
+    def _fraction(self) -> float:
+        return float(_np(self.env.open_fraction())[0])
+
+    def _desired_rotation(self, n: np.ndarray) -> np.ndarray:
+        """TCP axes: z into the plate, y (the fingers' travel) across the handle."""
+        z = -n
+        if self._inst().handle.kind == "vbar":
+            y = np.cross(np.array([0.0, 0.0, 1.0]), n)
+            y /= np.linalg.norm(y)
+        else:
+            y = np.array([0.0, 0.0, 1.0])
+        return np.stack([np.cross(y, z), y, z], axis=1)
+
+    def _command(self, target: np.ndarray, n: np.ndarray, grip: float, max_step: float = 0.05) -> np.ndarray:
+        tcp, rot = self._tcp()
+        return np.r_[move_action(tcp, target, max_step), rotation_action(rot, self._desired_rotation(n)), grip]
+
+    def act(self) -> np.ndarray:
+        s = self.state
+        handle, n = self._handle_frame()
+        tcp, rot = self._tcp()
+        inst = self._inst()
+        s.t += 1
+        if s.phase == "align":
+            # turn the hand first, a safe 15 cm in front of the handle
+            target = handle + 0.15 * n
+            err = np.degrees(Rotation.from_matrix(self._desired_rotation(n) @ rot.T).magnitude())
+            if (err < 4 and np.linalg.norm(target - tcp) < 0.03) or s.t > 25:
+                s.goto("approach")
+            return self._command(target, n, OPEN)
+        if s.phase == "approach":
+            if np.linalg.norm(handle - tcp) < 0.008 or s.t > 20:
+                s.goto("grip")
+            return self._command(handle, n, OPEN, 0.03)
+        if s.phase == "grip":
+            if s.t > 5:
+                s.goto("open")
+            return self._command(handle, n, CLOSED, 0.01)
+        if self._fraction() >= 0.97 or s.phase == "hold":
+            s.goto("hold")
+            return np.r_[np.zeros(6), CLOSED]
+        if inst.kind == "drawer":
+            return self._command(handle + 0.05 * n, n, CLOSED, 0.04)
+        hinge = self._hinge_world()
+        r = handle - hinge
+        r[2] = 0.0
+        tangent = np.cross(np.array([0.0, 0.0, 1.0]), r) * float(inst.hinge_sides[inst.target])
+        tangent /= np.linalg.norm(tangent) + 1e-9
+        # a door's handle is round: it turns between the fingers while the hand catches up with the door
+        return self._command(handle + 0.05 * tangent, n, CLOSED, 0.04)
+
+    def _hinge_world(self) -> np.ndarray:
+        m = _np(self.env.cabinet.pose.to_transformation_matrix()[0])
+        return m[:3, :3] @ self._inst().hinge_point() + m[:3, 3]
