@@ -167,7 +167,7 @@ def build_chair(scene: Any, inst: ChairInstance, name: str, scene_idx: int) -> B
     builder = scene.create_articulation_builder()
     builder.set_scene_idxs([scene_idx])
     builder.initial_pose = sapien.Pose(p=[0, 0, 0])
-    wheel_mat = scene.create_physical_material(static_friction=0.05, dynamic_friction=0.05, restitution=0.0)
+    wheel_mat = sapien.physx.PhysxMaterial(static_friction=0.05, dynamic_friction=0.05, restitution=0.0)
     seat = builder.create_link_builder()
     seat.set_name("seat")
     base_z = 2 * inst.wheel_r + 0.02

@@ -31,6 +31,10 @@ class _CabinetEnv(CategoryTaskEnv):
     SUPPORTED_ROBOTS = ["panda"]
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     KIND = "drawer"
+    HANDLE_X_RANGE = HANDLE_X_RANGE
+
+    def _handle_y_range(self, inst: CabinetInstance) -> tuple[float, float]:
+        return HANDLE_Y_RANGE
 
     def __init__(self, *args: Any, robot_uids: str = "panda", control_mode: Optional[str] = "pd_ee_delta_pose", **kwargs: Any) -> None:
         super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode, **kwargs)
@@ -69,7 +73,7 @@ class _CabinetEnv(CategoryTaskEnv):
                 rng = self._batched_episode_rng[i]
                 inst = self.instances[i]
                 yaw = float(rng.uniform(-YAW_RANGE, YAW_RANGE))
-                target = np.array([rng.uniform(*HANDLE_X_RANGE), rng.uniform(*HANDLE_Y_RANGE)])
+                target = np.array([rng.uniform(*self.HANDLE_X_RANGE), rng.uniform(*self._handle_y_range(inst))])
                 rot = np.pi + yaw
                 c, s = np.cos(rot), np.sin(rot)
                 h = inst.handle_centre()[:2]
@@ -144,3 +148,11 @@ class OpenCabinetDoorEnv(_CabinetEnv):
     KIND = "door"
     N_TRAIN = 25
     N_HELDOUT = 10
+    # the handle swings towards the robot and the hinge's side: start it further out and off to the other side
+    HANDLE_X_RANGE = (0.70, 0.76)
+
+    def _handle_y_range(self, inst: CabinetInstance) -> tuple[float, float]:
+        # the cabinet faces the robot (turned by pi), so its left (+y) hinge is on the robot's right (-y)
+        side = float(inst.hinge_sides[inst.target])
+        lo, hi = sorted((side * 0.02, side * 0.12))
+        return lo, hi

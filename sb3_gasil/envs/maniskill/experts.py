@@ -119,8 +119,8 @@ class CabinetExpert:
         inst = self._inst()
         s.t += 1
         if s.phase == "align":
-            # turn the hand first, a safe 15 cm in front of the handle
-            target = handle + 0.15 * n
+            # turn the hand first, a safe 12 cm in front of the handle
+            target = handle + 0.12 * n
             err = np.degrees(Rotation.from_matrix(self._desired_rotation(n) @ rot.T).magnitude())
             if (err < 4 and np.linalg.norm(target - tcp) < 0.03) or s.t > 25:
                 s.goto("approach")
@@ -136,16 +136,139 @@ class CabinetExpert:
         if self._fraction() >= 0.97 or s.phase == "hold":
             s.goto("hold")
             return np.r_[np.zeros(6), CLOSED]
+        if np.linalg.norm(handle - tcp) > 0.03:
+            # the handle slipped out of the fingers: open and grasp it again
+            s.goto("align")
+            return np.r_[np.zeros(6), OPEN]
+        speed = 0.02 if s.t < 6 else 0.04  # start gently, the grip is still settling
         if inst.kind == "drawer":
-            return self._command(handle + 0.05 * n, n, CLOSED, 0.04)
+            return self._command(handle + 0.05 * n, n, CLOSED, speed)
         hinge = self._hinge_world()
         r = handle - hinge
         r[2] = 0.0
         tangent = np.cross(np.array([0.0, 0.0, 1.0]), r) * float(inst.hinge_sides[inst.target])
         tangent /= np.linalg.norm(tangent) + 1e-9
         # a door's handle is round: it turns between the fingers while the hand catches up with the door
-        return self._command(handle + 0.05 * tangent, n, CLOSED, 0.04)
+        return self._command(handle + 0.05 * tangent, n, CLOSED, speed)
 
     def _hinge_world(self) -> np.ndarray:
         m = _np(self.env.cabinet.pose.to_transformation_matrix()[0])
         return m[:3, :3] @ self._inst().hinge_point() + m[:3, 3]
+
+
+class ChairExpert:
+    """Pushes the chair's back with both fists towards the goal (see the module docstring)."""
+
+    PUSH_Y = 0.12  # contact points either side of the back's centre line
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = _Waypoints()
+        self.state.phase = "reach"
+
+    def _contacts(self) -> np.ndarray:
+        """``(2, 3)``: points just behind the back's rear face, for arm 0 (-y) then arm 1 (+y)."""
+        inst = self.env.instances[0]
+        m = _np(self.env.chairs[0].back.pose.to_transformation_matrix()[0])
+        local = np.array([[-0.5 * inst.back_t - 0.01, -self.PUSH_Y, 0.1], [-0.5 * inst.back_t - 0.01, self.PUSH_Y, 0.1]])
+        return local @ m[:3, :3].T + m[:3, 3]
+
+    def act(self) -> np.ndarray:
+        s = self.state
+        s.t += 1
+        tcps = _np(self.env.tcp_positions()[0])
+        contacts = self._contacts()
+        chair = _np(self.env.chair_xy()[0])
+        goal = _np(self.env.goal[0, :2])
+        to_goal = np.r_[goal - chair, 0.0]
+        dist = np.linalg.norm(to_goal)
+        direction = to_goal / (dist + 1e-9)
+        out = []
+        if s.phase == "reach":
+            behind = contacts - 0.06 * np.r_[direction[:2], 0.0]
+            if np.all(np.linalg.norm(behind - tcps, axis=1) < 0.02) or s.t > 40:
+                s.goto("push")
+            for k in range(2):
+                out += [*move_action(tcps[k], behind[k]), CLOSED]
+            return np.asarray(out, np.float32)
+        # push both contacts along the direction to the goal; the arm on the far side of the bearing pushes harder
+        forward = np.r_[self.env.chairs[0].seat.pose.to_transformation_matrix()[0, :3, 0].cpu().numpy()[:2], 0.0]
+        turn = np.cross(forward, direction)[2]
+        for k in range(2):
+            gain = 1.0 + (0.8 * turn if k == 0 else -0.8 * turn)
+            step = min(0.04, dist) * gain
+            out += [*move_action(tcps[k], contacts[k] + step * direction), CLOSED]
+        return np.asarray(out, np.float32)
+
+
+class BucketExpert:
+    """Pinches the bucket's rim with both hands, lifts, carries and sets it on the platform."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.reset()
+
+    def reset(self) -> None:
+        self.state = _Waypoints()
+        self.state.phase = "above"
+        self._hold: np.ndarray | None = None
+
+    def _rim(self) -> np.ndarray:
+        """``(2, 3)``: grasp points on the rim at -y (arm 0) and +y (arm 1)."""
+        inst = self.env.instances[0]
+        p = _np(self.env.bucket.pose.p[0])
+        z = p[2] + inst.height - 0.015
+        return np.array([[p[0], p[1] - inst.radius, z], [p[0], p[1] + inst.radius, z]])
+
+    def act(self) -> np.ndarray:
+        from sb3_gasil.envs.maniskill.bimanual import PLATFORM_HALF, PLATFORM_X
+
+        s = self.state
+        s.t += 1
+        tcps = _np(self.env.tcp_positions()[0])
+        rim = self._rim()
+        grip = OPEN
+        if s.phase == "above":
+            targets = rim + np.array([0, 0, 0.08])
+            if np.all(np.linalg.norm(targets - tcps, axis=1) < 0.015) or s.t > 30:
+                s.goto("down")
+        elif s.phase == "down":
+            targets = rim
+            if np.all(np.linalg.norm(targets - tcps, axis=1) < 0.01) or s.t > 20:
+                s.goto("close")
+        elif s.phase == "close":
+            targets, grip = rim, CLOSED
+            if s.t > 6:
+                s.goto("lift")
+                self._hold = tcps.copy()
+                self._start_x = float(_np(self.env.bucket.pose.p[0])[0])
+        else:
+            assert self._hold is not None
+            grip = CLOSED
+            lift = 2 * PLATFORM_HALF[2] + 0.06
+            dx = PLATFORM_X - self._start_x
+            if s.phase == "lift":
+                targets = self._hold + np.array([0, 0, lift])
+                if np.all(np.abs(targets[:, 2] - tcps[:, 2]) < 0.015) or s.t > 25:
+                    s.goto("carry")
+            elif s.phase == "carry":
+                targets = self._hold + np.array([dx, 0, lift])
+                if np.all(np.linalg.norm(targets - tcps, axis=1) < 0.015) or s.t > 30:
+                    s.goto("lower")
+            elif s.phase == "lower":
+                targets = self._hold + np.array([dx, 0, 2 * PLATFORM_HALF[2] + 0.005])
+                if np.all(np.abs(targets[:, 2] - tcps[:, 2]) < 0.01) or s.t > 25:
+                    s.goto("release")
+            elif s.phase == "release":
+                targets, grip = tcps, OPEN
+                if s.t > 5:
+                    s.goto("retreat")
+            else:
+                targets, grip = tcps + np.array([0, 0, 0.05]), OPEN
+        out = []
+        for k in range(2):
+            out += [*move_action(tcps[k], targets[k], 0.04), grip]
+        return np.asarray(out, np.float32)

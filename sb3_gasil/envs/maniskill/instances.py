@@ -101,7 +101,8 @@ class CabinetInstance:
             raise ValueError(f"kind: expected 'drawer' or 'door', got {kind!r}")
         rng = np.random.default_rng([category_seed, instance_id, 0xCAB1 if kind == "drawer" else 0xD00E])
         depth = float(rng.uniform(0.35, 0.5))
-        width = float(rng.uniform(0.4, 0.75))
+        # a door wider than ~0.5 m swings its handle out of a fixed arm's reach
+        width = float(rng.uniform(0.4, 0.75) if kind == "drawer" else rng.uniform(0.35, 0.65))
         height = float(rng.uniform(0.28, 0.38))
         # a cabinet on a stand: its handles sit 0.55-0.9 m up, where a floor-mounted Panda can hold its hand level
         leg_height = float(rng.uniform(0.5, 0.58))
@@ -116,13 +117,13 @@ class CabinetInstance:
             max_z = max(0.0, 0.5 * plate_h - 0.5 * handle.length - 0.03) if handle.kind == "vbar" else 0.2 * plate_h
             hy, hz = float(rng.uniform(-max_y, max_y)), float(rng.uniform(-max_z, max_z))
         else:
-            n_parts = 2 if width > 0.55 and rng.random() < 0.5 else 1
+            n_parts = 2 if width > 0.5 and rng.random() < 0.6 else 1
             target = int(rng.integers(n_parts))
             if n_parts == 2:
                 hinge_sides = (-1, +1)  # right door hinges right, left door hinges left
             else:
                 hinge_sides = (int(rng.choice([-1, 1])),)
-            travel = float(rng.uniform(1.2, 1.5))
+            travel = float(rng.uniform(1.1, 1.4))
             plate_w, plate_h = width / n_parts, height
             handle = HandleSpec.generate(rng, DOOR_HANDLE_TYPES, 0.5 * plate_w, plate_h, round=True)
             # the handle sits near the free edge: opposite the hinge

@@ -1,0 +1,231 @@
+"""``GASIL-PushChair-v0`` and ``GASIL-MoveBucket-v0``: two Panda arms.
+
+Two fixed-base Pandas stand side by side at ``y = -0.35`` and ``y = +0.35``,
+facing +x, each driven with ManiSkill's ``pd_ee_delta_pos`` (a TCP
+displacement of up to 10 cm a step, then its gripper): the flattened action
+is 8-D, arm ``panda-0`` (at -y) first. Both start tucked with their hands
+pointing down.
+
+- PushChair: a procedurally generated swivel chair stands 0.45 m ahead with
+  its back to the robots; success is the chair's centre within 10 cm of a
+  goal 0.18-0.28 m further out, with the chair upright (tilt under 0.2 rad).
+  The goal is not visible in a point cloud, so the observation's robot state
+  ends with the goal's (x, y).
+- MoveBucket: a procedurally generated bucket with a ball inside stands
+  0.45 m ahead; success is the bucket standing on the platform 0.22 m
+  further out, upright (tilt under 0.2 rad) with the ball still inside.
+
+Success ends the episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Articulation, Pose
+
+from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
+from sb3_gasil.envs.maniskill.builders import BuiltBucket, BuiltChair, build_bucket, build_chair
+from sb3_gasil.envs.maniskill.instances import BucketInstance, ChairInstance
+
+ARM_Y = 0.35
+MAX_TILT = 0.2
+
+
+def _tilt(pose: Pose) -> torch.Tensor:
+    """Angle between a body's z axis and the world's, ``(B,)``."""
+    m = pose.to_transformation_matrix()
+    return torch.arccos(m[:, 2, 2].clamp(-1.0, 1.0))
+
+
+class _TwoArmEnv(CategoryTaskEnv):
+    SUPPORTED_ROBOTS = [("panda", "panda")]
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
+    CAMERA_EYES = ((-0.3, -0.7, 1.0), (-0.3, 0.7, 1.0))
+    CAMERA_TARGET = (0.6, 0.0, 0.2)
+
+    def __init__(self, *args: Any, robot_uids: tuple = ("panda", "panda"), control_mode: Optional[str] = "pd_ee_delta_pos", **kwargs: Any) -> None:
+        super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode, **kwargs)
+
+    def _load_agent(self, options: dict) -> None:
+        super()._load_agent(options, [sapien.Pose(p=[0, -ARM_Y, 0]), sapien.Pose(p=[0, ARM_Y, 0])])
+
+    def _reset_arms(self, b: int) -> None:
+        # tucked, hand pointing down, TCP about 0.38 m ahead of its base and 0.32 m up
+        for k, agent in enumerate(self.agent.agents):
+            rest = torch.tensor([0.0, -0.5, 0.0, -2.6, 0.0, 2.1, np.pi / 4, 0.04, 0.04]).repeat(b, 1)
+            noise = torch.randn((b, 9)) * self.robot_init_qpos_noise
+            noise[:, -2:] = 0
+            agent.robot.set_pose(Pose.create_from_pq(p=torch.tensor([[0.0, (2 * k - 1) * ARM_Y, 0.0]]).repeat(b, 1)))
+            agent.reset(rest + noise)
+
+    def tcp_positions(self) -> torch.Tensor:
+        """``(B, 2, 3)``: both TCPs."""
+        return torch.stack([a.tcp.pose.p for a in self.agent.agents], dim=1)
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        return self.compute_dense_reward(obs, action, info) / 5.0
+
+    def make_expert(self) -> Any:
+        from sb3_gasil.envs.maniskill import experts
+
+        return experts.ChairExpert(self) if isinstance(self, PushChairEnv) else experts.BucketExpert(self)
+
+
+@register_env("GASIL-PushChair-v0", max_episode_steps=150)
+class PushChairEnv(_TwoArmEnv):
+    """Push a procedurally generated swivel chair to a goal (26 train / 10 held-out instances)."""
+
+    N_TRAIN = 26
+    N_HELDOUT = 10
+    GOAL_RADIUS = 0.1
+
+    @classmethod
+    def make_instance(cls, instance_id: int, category_seed: int) -> ChairInstance:
+        return ChairInstance.generate(instance_id, category_seed)
+
+    def _build_objects(self, options: dict) -> None:
+        self.chairs: list[BuiltChair] = [build_chair(self.scene, inst, f"chair_{i}", i) for i, inst in enumerate(self.instances)]
+        self.chair = Articulation.merge([c.articulation for c in self.chairs], name="chair")
+        self.part_links = [[c.seat for c in self.chairs], [c.back for c in self.chairs]]
+        self.goal = torch.zeros((self.num_envs, 3), device=self.device)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
+        with torch.device(self.device):
+            ps, qs = [], []
+            for i in env_idx.tolist():
+                rng = self._batched_episode_rng[i]
+                inst = self.instances[i]
+                yaw = float(rng.uniform(-0.2, 0.2))
+                centre = np.array([0.45 + 0.5 * inst.seat_d + rng.uniform(0, 0.04), rng.uniform(-0.05, 0.05), 0.0])
+                pose = yaw_pose(centre, yaw)
+                ps.append(pose.p)
+                qs.append(pose.q)
+                dist, bearing = rng.uniform(0.18, 0.28), rng.uniform(-0.4, 0.4)
+                self.goal[i] = torch.tensor([centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), 0.0])
+            self.chair.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
+            self.chair.set_qpos(torch.zeros_like(self.chair.qpos[env_idx]))
+            self.chair.set_qvel(torch.zeros_like(self.chair.qvel[env_idx]))
+            self.chair.set_root_linear_velocity(torch.zeros((len(env_idx), 3)))
+            self.chair.set_root_angular_velocity(torch.zeros((len(env_idx), 3)))
+            self._reset_arms(len(env_idx))
+
+    def robot_state(self) -> torch.Tensor:
+        return torch.cat([super().robot_state(), self.goal[:, :2]], dim=-1)
+
+    def chair_xy(self) -> torch.Tensor:
+        return self.chair.pose.p[:, :2]
+
+    def evaluate(self) -> dict[str, torch.Tensor]:
+        dist = torch.linalg.norm(self.chair_xy() - self.goal[:, :2], dim=1)
+        tilt = _tilt(self.chair.pose)
+        upright = tilt < MAX_TILT
+        return {
+            "success": (dist < self.GOAL_RADIUS) & upright,
+            "goal_distance": dist,
+            "tilt": tilt,
+            **self._info_common(),
+        }
+
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        obs = {"goal_pos": self.goal[:, :2]}
+        if self.obs_mode_struct.use_state:
+            obs.update(chair_pose=self.chair.pose.raw_pose)
+        return obs
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        back = torch.stack([c.back.pose.p[0] for c in self.chairs])
+        reach = 1 - torch.tanh(4 * torch.linalg.norm(self.tcp_positions() - back[:, None], dim=2).mean(dim=1))
+        move = 2 * (1 - torch.tanh(5 * info["goal_distance"]))
+        reward = reach + move - info["tilt"].clamp(max=1.0)
+        return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
+
+
+PLATFORM_HALF = (0.12, 0.22, 0.03)
+PLATFORM_X = 0.67
+
+
+@register_env("GASIL-MoveBucket-v0", max_episode_steps=150)
+class MoveBucketEnv(_TwoArmEnv):
+    """Lift a procedurally generated bucket, a ball inside, onto a platform (29 train / 10 held-out instances)."""
+
+    N_TRAIN = 29
+    N_HELDOUT = 10
+
+    @classmethod
+    def make_instance(cls, instance_id: int, category_seed: int) -> BucketInstance:
+        return BucketInstance.generate(instance_id, category_seed)
+
+    def _build_objects(self, options: dict) -> None:
+        self.buckets: list[BuiltBucket] = [build_bucket(self.scene, inst, f"bucket_{i}", i) for i, inst in enumerate(self.instances)]
+        self.bucket = Articulation.merge([b.articulation for b in self.buckets], name="bucket")
+        self.part_links = [[b.body for b in self.buckets], [b.handle for b in self.buckets]]
+        balls = [
+            actors.build_sphere(self.scene, inst.ball_r, color=[0.9, 0.2, 0.2, 1], name=f"ball_{i}", scene_idxs=[i],
+                                initial_pose=sapien.Pose(p=[0.45, 0, 0.1]))
+            for i, inst in enumerate(self.instances)
+        ]
+        from mani_skill.utils.structs import Actor
+
+        self.ball = Actor.merge(balls, name="ball")
+        self.platform = actors.build_box(self.scene, list(PLATFORM_HALF), color=[0.5, 0.5, 0.55, 1], name="platform",
+                                         body_type="static", initial_pose=sapien.Pose(p=[PLATFORM_X, 0, PLATFORM_HALF[2]]))
+        self._radius = torch.tensor([inst.radius for inst in self.instances], device=self.device)
+        self._height = torch.tensor([inst.height for inst in self.instances], device=self.device)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
+        with torch.device(self.device):
+            ps, qs, balls = [], [], []
+            for i in env_idx.tolist():
+                rng = self._batched_episode_rng[i]
+                inst = self.instances[i]
+                centre = np.array([0.42 + rng.uniform(-0.02, 0.02), rng.uniform(-0.03, 0.03), 0.001])
+                pose = yaw_pose(centre, float(rng.uniform(-np.pi, np.pi)))
+                ps.append(pose.p)
+                qs.append(pose.q)
+                balls.append(centre + np.array([0.0, 0.0, inst.wall + inst.ball_r + 0.005]))
+            self.bucket.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
+            self.bucket.set_qpos(torch.zeros_like(self.bucket.qpos[env_idx]))
+            self.bucket.set_qvel(torch.zeros_like(self.bucket.qvel[env_idx]))
+            self.bucket.set_root_linear_velocity(torch.zeros((len(env_idx), 3)))
+            self.bucket.set_root_angular_velocity(torch.zeros((len(env_idx), 3)))
+            self.ball.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(balls), dtype=torch.float32)))
+            self.ball.set_linear_velocity(torch.zeros((len(env_idx), 3)))
+            self._reset_arms(len(env_idx))
+
+    def evaluate(self) -> dict[str, torch.Tensor]:
+        p = self.bucket.pose.p
+        top = 2 * PLATFORM_HALF[2]
+        on_xy = (torch.abs(p[:, 0] - PLATFORM_X) < PLATFORM_HALF[0]) & (torch.abs(p[:, 1]) < PLATFORM_HALF[1])
+        on_z = torch.abs(p[:, 2] - top) < 0.02
+        rel = self.ball.pose.p - p
+        ball_in = (torch.linalg.norm(rel[:, :2], dim=1) < self._radius) & (rel[:, 2] > 0) & (rel[:, 2] < self._height + 0.02)
+        tilt = _tilt(self.bucket.pose)
+        upright = tilt < MAX_TILT
+        static = torch.linalg.norm(self.bucket.root_linear_velocity, dim=1) < 0.1
+        return {
+            "success": on_xy & on_z & ball_in & upright & static,
+            "on_platform": on_xy & on_z,
+            "ball_inside": ball_in,
+            "tilt": tilt,
+            **self._info_common(),
+        }
+
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        obs: dict[str, torch.Tensor] = {}
+        if self.obs_mode_struct.use_state:
+            obs.update(bucket_pose=self.bucket.pose.raw_pose, ball_pos=self.ball.pose.p)
+        return obs
+
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        p = self.bucket.pose.p
+        target = torch.tensor([PLATFORM_X, 0.0, 2 * PLATFORM_HALF[2]], device=self.device)
+        reach = 1 - torch.tanh(4 * torch.linalg.norm(self.tcp_positions() - p[:, None] - torch.tensor([0, 0, 0.1]), dim=2).mean(dim=1))
+        carry = 2 * (1 - torch.tanh(4 * torch.linalg.norm(p - target, dim=1)))
+        reward = reach + carry + info["ball_inside"].float() - info["tilt"].clamp(max=1.0)
+        return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
