@@ -3,6 +3,7 @@
 ::
 
     sb3-gasil demos --env GASIL-FastDrawer-v0 --episodes-per-instance 5 --out demos/fastdrawer.h5
+    sb3-gasil demos --env GASIL-OpenCabinetDrawer-v0 --episodes-per-instance 5 --out demos/drawer.h5
     sb3-gasil train --config zoo_configs/fastdrawer.yml [--method V] [--seed 0] [--out runs/x]
     sb3-gasil evaluate --model runs/x/model.zip --env GASIL-FastDrawer-v0 --split heldout
     sb3-gasil tune --config zoo_configs/fastdrawer.yml --trials 20 --storage sqlite:///gasil.db
@@ -14,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
@@ -40,9 +42,32 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_demos(args: argparse.Namespace) -> int:
-    from sb3_gasil.demos import record_expert_demos, save_demos
+    from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
+    from sb3_gasil.envs import is_maniskill_id
 
     env_kwargs = _parse_env_kwargs(args.env_kwargs)
+    if is_maniskill_id(args.env):
+        from sb3_gasil.envs.maniskill.recording import record_demos
+
+        bar = _progress_bar(0, "demos")
+        done = [0]
+
+        def progress_ms(n: int, total: int) -> None:
+            bar.total = total
+            bar.update(n - done[0])
+            done[0] = n
+
+        t0 = time.time()
+        stats = record_demos(args.env, args.out, args.episodes_per_instance, args.split, args.seed,
+                             instance_ids=args.instances or None, progress=progress_ms, **env_kwargs)
+        bar.close()
+        back = load_demos(args.out)
+        print(
+            f"wrote {stats['episodes']} successful episodes of {stats['attempts']} tried ({back.n_transitions} transitions, "
+            f"{len(back.instance_ids)} instances) to {args.out} and {Path(args.out).with_suffix('.json')} "
+            f"with RecordEpisode in {time.time() - t0:.1f} s"
+        )
+        return 0
     env = gym.make(args.env, **env_kwargs)
     n_ids = len(env.unwrapped.instance_ids(args.split))  # type: ignore[attr-defined]
     bar = _progress_bar(n_ids * args.episodes_per_instance, "demos")
@@ -53,6 +78,8 @@ def cmd_demos(args: argparse.Namespace) -> int:
         done[0] = n
 
     t0 = time.time()
+    if args.instances:
+        raise SystemExit("--instances: only for ManiSkill tasks; pass --env-kwargs instance_ids=[...] to a numpy env")
     dataset = record_expert_demos(env, args.episodes_per_instance, args.split, args.seed, progress=progress)
     bar.close()
     env_info = {"env_id": args.env, "env_kwargs": env_kwargs, "max_episode_steps": env.spec.max_episode_steps if env.spec else None}
@@ -75,7 +102,7 @@ def load_config(path: Path) -> tuple[str, dict[str, Any]]:
     if not isinstance(raw, dict) or len(raw) != 1:
         raise SystemExit(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
     env_id, cfg = next(iter(raw.items()))
-    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "n_timesteps", "method", "policy", "demos", "hyperparams", "eval", "log_interval"}
+    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "vec_env", "n_timesteps", "method", "policy", "demos", "hyperparams", "eval", "log_interval"}
     unknown = set(cfg) - known
     if unknown:
         raise SystemExit(f"{path}: unknown keys {sorted(unknown)} under {env_id}; known: {sorted(known)}")
@@ -86,9 +113,14 @@ def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos:
     """The GAILSAC model a zoo config describes, on its vectorised env."""
     from stable_baselines3.common.env_util import make_vec_env
 
-    from sb3_gasil import GAILSAC, METHODS
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    venv = make_vec_env(env_id, n_envs=int(cfg.get("n_envs", 4)), seed=seed, env_kwargs=dict(cfg.get("env_kwargs", {})))
+    from sb3_gasil import GAILSAC, METHODS
+    from sb3_gasil.envs import make
+
+    vec_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[cfg.get("vec_env", "dummy")]
+    venv = make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
+                        env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_cls)
     hyper = dict(cfg.get("hyperparams", {}))
     return GAILSAC(cfg.get("policy", "PointCloudPolicy"), venv, expert_demos=demos, seed=seed, verbose=verbose,
                    **METHODS[method], **hyper)
@@ -100,6 +132,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from sb3_gasil import METHODS
     from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
+    from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.plotting import plot_training
 
@@ -119,7 +152,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         demos = load_demos(args.demos)
     else:
         demo_cfg = cfg.get("demos", {})
-        demo_env = gym.make(env_id, **env_kwargs)
+        demo_env = make(env_id, **env_kwargs)
         print(f"recording demonstrations on the spot ({demo_cfg.get('episodes_per_instance', 5)} per instance)...")
         demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
         save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
@@ -135,7 +168,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     episodes = int(eval_cfg.get("episodes_per_instance", 3))
     results: dict[str, Any] = {"env_id": env_id, "method": method, "seed": seed, "timesteps": total, "train_seconds": train_s}
     for split in ("train", "heldout"):
-        ev = gym.make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
+        ev = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
         rates = evaluate_success(model_policy(model), ev, ev.unwrapped.instance_ids(split), episodes)  # type: ignore[attr-defined]
         results[f"success_{split}"] = float(np.mean(list(rates.values())))
         results[f"success_{split}_per_instance"] = rates
@@ -150,6 +183,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     import optuna
 
     from sb3_gasil.demos import load_demos, record_expert_demos
+    from sb3_gasil.envs import make
     from sb3_gasil.tuning import make_objective
 
     env_id, cfg = load_config(Path(args.config))
@@ -159,7 +193,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         demos = load_demos(args.demos)
     else:
         n = int(cfg.get("demos", {}).get("episodes_per_instance", 5))
-        demos = record_expert_demos(gym.make(env_id, **cfg.get("env_kwargs", {})), n)
+        demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), n)
     study = optuna.create_study(
         direction="maximize",
         study_name=args.study_name,
@@ -180,8 +214,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_gasil import GAILSAC
     from sb3_gasil.evaluation import evaluate_success, model_policy
 
+    from sb3_gasil.envs import make
+
     model = GAILSAC.load(args.model)
-    env = gym.make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
+    env = make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
     rates = evaluate_success(model_policy(model), env, env.unwrapped.instance_ids(args.split), args.episodes)  # type: ignore[attr-defined]
     print(json.dumps({"split": args.split, "success": float(np.mean(list(rates.values()))), "per_instance": rates}, indent=1))
     return 0
@@ -198,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="train", choices=["train", "heldout", "all"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--instances", type=int, nargs="*", default=None, help="ManiSkill tasks: only these instance ids")
     p.set_defaults(func=cmd_demos)
 
     p = sub.add_parser("train", help="train GAILSAC from a zoo config (demos recorded on the spot if none given)")
