@@ -383,6 +383,7 @@ def record_expert_demos(
     seed: int = 0,
     max_attempts_per_episode: int = 5,
     progress: Optional[Callable[[int, int], None]] = None,
+    instance_ids: Optional[Sequence[int]] = None,
 ) -> DemoDataset:
     """Run the env's scripted expert and keep its successful episodes.
 
@@ -393,9 +394,10 @@ def record_expert_demos(
     :param seed: seeds episode ``k`` of the run with ``seed + k``
     :param max_attempts_per_episode: failed tries allowed per wanted episode before giving up on it
     :param progress: called with (episodes done, episodes wanted)
+    :param instance_ids: only these instances (default: every instance of ``split``)
     """
     base = env.unwrapped
-    ids = list(base.instance_ids(split))  # type: ignore[attr-defined]
+    ids = list(instance_ids) if instance_ids is not None else list(base.instance_ids(split))  # type: ignore[attr-defined]
     expert = base.make_expert()  # type: ignore[attr-defined]
     trajs: list[Trajectory] = []
     wanted = len(ids) * episodes_per_instance

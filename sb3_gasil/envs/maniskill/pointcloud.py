@@ -111,39 +111,50 @@ class _MeshSampler:
                     continue
                 per_scene[int(scene_idx)].append((mesh, _rgb_of(obj, j), len(self.objects), j))
             self.objects.append(obj)
-        self.points, self.rgb, self.obj_index, self.body_index, self.seg = [], [], [], [], []
+        # per scene: local points, colours, segmentation ids, and which (object, body) each point rides on
+        self.points, self.rgb, self.seg, self.group, self.bodies = [], [], [], [], []
         for items in per_scene:
             areas = np.array([m.area for m, _, _, _ in items])
             counts = np.maximum(1, np.round(n_pool * areas / areas.sum()).astype(int))
-            pts, cols, oidx, bidx, segs = [], [], [], [], []
-            for (mesh, rgb, k, j), c in zip(items, counts):
+            pts, cols, segs, groups = [], [], [], []
+            for g, ((mesh, rgb, k, j), c) in enumerate(zip(items, counts)):
                 p, _ = trimesh_sample(mesh, int(c), rng)
                 pts.append(p)
                 cols.append(np.repeat(rgb[None], len(p), 0))
-                oidx.append(np.full(len(p), k))
-                bidx.append(np.full(len(p), j))
                 segs.append(np.full(len(p), int(self.objects[k].per_scene_id.reshape(-1)[j])))
+                groups.append(np.full(len(p), g))
             self.points.append(torch.from_numpy(np.concatenate(pts).astype(np.float32)))
             self.rgb.append(torch.from_numpy(np.concatenate(cols)))
-            self.obj_index.append(np.concatenate(oidx))
-            self.body_index.append(np.concatenate(bidx))
             self.seg.append(torch.from_numpy(np.concatenate(segs)))
+            self.group.append(torch.from_numpy(np.concatenate(groups)))
+            self.bodies.append([(k, j) for _, _, k, j in items])
 
-    def world_points(self, scene: int) -> torch.Tensor:
-        """The scene's pool moved to the bodies' current poses, ``(P, 3)``."""
-        oidx, bidx = self.obj_index[scene], self.body_index[scene]
-        mats = {}
-        out = torch.empty_like(self.points[scene])
-        keys = oidx * 10_000 + bidx
-        for key in np.unique(keys):
-            k, j = divmod(int(key), 10_000)
-            if (k, j) not in mats:
-                pose = self.objects[k].pose
-                mats[(k, j)] = pose.to_transformation_matrix()[j if pose.raw_pose.shape[0] > 1 else 0].cpu()
-            m = mats[(k, j)]
-            sel = torch.from_numpy(keys == key)
-            out[sel] = self.points[scene][sel] @ m[:3, :3].T + m[:3, 3]
-        return out
+    def pool_size(self, scene: int) -> int:
+        return int(self.points[scene].shape[0])
+
+    def world_points(self, scene: int, idx: torch.Tensor) -> torch.Tensor:
+        """Pool points ``idx`` of ``scene`` at the bodies' current poses, ``(len(idx), 3)``."""
+        raw = torch.stack([self._raw_pose(k, j) for k, j in self.bodies[scene]]).cpu()  # (G, 7): p, q (wxyz)
+        rot = _quat_to_matrix(raw[:, 3:])
+        g = self.group[scene][idx]
+        return torch.einsum("nij,nj->ni", rot[g], self.points[scene][idx]) + raw[g, :3]
+
+    def _raw_pose(self, k: int, j: int) -> torch.Tensor:
+        raw = self.objects[k].pose.raw_pose
+        return raw[j if raw.shape[0] > 1 else 0]
+
+
+def _quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices of unit quaternions ``(G, 4)`` in (w, x, y, z) order."""
+    w, x, y, z = q.unbind(-1)
+    return torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(-1, 3, 3)
 
 
 def trimesh_sample(mesh: Any, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -238,6 +249,12 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             episode_seed = int(np.atleast_1d(seed)[0]) if seed is not None else 0
             self._sampler = _MeshSampler(base, self.pool_factor * self.n_points, np.random.default_rng([self._seed, episode_seed]))
 
+    def _draw(self, n: int) -> torch.Tensor:
+        """N indices into ``n`` candidate points: without replacement when there are enough."""
+        if n >= self.n_points:
+            return torch.randperm(n, generator=self._gen)[: self.n_points]
+        return torch.randint(0, n, (self.n_points,), generator=self._gen)
+
     def observation(self, observation: Any) -> dict[str, torch.Tensor]:
         base = self.base_env
         if not self._parts:
@@ -246,7 +263,12 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         for i in range(base.num_envs):
             if self.source == "mesh":
                 assert self._sampler is not None
-                pts, col, sid = self._sampler.world_points(i), self._sampler.rgb[i], self._sampler.seg[i]
+                n = self._sampler.pool_size(i)
+                idx = self._draw(n)
+                xyz.append(self._sampler.world_points(i, idx))
+                rgb.append(self._sampler.rgb[i][idx])
+                seg.append(self._sampler.seg[i][idx].long())
+                continue
             else:
                 pc = observation["pointcloud"]
                 valid = pc["xyzw"][i, :, 3] > 0
@@ -259,7 +281,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             n = pts.shape[0]
             if n == 0:
                 raise RuntimeError(f"{type(base).__name__}: no points from the {self.source} source in scene {i}")
-            idx = torch.randperm(n, generator=self._gen)[: self.n_points] if n >= self.n_points else torch.randint(0, n, (self.n_points,), generator=self._gen)
+            idx = self._draw(n)
             xyz.append(pts[idx])
             rgb.append(col[idx].to(torch.uint8))
             seg.append(sid[idx].long())
@@ -304,7 +326,7 @@ class SB3Adapter(gym.Wrapper):
             x = x.detach().cpu().numpy()
         if isinstance(x, np.ndarray) and x.ndim >= 1 and x.shape[0] == 1:
             x = x[0]
-        if isinstance(x, np.ndarray) and x.ndim == 0:
+        if isinstance(x, np.generic) or (isinstance(x, np.ndarray) and x.ndim == 0):
             return x.item()
         return x
 

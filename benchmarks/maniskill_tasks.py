@@ -1,0 +1,132 @@
+"""The SAPIEN tasks: env steps per second per point-cloud source, and scripted-expert success.
+
+    python -m benchmarks.maniskill_tasks [--quick] [--tasks GASIL-OpenCabinetDrawer-v0 ...]
+
+Steps/s: random actions in one process, 1200 points, resets (a scene rebuild
+with a new instance) included whenever an episode ends, against the same task
+with no observation at all (``obs_mode="none"``, no wrapper). Expert success:
+one episode per instance of each split (seed = instance id), with the mesh
+source (the expert reads privileged state, the observation does not matter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import sb3_gasil  # noqa: F401
+from sb3_gasil.envs.maniskill import TASK_IDS, make_env
+
+
+def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -> float:
+    """Random-action steps/s; ``source=None`` is the bare task with ``obs_mode="none"``."""
+    if source is None:
+        env = gym.make(task, obs_mode="none", num_envs=1)
+        space = env.unwrapped.single_action_space
+        space = gym.spaces.utils.flatten_space(space) if isinstance(space, gym.spaces.Dict) else space
+
+        def act(a: np.ndarray):
+            if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):
+                keys = list(env.unwrapped.single_action_space.spaces)
+                half = len(a) // len(keys)
+                return {k: a[None, i * half:(i + 1) * half] for i, k in enumerate(keys)}
+            return a[None]
+    else:
+        env = make_env(task, source=source, n_points=1200)
+        space = env.action_space
+
+        def act(a: np.ndarray):
+            return a
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        a = rng.uniform(-1, 1, space.shape).astype(np.float32)
+        _, _, terminated, truncated, _ = env.step(act(a))
+        if bool(terminated.any() if hasattr(terminated, "any") else terminated) or bool(truncated.any() if hasattr(truncated, "any") else truncated):
+            env.reset(seed=seed + k + 1)
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def expert_success(task: str, split: str, limit: int | None = None) -> dict:
+    env = make_env(task, source="mesh", n_points=64, split=split)
+    base = env.unwrapped
+    expert = base.make_expert()
+    ids = list(base.instance_ids(split))[:limit]
+    outcome, lengths = {}, []
+    t0 = time.perf_counter()
+    for iid in ids:
+        env.reset(seed=iid, options={"instance_id": iid})
+        expert.reset()
+        n = 0
+        while True:
+            _, _, terminated, truncated, info = env.step(expert.act())
+            n += 1
+            if terminated or truncated:
+                break
+        outcome[iid] = bool(info["success"])
+        if outcome[iid]:
+            lengths.append(n)
+    env.close()
+    return {
+        "success_rate": float(np.mean(list(outcome.values()))),
+        "episodes": len(ids),
+        "failed_instances": [i for i, ok in outcome.items() if not ok],
+        "mean_steps_of_successes": float(np.mean(lengths)) if lengths else None,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def run(quick: bool = False, tasks: tuple[str, ...] = TASK_IDS) -> dict:
+    result: dict = {}
+    for task in tasks:
+        entry: dict = {
+            "steps_per_s": {
+                "no_obs": steps_per_second(task, None, 100 if quick else 600),
+                "mesh": steps_per_second(task, "mesh", 100 if quick else 600),
+                "camera": steps_per_second(task, "camera", 30 if quick else 150),
+            }
+        }
+        entry["expert"] = {split: expert_success(task, split, 3 if quick else None) for split in ("train", "heldout")}
+        result[task] = entry
+        print(task, json.dumps(entry), flush=True)
+    return result
+
+
+def markdown(result: dict) -> str:
+    lines = [
+        "| task | steps/s no obs | steps/s mesh | steps/s camera | expert success train | expert success held-out |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for task, e in result.items():
+        s, x = e["steps_per_s"], e["expert"]
+        lines.append(
+            f"| {task} | {s['no_obs']:.0f} | {s['mesh']:.0f} | {s['camera']:.1f} | "
+            f"{x['train']['success_rate']:.2f} ({x['train']['episodes']}) | {x['heldout']['success_rate']:.2f} ({x['heldout']['episodes']}) |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--tasks", nargs="*", default=list(TASK_IDS))
+    parser.add_argument("--out", default="bench_results")
+    args = parser.parse_args()
+    result = run(args.quick, tuple(args.tasks))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "maniskill_tasks.json").write_text(json.dumps(result, indent=1))
+    (out / "maniskill_tasks.md").write_text(markdown(result) + "\n")
+    print(markdown(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""PointCloudObservationWrapper: the project's layout from cameras and from meshes, for SB3."""
+
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+from sb3_gasil.envs import make
+from sb3_gasil.envs.maniskill import TASK_IDS, make_env
+from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
+from sb3_gasil.spaces import PointCloudLayout
+
+UNCONVENTIONAL = "ignore:Your observation .* has an unconventional shape"  # a custom extractor reads them
+
+
+@pytest.mark.parametrize("source", ["mesh", "camera"])
+def test_layout_and_non_empty_masks_from_both_sources(source):
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source=source, n_points=600, instance_ids=[3])
+    obs, _ = env.reset(seed=0)
+    assert PointCloudLayout.from_space(env.observation_space) == PointCloudLayout(600, 2, 25)
+    assert obs["xyz"].dtype == np.float32 and obs["rgb"].dtype == np.uint8 and obs["mask"].dtype == np.uint8
+    drawer, handle = obs["mask"][:, 0].astype(bool), obs["mask"][:, 1].astype(bool)
+    assert drawer.sum() > 20 and handle.sum() > 0
+    assert not np.any(drawer & handle), "the handle is its own link"
+    # handle points lie around the handle's grasp centre; no point is below the floor
+    centre = env.unwrapped.handle_grasp_point()[0].numpy()
+    assert np.linalg.norm(obs["xyz"][handle] - centre, axis=1).max() < 0.2
+    assert obs["xyz"][:, 2].min() > -0.01
+    env.close()
+
+
+@pytest.mark.parametrize("task", TASK_IDS)
+def test_masks_are_non_empty_on_every_task(task):
+    env = make_env(task, source="mesh", n_points=1200)
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        assert np.all(obs["mask"].sum(axis=0) > 0), f"{task}: an empty mask {obs['mask'].sum(axis=0)}"
+    env.close()
+
+
+def test_mesh_points_follow_the_moving_parts():
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=1200, instance_ids=[3])
+    obs, _ = env.reset(seed=0)
+    base = env.unwrapped
+    before = obs["xyz"][obs["mask"][:, 1] == 1].mean(axis=0)
+    qpos = base.cabinet.get_qpos()
+    qpos[:, base.instances[0].target] = 0.2
+    base.cabinet.set_qpos(qpos)
+    obs, *_ = env.step(np.zeros(7, np.float32))
+    after = obs["xyz"][obs["mask"][:, 1] == 1].mean(axis=0)
+    moved = np.linalg.norm(after - before)
+    assert 0.15 < moved < 0.25, moved
+    env.close()
+
+
+@pytest.mark.filterwarnings(UNCONVENTIONAL)
+@pytest.mark.parametrize("task", TASK_IDS)
+def test_check_env_passes_on_every_wrapped_task(task):
+    env = make_env(task, source="mesh", n_points=128)
+    check_env(env, warn=True)
+    env.close()
+
+
+@pytest.mark.filterwarnings(UNCONVENTIONAL)
+def test_check_env_passes_with_the_camera_source():
+    env = make_env("GASIL-OpenCabinetDoor-v0", source="camera", n_points=128, camera_size=64)
+    check_env(env, warn=True)
+    env.close()
+
+
+def test_subproc_vec_env_runs_tasks_in_several_processes():
+    venv = make_vec_env(make, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                        env_kwargs=dict(env_id="GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64))
+    try:
+        obs = venv.reset()
+        assert obs["xyz"].shape == (2, 64, 3)
+        for _ in range(3):
+            obs, rewards, dones, infos = venv.step(np.zeros((2, 7), np.float32))
+        assert rewards.shape == (2,) and {"instance_id", "success"} <= set(infos[0])
+        assert len({p.pid for p in venv.processes}) == 2 and all(p.is_alive() for p in venv.processes)
+    finally:
+        venv.close()
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="source"):
+        make_env("GASIL-OpenCabinetDrawer-v0", source="lidar")
+    import gymnasium as gym
+
+    raw = gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", num_envs=1)
+    with pytest.raises(ValueError, match="obs_mode='pointcloud'"):
+        PointCloudObservationWrapper(raw, source="camera")
+    raw.close()
+
+
+def _partnet_assets_present(kind: str) -> bool:
+    from mani_skill import ASSET_DIR
+
+    meta = ASSET_DIR / "partnet_mobility" / "meta" / f"info_cabinet_{kind}_train.json"
+    return meta.exists() and (ASSET_DIR / "partnet_mobility" / "dataset").exists()
+
+
+@pytest.mark.parametrize("env_id,kind", [("OpenCabinetDrawer-v1", "drawer"), ("OpenCabinetDoor-v1", "door")])
+def test_the_same_wrapper_runs_maniskill_own_cabinet_tasks(env_id, kind):
+    if not _partnet_assets_present(kind):
+        pytest.skip(f"{env_id} needs ManiSkill's PartNet-Mobility cabinet assets, which are not on this machine "
+                    "(python -m mani_skill.utils.download_asset partnet_mobility_cabinet)")
+    for source in ("mesh", "camera"):
+        env = make_env(env_id, source=source, n_points=512)
+        obs, _ = env.reset(seed=0)
+        assert env.observation_space.contains(obs)
+        assert np.all(obs["mask"].sum(axis=0) > 0)
+        env.close()

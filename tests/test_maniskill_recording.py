@@ -1,0 +1,45 @@
+"""Demonstrations of the SAPIEN tasks through ManiSkill's RecordEpisode, and back through load_demos."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from sb3_gasil.cli import main
+from sb3_gasil.demos import load_demos
+from sb3_gasil.envs.maniskill.recording import record_demos
+
+
+def test_demos_subcommand_records_point_clouds_with_record_episode(tmp_path, capsys):
+    out = tmp_path / "drawer.h5"
+    rc = main(["demos", "--env", "GASIL-OpenCabinetDrawer-v0", "--episodes-per-instance", "1", "--instances", "0", "1",
+               "--out", str(out), "--env-kwargs", "n_points=128"])
+    assert rc == 0 and "with RecordEpisode" in capsys.readouterr().out
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == "GASIL-OpenCabinetDrawer-v0" and meta["source_type"] == "scripted_expert"
+    assert [e["reset_kwargs"]["options"]["instance_id"] for e in meta["episodes"]] == [0, 1]
+    assert all(e["success"] for e in meta["episodes"])
+    with h5py.File(out, "r") as f:
+        assert set(f["traj_0"]["obs"]) == {"xyz", "rgb", "mask", "state"}
+        assert "env_states" in f["traj_0"], "env states are kept, so ManiSkill's tools can replay the episode"
+    demos = load_demos(out)
+    assert demos.instance_ids == [0, 1] and len(demos) == 2
+    traj = demos.trajectories[0]
+    assert traj.obs["xyz"].shape == (len(traj) + 1, 128, 3) and traj.actions.shape == (len(traj), 7)
+    assert traj.success[-1] and traj.terminated[-1]
+    assert np.all(traj.obs["mask"].sum(axis=(0, 1)) > 0)
+
+
+def test_failed_episodes_are_not_kept(tmp_path):
+    # a step limit too short for the expert: every attempt fails and nothing is written
+    stats = record_demos("GASIL-MoveBucket-v0", tmp_path / "bucket.h5", 1, instance_ids=[0], n_points=64,
+                         max_attempts_per_episode=2, max_episode_steps=5)
+    assert stats["episodes"] == 0 and stats["attempts"] == 2 and stats["per_instance"] == {0: (0, 2)}
+    meta = json.loads((tmp_path / "bucket.json").read_text())
+    assert meta["episodes"] == []
+
+
+def test_bad_output_path_is_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"\.h5"):
+        record_demos("GASIL-OpenCabinetDrawer-v0", tmp_path / "drawer.hdf", 1)
