@@ -6,14 +6,16 @@ displacement of up to 10 cm a step, then its gripper): the flattened action
 is 8-D, arm ``panda-0`` (at -y) first. Both start tucked with their hands
 pointing down.
 
-- PushChair: a procedurally generated swivel chair stands 0.45 m ahead with
+- PushChair: a procedurally generated swivel chair stands 0.5 m ahead with
   its back to the robots; success is the chair's centre within 10 cm of a
-  goal 0.18-0.28 m further out, with the chair upright (tilt under 0.2 rad).
+  goal 0.15-0.25 m further out, with the chair upright (tilt under 0.2 rad).
   The goal is not visible in a point cloud, so the observation's robot state
   ends with the goal's (x, y).
 - MoveBucket: a procedurally generated bucket with a ball inside stands
-  0.45 m ahead; success is the bucket standing on the platform 0.22 m
-  further out, upright (tilt under 0.2 rad) with the ball still inside.
+  0.42 m ahead, turned by up to 0.3 rad (its bail's pivots stay roughly
+  ahead and behind, clear of the hands); success is the bucket standing on
+  the 6 cm platform centred 0.67 m ahead, upright (tilt under 0.2 rad), at
+  rest, with the ball still inside.
 
 Success ends the episode.
 """
@@ -102,11 +104,11 @@ class PushChairEnv(_TwoArmEnv):
                 rng = self._batched_episode_rng[i]
                 inst = self.instances[i]
                 yaw = float(rng.uniform(-0.2, 0.2))
-                centre = np.array([0.45 + 0.5 * inst.seat_d + rng.uniform(0, 0.04), rng.uniform(-0.05, 0.05), 0.0])
+                centre = np.array([0.5 + 0.5 * inst.seat_d + rng.uniform(0, 0.04), rng.uniform(-0.05, 0.05), 0.0])
                 pose = yaw_pose(centre, yaw)
                 ps.append(pose.p)
                 qs.append(pose.q)
-                dist, bearing = rng.uniform(0.18, 0.28), rng.uniform(-0.4, 0.4)
+                dist, bearing = rng.uniform(0.15, 0.25), rng.uniform(-0.4, 0.4)
                 self.goal[i] = torch.tensor([centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), 0.0])
             self.chair.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
             self.chair.set_qpos(torch.zeros_like(self.chair.qpos[env_idx]))
@@ -185,7 +187,8 @@ class MoveBucketEnv(_TwoArmEnv):
                 rng = self._batched_episode_rng[i]
                 inst = self.instances[i]
                 centre = np.array([0.42 + rng.uniform(-0.02, 0.02), rng.uniform(-0.03, 0.03), 0.001])
-                pose = yaw_pose(centre, float(rng.uniform(-np.pi, np.pi)))
+                # the bail swings in the bucket's xz plane: keep it roughly along the robots' x, clear of the hands
+                pose = yaw_pose(centre, float(rng.uniform(-0.3, 0.3)))
                 ps.append(pose.p)
                 qs.append(pose.q)
                 balls.append(centre + np.array([0.0, 0.0, inst.wall + inst.ball_r + 0.005]))

@@ -167,13 +167,13 @@ class ChairExpert:
 
     def reset(self) -> None:
         self.state = _Waypoints()
-        self.state.phase = "reach"
+        self.state.phase = "behind"
 
     def _contacts(self) -> np.ndarray:
         """``(2, 3)``: points just behind the back's rear face, for arm 0 (-y) then arm 1 (+y)."""
         inst = self.env.instances[0]
         m = _np(self.env.chairs[0].back.pose.to_transformation_matrix()[0])
-        local = np.array([[-0.5 * inst.back_t - 0.01, -self.PUSH_Y, 0.1], [-0.5 * inst.back_t - 0.01, self.PUSH_Y, 0.1]])
+        local = np.array([[-0.5 * inst.back_t - 0.01, -self.PUSH_Y, 0.04], [-0.5 * inst.back_t - 0.01, self.PUSH_Y, 0.04]])
         return local @ m[:3, :3].T + m[:3, 3]
 
     def act(self) -> np.ndarray:
@@ -187,12 +187,14 @@ class ChairExpert:
         dist = np.linalg.norm(to_goal)
         direction = to_goal / (dist + 1e-9)
         out = []
-        if s.phase == "reach":
-            behind = contacts - 0.06 * np.r_[direction[:2], 0.0]
-            if np.all(np.linalg.norm(behind - tcps, axis=1) < 0.02) or s.t > 40:
-                s.goto("push")
+        if s.phase in ("behind", "reach"):
+            # first well behind the back (so the arms never sweep through the chair), then against it
+            back_off, lift, next_phase = (0.12, 0.05, "reach") if s.phase == "behind" else (0.03, 0.0, "push")
+            wp = contacts - back_off * direction + np.array([0.0, 0.0, lift])
+            if np.all(np.linalg.norm(wp - tcps, axis=1) < 0.02) or s.t > 30:
+                s.goto(next_phase)
             for k in range(2):
-                out += [*move_action(tcps[k], behind[k]), CLOSED]
+                out += [*move_action(tcps[k], wp[k], 0.04), CLOSED]
             return np.asarray(out, np.float32)
         # push both contacts along the direction to the goal; the arm on the far side of the bearing pushes harder
         forward = np.r_[self.env.chairs[0].seat.pose.to_transformation_matrix()[0, :3, 0].cpu().numpy()[:2], 0.0]
@@ -217,11 +219,20 @@ class BucketExpert:
         self._hold: np.ndarray | None = None
 
     def _rim(self) -> np.ndarray:
-        """``(2, 3)``: grasp points on the rim at -y (arm 0) and +y (arm 1)."""
+        """``(2, 3)``: grasp points on the rim, mid-segment of the wall sides that face -y (arm 0) and +y (arm 1).
+
+        The wall is a polygon: pinching it at a corner slips, so each hand takes the flat side nearest its way.
+        """
         inst = self.env.instances[0]
-        p = _np(self.env.bucket.pose.p[0])
-        z = p[2] + inst.height - 0.015
-        return np.array([[p[0], p[1] - inst.radius, z], [p[0], p[1] + inst.radius, z]])
+        m = _np(self.env.bucket.pose.to_transformation_matrix()[0])
+        yaw = np.arctan2(m[1, 0], m[0, 0])
+        angles = yaw + 2 * np.pi * (np.arange(inst.n_sides) + 0.5) / inst.n_sides
+        z = m[2, 3] + inst.height - 0.015
+        points = []
+        for want in (-np.pi / 2, np.pi / 2):
+            a = angles[np.argmin(np.abs(np.angle(np.exp(1j * (angles - want)))))]
+            points.append([m[0, 3] + inst.radius * np.cos(a), m[1, 3] + inst.radius * np.sin(a), z])
+        return np.array(points)
 
     def act(self) -> np.ndarray:
         from sb3_gasil.envs.maniskill.bimanual import PLATFORM_HALF, PLATFORM_X
