@@ -58,12 +58,11 @@ def test_console_script_help():
 @pytest.mark.parametrize("config", sorted((ROOT / "zoo_configs").glob("*.yml")), ids=lambda p: p.name)
 @pytest.mark.parametrize("method", ["I", "V"])
 def test_shipped_configs_build_every_method(config, method):
-    import gymnasium as gym
-
     from sb3_gasil.cli import build_model, load_config
     from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.envs import make
 
     env_id, cfg = load_config(config)
-    demos = record_expert_demos(gym.make(env_id, **cfg.get("env_kwargs", {})), 1)
+    demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), 1)
     model = build_model(env_id, cfg, method, 0, demos, verbose=0)
     assert model.progressive_discriminator == (method == "V")
