@@ -114,6 +114,32 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def plot(result: dict, path: Path) -> None:
+    """Steps/s per source (log scale) and expert success per split, one group of bars per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(result)
+    x = np.arange(len(tasks))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4))
+    for k, source in enumerate(("no_obs", "mesh", "camera")):
+        ax1.bar(x + (k - 1) * 0.27, [result[t]["steps_per_s"][source] for t in tasks], 0.27, label=source)
+    ax1.set_yscale("log")
+    ax1.set_ylabel("env steps/s, one process (log)")
+    for k, split in enumerate(("train", "heldout")):
+        ax2.bar(x + (k - 0.5) * 0.4, [result[t]["expert"][split]["success_rate"] for t in tasks], 0.4, label=split)
+    ax2.set_ylim(0, 1.05)
+    ax2.set_ylabel("scripted-expert success")
+    for ax in (ax1, ax2):
+        ax.set_xticks(x, [t.replace("GASIL-", "").replace("-v0", "") for t in tasks], rotation=15)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true")
@@ -125,6 +151,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "maniskill_tasks.json").write_text(json.dumps(result, indent=1))
     (out / "maniskill_tasks.md").write_text(markdown(result) + "\n")
+    plot(result, out / "maniskill_tasks.png")
     print(markdown(result))
 
 

@@ -10,7 +10,7 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks import env_speed, extractor_speed, gail_overhead, learning, storage_bytes
+from benchmarks import env_speed, extractor_speed, gail_overhead, learning, maniskill_tasks, storage_bytes
 
 
 def main() -> None:
@@ -26,6 +26,7 @@ def main() -> None:
         ("extractor_speed", extractor_speed.run),
         ("gail_overhead", gail_overhead.run),
         ("storage_bytes", storage_bytes.run),
+        ("maniskill_tasks", maniskill_tasks.run),
     )
     for name, fn in benches:
         t0 = time.time()

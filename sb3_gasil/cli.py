@@ -112,13 +112,15 @@ def load_config(path: Path) -> tuple[str, dict[str, Any]]:
 def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
     """The GAILSAC model a zoo config describes, on its vectorised env."""
     from stable_baselines3.common.env_util import make_vec_env
-
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from sb3_gasil import GAILSAC, METHODS
     from sb3_gasil.envs import make
 
-    vec_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[cfg.get("vec_env", "dummy")]
+    vec_choices: dict[str, Any] = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
+    if cfg.get("vec_env", "dummy") not in vec_choices:
+        raise SystemExit(f"vec_env: expected one of {sorted(vec_choices)}, got {cfg['vec_env']!r}")
+    vec_cls = vec_choices[cfg.get("vec_env", "dummy")]
     venv = make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
                         env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_cls)
     hyper = dict(cfg.get("hyperparams", {}))
@@ -212,9 +214,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_gasil import GAILSAC
-    from sb3_gasil.evaluation import evaluate_success, model_policy
-
     from sb3_gasil.envs import make
+    from sb3_gasil.evaluation import evaluate_success, model_policy
 
     model = GAILSAC.load(args.model)
     env = make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})

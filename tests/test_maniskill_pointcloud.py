@@ -63,8 +63,9 @@ def test_check_env_passes_on_every_wrapped_task(task):
 
 
 @pytest.mark.filterwarnings(UNCONVENTIONAL)
-def test_check_env_passes_with_the_camera_source():
-    env = make_env("GASIL-OpenCabinetDoor-v0", source="camera", n_points=128, camera_size=64)
+@pytest.mark.parametrize("task", TASK_IDS)
+def test_check_env_passes_with_the_camera_source(task):
+    env = make_env(task, source="camera", n_points=128, camera_size=64)
     check_env(env, warn=True)
     env.close()
 

@@ -232,7 +232,7 @@ def build_bucket(scene: Any, inst: BucketInstance, name: str, scene_idx: int) ->
         p1 = np.array([rr * np.cos(a1), 0.0, 0.6 * rr * np.sin(a1)])
         mid, seg = 0.5 * (p0 + p1), p1 - p0
         ang = np.arctan2(seg[2], seg[0])
-        add_box(handle, mid, [np.linalg.norm(seg) + 2 * inst.handle_r, 2 * inst.handle_r, 2 * inst.handle_r],
+        add_box(handle, mid, [float(np.linalg.norm(seg)) + 2 * inst.handle_r, 2 * inst.handle_r, 2 * inst.handle_r],
                 inst.handle_rgb, q=euler2quat(0, -ang, 0), density=200)
     art = builder.build(name=name, fix_root_link=False)
     by_name = {link.name: link for link in art.links}

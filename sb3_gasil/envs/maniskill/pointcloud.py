@@ -69,7 +69,7 @@ def _scene_link(merged: Any, i: int) -> Any:
 
     if len(merged._objs) == 1:
         return merged
-    return Link.create([merged._objs[i]], merged.scene, [merged._scene_idxs[i]])
+    return Link.create([merged._objs[i]], merged.scene, merged._scene_idxs[i : i + 1])
 
 
 def robot_state(env: Any) -> torch.Tensor:
@@ -97,8 +97,8 @@ class _MeshSampler:
         from mani_skill.utils.geometry.trimesh_utils import get_component_meshes
 
         self.objects: list[Any] = []
-        per_scene: list[list[tuple[np.ndarray, np.ndarray, int, int]]] = [[] for _ in range(env.num_envs)]
-        for seg_id, obj in sorted(env.segmentation_id_map.items()):
+        per_scene: list[list[tuple[Any, np.ndarray, int, int]]] = [[] for _ in range(env.num_envs)]
+        for _, obj in sorted(env.segmentation_id_map.items(), key=lambda kv: kv[0]):
             if getattr(obj, "name", "") == "ground" or obj in getattr(env, "_hidden_objects", []):
                 continue
             for j, scene_idx in enumerate(np.atleast_1d(obj._scene_idxs.cpu().numpy())):
@@ -106,7 +106,7 @@ class _MeshSampler:
                 meshes = get_component_meshes(comp)
                 if not meshes:
                     continue
-                mesh = trimesh.util.concatenate(meshes)
+                mesh: Any = trimesh.util.concatenate(meshes)
                 if mesh.area <= 0:
                     continue
                 per_scene[int(scene_idx)].append((mesh, _rgb_of(obj, j), len(self.objects), j))
@@ -209,7 +209,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         super().__init__(env)
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
-        base = env.unwrapped
+        base: Any = env.unwrapped
         if source == "camera" and base.obs_mode != "pointcloud":
             raise ValueError(f"the camera source needs the env made with obs_mode='pointcloud', got {base.obs_mode!r}")
         self.source = source
@@ -312,7 +312,7 @@ class SB3Adapter(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        base = env.unwrapped
+        base: Any = env.unwrapped
         if base.num_envs != 1:
             raise ValueError(f"SB3Adapter drives one env; got num_envs={base.num_envs} (use SB3's vec envs for several)")
         self.observation_space = env.get_wrapper_attr("single_observation_space")
@@ -379,7 +379,7 @@ def make_env(
     env_kwargs.setdefault("sim_backend", "physx_cpu")
     obs_mode = "pointcloud" if source == "camera" else "none"
     env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, **env_kwargs)
-    if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):
+    if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):  # type: ignore[attr-defined]
         env = FlattenActionSpaceWrapper(env)
     env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed)
     if record_dir is not None:

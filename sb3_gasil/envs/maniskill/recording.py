@@ -50,7 +50,7 @@ def record_demos(
     out.parent.mkdir(parents=True, exist_ok=True)
     env = make_env(env_id, source=source, n_points=n_points, record_dir=str(out.parent), trajectory_name=out.stem, **env_kwargs)
     recorder = _record_wrapper(env)
-    base = env.unwrapped
+    base: Any = env.unwrapped
     ids = list(instance_ids) if instance_ids is not None else list(base.instance_ids(split))
     expert = base.make_expert()
     wanted = len(ids) * episodes_per_instance
