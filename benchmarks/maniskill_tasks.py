@@ -6,7 +6,8 @@ Steps/s: random actions in one process, 1200 points, resets (a scene rebuild
 with a new instance) included whenever an episode ends, against the same task
 with no observation at all (``obs_mode="none"``, no wrapper). Expert success:
 one episode per instance of each split (seed = instance id), with the mesh
-source (the expert reads privileged state, the observation does not matter).
+source (the expert reads privileged state, the observation does not matter),
+next to a seeded uniform-random policy on the same episodes.
 """
 
 from __future__ import annotations
@@ -55,10 +56,14 @@ def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -
     return rate
 
 
-def expert_success(task: str, split: str, limit: int | None = None) -> dict:
+def expert_success(task: str, split: str, limit: int | None = None, random: bool = False) -> dict:
+    """One episode per instance of ``split`` with the scripted expert (or, ``random=True``, uniform random actions)."""
     env = make_env(task, source="mesh", n_points=64, split=split)
     base = env.unwrapped
+    rng = np.random.default_rng(0)
     expert = base.make_expert()
+    if random:
+        expert.act = lambda: rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
     ids = list(base.instance_ids(split))[:limit]
     outcome, lengths = {}, []
     t0 = time.perf_counter()
@@ -95,6 +100,7 @@ def run(quick: bool = False, tasks: tuple[str, ...] = TASK_IDS) -> dict:
             }
         }
         entry["expert"] = {split: expert_success(task, split, 3 if quick else None) for split in ("train", "heldout")}
+        entry["random"] = {split: expert_success(task, split, 3 if quick else None, random=True) for split in ("train", "heldout")}
         result[task] = entry
         print(task, json.dumps(entry), flush=True)
     return result
@@ -102,14 +108,15 @@ def run(quick: bool = False, tasks: tuple[str, ...] = TASK_IDS) -> dict:
 
 def markdown(result: dict) -> str:
     lines = [
-        "| task | steps/s no obs | steps/s mesh | steps/s camera | expert success train | expert success held-out |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| task | steps/s no obs | steps/s mesh | steps/s camera | expert success train | expert success held-out | random policy train / held-out |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for task, e in result.items():
-        s, x = e["steps_per_s"], e["expert"]
+        s, x, r = e["steps_per_s"], e["expert"], e["random"]
         lines.append(
             f"| {task} | {s['no_obs']:.0f} | {s['mesh']:.0f} | {s['camera']:.1f} | "
-            f"{x['train']['success_rate']:.2f} ({x['train']['episodes']}) | {x['heldout']['success_rate']:.2f} ({x['heldout']['episodes']}) |"
+            f"{x['train']['success_rate']:.2f} ({x['train']['episodes']}) | {x['heldout']['success_rate']:.2f} ({x['heldout']['episodes']}) | "
+            f"{r['train']['success_rate']:.2f} / {r['heldout']['success_rate']:.2f} |"
         )
     return "\n".join(lines)
 

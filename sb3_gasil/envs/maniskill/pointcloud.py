@@ -97,9 +97,10 @@ class _MeshSampler:
         from mani_skill.utils.geometry.trimesh_utils import get_component_meshes
 
         self.objects: list[Any] = []
+        hidden = getattr(env, "_hidden_objects", [])
         per_scene: list[list[tuple[Any, np.ndarray, int, int]]] = [[] for _ in range(env.num_envs)]
         for _, obj in sorted(env.segmentation_id_map.items(), key=lambda kv: kv[0]):
-            if getattr(obj, "name", "") == "ground" or obj in getattr(env, "_hidden_objects", []):
+            if getattr(obj, "name", "") == "ground" or any(obj is h for h in hidden):
                 continue
             for j, scene_idx in enumerate(np.atleast_1d(obj._scene_idxs.cpu().numpy())):
                 comp = obj._bodies[j]
