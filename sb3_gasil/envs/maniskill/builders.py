@@ -225,11 +225,11 @@ def build_bucket(scene: Any, inst: BucketInstance, name: str, scene_idx: int) ->
         friction=0.02, damping=0.01,
     )
     rr = r + t + 0.006
-    arc = 9
+    arc = 9  # segments of a low arch (30% of the radius high), which clears the hands pinching the rim
     for k in range(arc):
         a0, a1 = np.pi * k / arc, np.pi * (k + 1) / arc
-        p0 = np.array([rr * np.cos(a0), 0.0, 0.6 * rr * np.sin(a0)])
-        p1 = np.array([rr * np.cos(a1), 0.0, 0.6 * rr * np.sin(a1)])
+        p0 = np.array([rr * np.cos(a0), 0.0, 0.3 * rr * np.sin(a0)])
+        p1 = np.array([rr * np.cos(a1), 0.0, 0.3 * rr * np.sin(a1)])
         mid, seg = 0.5 * (p0 + p1), p1 - p0
         ang = np.arctan2(seg[2], seg[0])
         add_box(handle, mid, [float(np.linalg.norm(seg)) + 2 * inst.handle_r, 2 * inst.handle_r, 2 * inst.handle_r],
