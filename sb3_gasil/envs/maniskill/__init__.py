@@ -4,16 +4,10 @@
 project's point-cloud layout, ready for Stable-Baselines3.
 """
 
+from sb3_gasil.envs import MANISKILL_TASK_IDS as TASK_IDS
 from sb3_gasil.envs.maniskill.bimanual import MoveBucketEnv, PushChairEnv
 from sb3_gasil.envs.maniskill.cabinet import OpenCabinetDoorEnv, OpenCabinetDrawerEnv
 from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper, SB3Adapter, TaskPart, make_env
-
-TASK_IDS = (
-    "GASIL-OpenCabinetDrawer-v0",
-    "GASIL-OpenCabinetDoor-v0",
-    "GASIL-PushChair-v0",
-    "GASIL-MoveBucket-v0",
-)
 
 __all__ = [
     "TASK_IDS",
