@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_gasil.envs.category import check_split, instance_from_options
+from sb3_gasil.envs.category import InstanceSplit, check_split, instance_from_options
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
 HANDLE_TYPES = ("hbar", "vbar", "knob")
@@ -134,7 +134,7 @@ class DrawerInstance:
         return centre - d, centre + d
 
 
-class DrawerCategory:
+class DrawerCategory(InstanceSplit[DrawerInstance]):
     """The fixed train / held-out split of a drawer category.
 
     Train ids are ``0 .. n_train - 1``, held-out ids follow. The same
@@ -145,22 +145,7 @@ class DrawerCategory:
         if n_train < 1 or n_heldout < 0:
             raise ValueError(f"expected n_train >= 1 and n_heldout >= 0, got {n_train}, {n_heldout}")
         self.category_seed = category_seed
-        self.n_train = n_train
-        self.n_heldout = n_heldout
-        self.instances = [DrawerInstance.generate(i, category_seed) for i in range(n_train + n_heldout)]
-
-    def ids(self, split: str) -> list[int]:
-        check_split(split)
-        if split == "train":
-            return list(range(self.n_train))
-        if split == "heldout":
-            return list(range(self.n_train, self.n_train + self.n_heldout))
-        return list(range(self.n_train + self.n_heldout))
-
-    def __getitem__(self, instance_id: int) -> DrawerInstance:
-        if not 0 <= instance_id < len(self.instances):
-            raise KeyError(f"instance_id {instance_id} is not in this category (0..{len(self.instances) - 1})")
-        return self.instances[instance_id]
+        super().__init__([DrawerInstance.generate(i, category_seed) for i in range(n_train + n_heldout)], n_train, n_heldout)
 
 
 def _box_surface(rng: np.random.Generator, n: int, lo: np.ndarray, hi: np.ndarray, faces: tuple[int, ...]) -> np.ndarray:

@@ -45,6 +45,15 @@ def _tilt(pose: Pose) -> torch.Tensor:
     return torch.arccos(m[:, 2, 2].clamp(-1.0, 1.0))
 
 
+def _place_at_rest(art: Articulation, env_idx: torch.Tensor, ps: list, qs: list) -> None:
+    """Put a free-rooted articulation at poses ``(ps, qs)`` of the reset scenes, joints at zero, nothing moving."""
+    art.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
+    art.set_qpos(torch.zeros_like(art.qpos[env_idx]))
+    art.set_qvel(torch.zeros_like(art.qvel[env_idx]))
+    art.set_root_linear_velocity(torch.zeros((len(env_idx), 3)))
+    art.set_root_angular_velocity(torch.zeros((len(env_idx), 3)))
+
+
 class _TwoArmEnv(CategoryTaskEnv):
     SUPPORTED_ROBOTS = [("panda", "panda")]
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
@@ -110,11 +119,7 @@ class PushChairEnv(_TwoArmEnv):
                 qs.append(pose.q)
                 dist, bearing = rng.uniform(0.15, 0.25), rng.uniform(-0.4, 0.4)
                 self.goal[i] = torch.tensor([centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), 0.0])
-            self.chair.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
-            self.chair.set_qpos(torch.zeros_like(self.chair.qpos[env_idx]))
-            self.chair.set_qvel(torch.zeros_like(self.chair.qvel[env_idx]))
-            self.chair.set_root_linear_velocity(torch.zeros((len(env_idx), 3)))
-            self.chair.set_root_angular_velocity(torch.zeros((len(env_idx), 3)))
+            _place_at_rest(self.chair, env_idx, ps, qs)
             self._reset_arms(len(env_idx))
 
     def robot_state(self) -> torch.Tensor:
@@ -192,11 +197,7 @@ class MoveBucketEnv(_TwoArmEnv):
                 ps.append(pose.p)
                 qs.append(pose.q)
                 balls.append(centre + np.array([0.0, 0.0, inst.wall + inst.ball_r + 0.005]))
-            self.bucket.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
-            self.bucket.set_qpos(torch.zeros_like(self.bucket.qpos[env_idx]))
-            self.bucket.set_qvel(torch.zeros_like(self.bucket.qvel[env_idx]))
-            self.bucket.set_root_linear_velocity(torch.zeros((len(env_idx), 3)))
-            self.bucket.set_root_angular_velocity(torch.zeros((len(env_idx), 3)))
+            _place_at_rest(self.bucket, env_idx, ps, qs)
             self.ball.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(balls), dtype=torch.float32)))
             self.ball.set_linear_velocity(torch.zeros((len(env_idx), 3)))
             self._reset_arms(len(env_idx))

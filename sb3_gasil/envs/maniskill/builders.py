@@ -75,6 +75,21 @@ def _handle_geometry(link: Any, h: HandleSpec) -> None:
         add_box(link, c, [h.standoff, t, t], h.rgb)
 
 
+def _articulation_builder(scene: Any, scene_idx: int) -> Any:
+    """An articulation builder for scene ``scene_idx``, at the origin (the task places it on reset)."""
+    builder = scene.create_articulation_builder()
+    builder.set_scene_idxs([scene_idx])
+    builder.initial_pose = sapien.Pose(p=[0, 0, 0])
+    return builder
+
+
+def _links(art: Any, name: str, *link_names: str) -> list[Any]:
+    """The built links named ``link_names`` (ManiSkill may prefix them with the articulation's name)."""
+    by_name = {link.name: link for link in art.links}
+    prefix = f"{name}_" if f"{name}_{link_names[0]}" in by_name else ""
+    return [by_name[prefix + n] for n in link_names]
+
+
 @dataclass
 class BuiltCabinet:
     """What the task needs of a built cabinet, per scene."""
@@ -86,9 +101,7 @@ class BuiltCabinet:
 
 def build_cabinet(scene: Any, inst: CabinetInstance, name: str, scene_idx: int) -> BuiltCabinet:
     """Build ``inst`` as a fixed-root articulation in scene ``scene_idx`` (cabinet frame = root frame)."""
-    builder = scene.create_articulation_builder()
-    builder.set_scene_idxs([scene_idx])
-    builder.initial_pose = sapien.Pose(p=[0, 0, 0])
+    builder = _articulation_builder(scene, scene_idx)
     w, d, hgt, wall, z0 = inst.width, inst.depth, inst.height, inst.wall, inst.leg_height
     body = builder.create_link_builder()
     body.set_name("body")
@@ -149,10 +162,8 @@ def build_cabinet(scene: Any, inst: CabinetInstance, name: str, scene_idx: int) 
         handle.set_joint_properties("fixed", limits=[], pose_in_parent=sapien.Pose(p=offset), pose_in_child=sapien.Pose())
         _handle_geometry(handle, inst.handle)
     art = builder.build(name=name, fix_root_link=True)
-    by_name = {link.name: link for link in art.links}
-    prefix = f"{name}_" if f"{name}_{inst.kind}_0" in by_name else ""
-    target_link = by_name[f"{prefix}{inst.kind}_{inst.target}"]
-    return BuiltCabinet(art, target_link, by_name[f"{prefix}handle_{inst.target}"])
+    target_link, handle_link = _links(art, name, f"{inst.kind}_{inst.target}", f"handle_{inst.target}")
+    return BuiltCabinet(art, target_link, handle_link)
 
 
 @dataclass
@@ -164,9 +175,7 @@ class BuiltChair:
 
 def build_chair(scene: Any, inst: ChairInstance, name: str, scene_idx: int) -> BuiltChair:
     """A free-rooted chair: seat (with column and star base) as root, the back fixed to it, free-spinning casters."""
-    builder = scene.create_articulation_builder()
-    builder.set_scene_idxs([scene_idx])
-    builder.initial_pose = sapien.Pose(p=[0, 0, 0])
+    builder = _articulation_builder(scene, scene_idx)
     wheel_mat = sapien.physx.PhysxMaterial(static_friction=0.05, dynamic_friction=0.05, restitution=0.0)
     seat = builder.create_link_builder()
     seat.set_name("seat")
@@ -191,9 +200,7 @@ def build_chair(scene: Any, inst: ChairInstance, name: str, scene_idx: int) -> B
     )
     add_box(back, [0, 0, 0.5 * inst.back_h], [inst.back_t, inst.seat_w, inst.back_h], inst.seat_rgb, density=300)
     art = builder.build(name=name, fix_root_link=False)
-    by_name = {link.name: link for link in art.links}
-    prefix = f"{name}_" if f"{name}_seat" in by_name else ""
-    return BuiltChair(art, by_name[f"{prefix}seat"], by_name[f"{prefix}back"])
+    return BuiltChair(art, *_links(art, name, "seat", "back"))
 
 
 @dataclass
@@ -205,9 +212,7 @@ class BuiltBucket:
 
 def build_bucket(scene: Any, inst: BucketInstance, name: str, scene_idx: int) -> BuiltBucket:
     """A free-rooted bucket: a polygonal wall with a bottom, and a bail handle on a revolute pivot."""
-    builder = scene.create_articulation_builder()
-    builder.set_scene_idxs([scene_idx])
-    builder.initial_pose = sapien.Pose(p=[0, 0, 0])
+    builder = _articulation_builder(scene, scene_idx)
     body = builder.create_link_builder()
     body.set_name("body")
     r, h, t, n = inst.radius, inst.height, inst.wall, inst.n_sides
@@ -235,6 +240,4 @@ def build_bucket(scene: Any, inst: BucketInstance, name: str, scene_idx: int) ->
         add_box(handle, mid, [float(np.linalg.norm(seg)) + 2 * inst.handle_r, 2 * inst.handle_r, 2 * inst.handle_r],
                 inst.handle_rgb, q=euler2quat(0, -ang, 0), density=200)
     art = builder.build(name=name, fix_root_link=False)
-    by_name = {link.name: link for link in art.links}
-    prefix = f"{name}_" if f"{name}_body" in by_name else ""
-    return BuiltBucket(art, by_name[f"{prefix}body"], by_name[f"{prefix}handle"])
+    return BuiltBucket(art, *_links(art, name, "body", "handle"))

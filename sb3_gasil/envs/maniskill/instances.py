@@ -12,11 +12,13 @@ floor. Chairs and buckets are centred on their footprint as well.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Generic, Sequence, TypeVar
+from typing import Sequence
 
 import numpy as np
 
-from sb3_gasil.envs.category import check_split
+from sb3_gasil.envs.category import InstanceSplit
+
+__all__ = ["BucketInstance", "CabinetInstance", "ChairInstance", "HandleSpec", "InstanceSplit"]
 
 RGB = tuple[int, int, int]
 CABINET_HANDLE_TYPES = ("hbar", "vbar", "knob")
@@ -241,33 +243,3 @@ class BucketInstance:
             body_rgb=_color(rng),
             handle_rgb=_color(rng),
         )
-
-
-InstanceT = TypeVar("InstanceT")
-
-
-class InstanceSplit(Generic[InstanceT]):
-    """A fixed train / held-out split: train ids ``0..n_train-1``, held-out ids after them."""
-
-    def __init__(self, instances: Sequence[InstanceT], n_train: int, n_heldout: int) -> None:
-        if n_train < 1 or n_heldout < 0 or len(instances) != n_train + n_heldout:
-            raise ValueError(f"expected {n_train} + {n_heldout} instances, got {len(instances)}")
-        self.instances = list(instances)
-        self.n_train = n_train
-        self.n_heldout = n_heldout
-
-    def ids(self, split: str) -> list[int]:
-        check_split(split)
-        if split == "train":
-            return list(range(self.n_train))
-        if split == "heldout":
-            return list(range(self.n_train, self.n_train + self.n_heldout))
-        return list(range(len(self.instances)))
-
-    def __getitem__(self, instance_id: int) -> InstanceT:
-        if not 0 <= int(instance_id) < len(self.instances):
-            raise KeyError(f"instance_id {instance_id} is not in this category (0..{len(self.instances) - 1})")
-        return self.instances[int(instance_id)]
-
-    def __len__(self) -> int:
-        return len(self.instances)

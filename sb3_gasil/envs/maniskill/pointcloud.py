@@ -221,6 +221,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self._gen = torch.Generator().manual_seed(self._seed)
         self._sampler: Optional[_MeshSampler] = None
         self._parts: list[TaskPart] = []
+        self._ground_ids: list[int] = []
         state_dim = int(robot_state(base).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
         self.layout = PointCloudLayout(self.n_points, n_masks, state_dim)
@@ -243,6 +244,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         """Fetch the task parts (and resample the mesh pool) of a freshly built scene."""
         base = self.base_env
         self._parts = self._parts_fn(base)
+        self._ground_ids = [k for k, v in base.segmentation_id_map.items() if getattr(v, "name", "") == "ground"]
         if len(self._parts) != self.layout.n_masks:
             raise ValueError(f"{type(base).__name__}: expected {self.layout.n_masks} task parts, got {len(self._parts)}")
         if self.source == "mesh":
@@ -274,8 +276,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
                 pc = observation["pointcloud"]
                 valid = pc["xyzw"][i, :, 3] > 0
                 sid = pc["segmentation"][i, :, 0].long()
-                ground = [k for k, v in base.segmentation_id_map.items() if getattr(v, "name", "") == "ground"]
-                for g in ground:
+                for g in self._ground_ids:
                     valid &= sid != g
                 valid &= sid != 0
                 pts, col, sid = pc["xyzw"][i, valid, :3].cpu(), pc["rgb"][i, valid].cpu(), sid[valid].cpu()
