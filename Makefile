@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PIP := .venv/bin/pip
 PKG := sb3_gasil
 
-.PHONY: install test test-slow lint format type bench bench-quick train clean
+.PHONY: install test test-slow lint format type bench bench-quick bench-paper train clean
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
@@ -35,6 +35,11 @@ bench:
 
 bench-quick:
 	$(PY) -m benchmarks.run_all --quick
+
+# Methods I-V in the paper's regime (hard FastDrawer, the authors' cadence), 5 seeds, both reward
+# forms: about an hour on 2 cores; resumable (finished runs are kept in benchmarks/results/runs/).
+bench-paper:
+	$(PY) -m benchmarks.paper_regime --workers 2
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:

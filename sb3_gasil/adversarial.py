@@ -16,7 +16,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.logger import Logger
 
-from sb3_gasil.buffers import AnyExpertBuffer, GeneratedBuffer, NpObs, TensorObs
+from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, GeneratedBuffer, NpObs, TensorObs
 from sb3_gasil.discriminator import REWARD_FORMS, Discriminator
 from sb3_gasil.schedules import ProgressiveSchedule
 
@@ -112,6 +112,8 @@ class DiscriminatorTrainer:
             raise RuntimeError("the generated buffer is empty: observe() rollouts before train()")
         self.discriminator.train()
         losses, acc_e, acc_g, rew_g = [], [], [], []
+        # Accuracy on the demonstrations and on the pushed successes, apart: does D still know the demos?
+        correct_by_source = {"demo": [0, 0], "self": [0, 0]}
         for _ in range(self.n_updates):
             self._apply_schedule(num_timesteps)
             expert = self.expert_buffer.sample(self.batch_size)
@@ -128,6 +130,12 @@ class DiscriminatorTrainer:
                 acc_e.append((logits_e < 0).float().mean().item())
                 acc_g.append((logits_g > 0).float().mean().item())
                 rew_g.append(th.nn.functional.softplus(-logits_g).mean().item())
+                if expert.sources is not None:
+                    correct = (logits_e.reshape(-1) < 0).cpu().numpy()
+                    is_self = expert.sources == SELF_SOURCE
+                    for name, sel in (("demo", ~is_self), ("self", is_self)):
+                        correct_by_source[name][0] += int(correct[sel].sum())
+                        correct_by_source[name][1] += int(sel.sum())
         self._apply_schedule(num_timesteps)
         self.generated_buffer.clear()
         stats = {
@@ -137,6 +145,9 @@ class DiscriminatorTrainer:
             "disc/expert_reward": float(np.mean(rew_g)) if rew_g else float("nan"),
             "disc/alpha": self.alpha,
         }
+        for name, (right, seen) in correct_by_source.items():
+            if seen:
+                stats[f"disc/acc_expert_{name}"] = right / seen
         if logger is not None:
             for key, value in stats.items():
                 logger.record(key, value)

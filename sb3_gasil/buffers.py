@@ -261,6 +261,8 @@ class SASamples(NamedTuple):
 
     observations: TensorObs
     actions: th.Tensor
+    #: per sample, :data:`DEMO_SOURCE` or :data:`SELF_SOURCE` (expert buffers only)
+    sources: Optional[np.ndarray] = None
 
 
 def to_torch_obs(obs: NpObs, device: Union[str, th.device]) -> TensorObs:
@@ -275,11 +277,13 @@ class _SABuffer:
     rng: np.random.Generator
     device: th.device
 
-    def _draw(self, storage: TransitionStorage, n: int) -> tuple[NpObs, np.ndarray]:
+    def _draw(self, storage: TransitionStorage, n: int) -> tuple[NpObs, np.ndarray, np.ndarray]:
+        """``n`` (observation, action, source) triples drawn uniformly with replacement."""
         if len(storage) == 0:
             raise RuntimeError("cannot sample from an empty buffer")
         idx = storage.order()[self.rng.integers(len(storage), size=n)]
-        return storage.get(idx)
+        obs, actions = storage.get(idx)
+        return obs, actions, storage.source[idx]
 
     def save(self, path: Union[str, Path]) -> None:
         """Pickle the buffer (it holds no env handles or tensors on a device)."""
@@ -332,7 +336,7 @@ class GeneratedBuffer(_SABuffer):
 
     def sample(self, batch_size: int) -> SASamples:
         """``batch_size`` pairs drawn with replacement (B_G may hold fewer)."""
-        obs, actions = self._draw(self.storage, batch_size)
+        obs, actions, _ = self._draw(self.storage, batch_size)
         return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device))
 
     def clear(self) -> None:
@@ -379,8 +383,8 @@ class ExpertBuffer(_SABuffer):
         self.instance[idx] = instance_id
 
     def sample(self, batch_size: int) -> SASamples:
-        obs, actions = self._draw(self.storage, batch_size)
-        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device))
+        obs, actions, sources = self._draw(self.storage, batch_size)
+        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device), sources)
 
     def instance_shares(self) -> dict[int, float]:
         """Fraction of the held transitions that belong to each instance."""
@@ -483,7 +487,8 @@ class InstanceBalancedExpertBuffer(_SABuffer):
         else:
             obs = np.concatenate([p[0] for p in parts])  # type: ignore[arg-type]
         actions = np.concatenate([p[1] for p in parts])
-        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device))
+        sources = np.concatenate([p[2] for p in parts])
+        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device), sources)
 
     def instance_shares(self) -> dict[int, float]:
         """Fraction of the held transitions in each slot."""

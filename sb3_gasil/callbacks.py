@@ -4,6 +4,13 @@
 ends by success - terminated with ``info["success"]``, not cut by a time limit -
 the whole episode goes into the expert buffer, in its instance's slot. It also
 counts episodes and successes per instance (the paper's Fig. 6 data).
+
+What is pushed with each state is a choice (``actions``): ``"sampled"``, the
+actions the rollout took (the paper's and the authors' code), or ``"mean"``, the
+policy's mean action at each of the episode's states, computed in one batch when
+the episode is pushed. Early in training SAC's sampled actions are mostly
+exploration noise (the entropy coefficient starts at 1), so pushing them teaches
+the discriminator that noise is expert-like.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 from typing import Any, Callable, Optional
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, NpObs
@@ -33,6 +41,8 @@ class SelfImitationCallback(BaseCallback):
 
     :param expert_buffer: the buffer, or a function returning it (GAILSAC rebuilds it on load)
     :param success_key: the info key that flags success
+    :param actions: ``"sampled"`` (the rollout's actions) or ``"mean"`` (the policy's mean action at each state)
+    :param start_timesteps: env steps before which successes are counted but not pushed
     """
 
     def __init__(
@@ -40,11 +50,17 @@ class SelfImitationCallback(BaseCallback):
         expert_buffer: Optional[AnyExpertBuffer] = None,
         buffer_getter: Optional[Callable[[], AnyExpertBuffer]] = None,
         success_key: str = "success",
+        actions: str = "sampled",
+        start_timesteps: int = 0,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
         if (expert_buffer is None) == (buffer_getter is None):
             raise ValueError("give exactly one of expert_buffer and buffer_getter")
+        if actions not in ("sampled", "mean"):
+            raise ValueError(f"actions: expected 'sampled' or 'mean', got {actions!r}")
+        self.actions = actions
+        self.start_timesteps = int(start_timesteps)
         self._buffer = expert_buffer
         self._buffer_getter = buffer_getter
         self.success_key = success_key
@@ -53,6 +69,7 @@ class SelfImitationCallback(BaseCallback):
         self.pushed_episodes = 0
         self.pushed_transitions = 0
         self.skipped_no_slot = 0
+        self.skipped_early = 0
         self._running: list[list[tuple[NpObs, np.ndarray]]] = []
         self._last_seen_timesteps: Optional[int] = None
 
@@ -102,11 +119,22 @@ class SelfImitationCallback(BaseCallback):
         if not buffer.has_slot(iid):
             self.skipped_no_slot += 1
             return
+        if self.model.num_timesteps < self.start_timesteps:
+            self.skipped_early += 1
+            return
         obs = stack_obs([s[0] for s in steps])
-        acts = np.stack([s[1] for s in steps])
+        acts = self._mean_actions(obs) if self.actions == "mean" else np.stack([s[1] for s in steps])
         buffer.add(obs, acts, iid, source=SELF_SOURCE)
         self.pushed_episodes += 1
         self.pushed_transitions += len(steps)
+
+    def _mean_actions(self, obs: NpObs) -> np.ndarray:
+        """The policy's deterministic actions at ``obs``, in the buffers' [-1, 1] scale."""
+        policy = self.model.policy
+        obs_tensor, _ = policy.obs_to_tensor(obs)
+        with th.no_grad():
+            actions = policy._predict(obs_tensor, deterministic=True)  # squashed: already in [-1, 1]
+        return actions.cpu().numpy().astype(np.float32).reshape(len(actions), -1)
 
     def success_rates(self) -> dict[int, float]:
         """Per-instance success rate of the policy's training episodes so far."""
@@ -120,6 +148,7 @@ class SelfImitationCallback(BaseCallback):
             "pushed_episodes": self.pushed_episodes,
             "pushed_transitions": self.pushed_transitions,
             "skipped_no_slot": self.skipped_no_slot,
+            "skipped_early": self.skipped_early,
         }
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
@@ -128,5 +157,6 @@ class SelfImitationCallback(BaseCallback):
         self.pushed_episodes = int(state["pushed_episodes"])
         self.pushed_transitions = int(state["pushed_transitions"])
         self.skipped_no_slot = int(state["skipped_no_slot"])
+        self.skipped_early = int(state.get("skipped_early", 0))
         self._running = []
         self._last_seen_timesteps = None

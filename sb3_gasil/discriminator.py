@@ -72,6 +72,9 @@ class Discriminator(nn.Module):
     :param n_heads: attention heads of the progressive head
     :param flat_tokens: on flat observations, the number of token branches (0: a plain MLP)
     :param flat_hidden: hidden widths of each token branch
+    :param flat_token_groups: on flat observations, disjoint ``[start, stop)`` ranges of the
+        observation, one token each, plus one token for the action (instead of ``flat_tokens``
+        branches that each see everything); see :class:`~sb3_gasil.torch_layers.FlatTokenBackbone`
     """
 
     logits_generated_is_high = True
@@ -87,6 +90,7 @@ class Discriminator(nn.Module):
         n_heads: int = 4,
         flat_tokens: int = 0,
         flat_hidden: Sequence[int] = (64,),
+        flat_token_groups: Optional[Sequence[Sequence[int]]] = None,
     ) -> None:
         super().__init__()
         self.observation_space = observation_space
@@ -101,9 +105,10 @@ class Discriminator(nn.Module):
             )
             self.head: nn.Module = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
             feature_dim = width
-        elif flat_tokens > 0:
+        elif flat_tokens > 0 or flat_token_groups is not None:
             self.backbone = FlatTokenBackbone(
-                get_flattened_obs_dim(observation_space), self.action_dim, flat_tokens, width, flat_hidden
+                get_flattened_obs_dim(observation_space), self.action_dim, flat_tokens, width, flat_hidden,
+                groups=flat_token_groups,
             )
             self.head = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
             feature_dim = width
@@ -111,7 +116,7 @@ class Discriminator(nn.Module):
             if progressive:
                 raise ValueError(
                     "progressive=True needs the point-cloud observation layout (keys xyz, rgb, mask, state), "
-                    f"or flat_tokens > 0 on flat observations; got {observation_space}"
+                    f"or flat_tokens > 0 / flat_token_groups on flat observations; got {observation_space}"
                 )
             self.backbone = None
             self.head = nn.Identity()

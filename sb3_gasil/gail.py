@@ -34,6 +34,8 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.buffers import (
+    DEMO_SOURCE,
+    SELF_SOURCE,
     AnyExpertBuffer,
     ExpertBuffer,
     GAILCompactDictReplayBuffer,
@@ -52,6 +54,55 @@ from sb3_gasil.storage import index_obs, stack_obs
 from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
+DiscTrainFreq = Union[int, tuple[int, str]]
+DISC_FREQ_UNITS = ("step", "episode")
+SELF_IMITATION_ACTIONS = ("sampled", "mean")
+AUTO = "auto"
+# "auto" buffer sizes, in about the proportions of the authors' public code (about 10k demo frames
+# per instance against 30k-frame slots; a single FIFO of 600-700k for about 235 x 42 demos).
+AUTO_SLOT_FACTOR = 3.0
+AUTO_FIFO_FACTOR = 1.5
+PAPER_SLOT_CAPACITY = 6_000
+PAPER_EXPERT_BUFFER_SIZE = 600_000
+
+
+def parse_disc_train_freq(freq: DiscTrainFreq) -> tuple[int, str]:
+    """``disc_train_freq`` as ``(n, unit)``, spelled as SB3 spells ``train_freq``.
+
+    An int ``n`` or ``(n, "step")``: a discriminator phase every ``n`` iterations (``train`` calls).
+    ``(n, "episode")``: a phase at the first iteration after at least ``n`` episodes have
+    finished, counted over all envs (the authors' cadence is ``(8, "episode")``).
+    """
+    if isinstance(freq, (tuple, list)):
+        if len(freq) != 2:
+            raise ValueError(f"disc_train_freq: expected an int or (n, unit), got {freq!r}")
+        n, unit = freq
+    else:
+        n, unit = freq, "step"
+    if unit not in DISC_FREQ_UNITS:
+        raise ValueError(f"disc_train_freq: expected a unit in {DISC_FREQ_UNITS}, got {unit!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"disc_train_freq: expected n >= 1 (an int), got {n!r}")
+    return int(n), str(unit)
+
+
+def auto_buffer_sizes(demos: Optional[DemoDataset]) -> tuple[int, int]:
+    """``(slot_capacity, expert_buffer_size)`` sized from the demonstrations.
+
+    A slot holds ``AUTO_SLOT_FACTOR`` times the mean demo transitions of an instance (and never
+    less than the largest instance's demos, so none is dropped at the start); the single FIFO
+    ``AUTO_FIFO_FACTOR`` times all demo transitions. B_E then stays mostly demonstrations until
+    the policy has pushed about as many successful transitions as there are demo transitions.
+    Without demonstrations, the paper's sizes.
+    """
+    if demos is None or len(demos) == 0:
+        # A model loaded without demos (to evaluate, or before set_expert_demos) gets the paper's sizes;
+        # set_expert_demos() sizes the buffer again once demonstrations arrive.
+        return PAPER_SLOT_CAPACITY, PAPER_EXPERT_BUFFER_SIZE
+    per_instance = [sum(len(t) for t in trajs) for trajs in demos.by_instance().values()]
+    slot = max(int(np.ceil(AUTO_SLOT_FACTOR * np.mean(per_instance))), max(per_instance))
+    fifo = int(np.ceil(AUTO_FIFO_FACTOR * demos.n_transitions))
+    return slot, fifo
 
 if TYPE_CHECKING:  # the mixin is only ever combined with an off-policy algorithm
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm as _AlgorithmBase
@@ -82,7 +133,7 @@ class AdversarialImitationMixin(_AlgorithmBase):
         self,
         expert_demos: DemoSource = None,
         n_disc_updates: int = 5,
-        disc_train_freq: int = 1,
+        disc_train_freq: DiscTrainFreq = 1,
         disc_batch_size: int = 1024,
         disc_learning_rate: float = 5e-4,
         disc_weight_decay: float = 0.0,
@@ -95,18 +146,27 @@ class AdversarialImitationMixin(_AlgorithmBase):
         progressive_schedule: Optional[dict[str, Any]] = None,
         self_imitation: bool = False,
         instance_balanced: bool = False,
-        expert_buffer_size: int = 600_000,
-        slot_capacity: int = 6_000,
+        expert_buffer_size: Union[int, str] = 600_000,
+        slot_capacity: Union[int, str] = 6_000,
         expert_instance_ids: Optional[list[int]] = None,
         compact_storage: bool = True,
         grow_generator: bool = False,
+        self_imitation_actions: str = "sampled",
+        self_imitation_start: int = 0,
     ) -> None:
         self.expert_demos = expert_demos
-        if disc_train_freq < 1:
-            raise ValueError(f"disc_train_freq: expected >= 1, got {disc_train_freq}")
+        parse_disc_train_freq(disc_train_freq)
+        for name, size in (("expert_buffer_size", expert_buffer_size), ("slot_capacity", slot_capacity)):
+            if size != AUTO and (isinstance(size, str) or int(size) < 1):
+                raise ValueError(f"{name}: expected a positive int or {AUTO!r}, got {size!r}")
+        if self_imitation_actions not in SELF_IMITATION_ACTIONS:
+            raise ValueError(f"self_imitation_actions: expected one of {SELF_IMITATION_ACTIONS}, got {self_imitation_actions!r}")
+        if self_imitation_start < 0:
+            raise ValueError(f"self_imitation_start: expected >= 0 env steps, got {self_imitation_start}")
         self.n_disc_updates = n_disc_updates
         self.disc_train_freq = disc_train_freq
         self._iterations_since_disc_phase = 0
+        self._episodes_since_disc_phase = 0
         self.disc_batch_size = disc_batch_size
         self.disc_learning_rate = disc_learning_rate
         self.disc_weight_decay = disc_weight_decay
@@ -124,12 +184,15 @@ class AdversarialImitationMixin(_AlgorithmBase):
         self.expert_instance_ids = expert_instance_ids
         self.compact_storage = compact_storage
         self.grow_generator = grow_generator
+        self.self_imitation_actions = self_imitation_actions
+        self.self_imitation_start = self_imitation_start
         if grow_generator and not progressive_discriminator:
             raise ValueError("grow_generator=True grows policy and critics with the discriminator's schedule: "
                              "it needs progressive_discriminator=True")
 
     # --- model set-up ------------------------------------------------------------------
     def _setup_model(self) -> None:
+        self._disc_phase_every = parse_disc_train_freq(self.disc_train_freq)
         if self.grow_generator:
             # The paper's Table II ablation: policy and critics grow from max-pooling too.
             extractor_kwargs = dict(self.policy_kwargs.get("features_extractor_kwargs") or {})  # type: ignore[attr-defined]
@@ -164,6 +227,11 @@ class AdversarialImitationMixin(_AlgorithmBase):
         disc_kwargs.setdefault("progressive", self.progressive_discriminator)
         discriminator = Discriminator(self.observation_space, self.action_space, **disc_kwargs).to(self.device)  # type: ignore[arg-type]
         demos = self._scaled_demos()
+        slot_capacity, fifo_size = self.slot_capacity, self.expert_buffer_size
+        if AUTO in (slot_capacity, fifo_size):
+            auto_slot, auto_fifo = auto_buffer_sizes(demos)
+            slot_capacity = auto_slot if slot_capacity == AUTO else slot_capacity
+            fifo_size = auto_fifo if fifo_size == AUTO else fifo_size
         expert_buffer: AnyExpertBuffer
         if self.instance_balanced:
             ids = self.expert_instance_ids
@@ -172,12 +240,12 @@ class AdversarialImitationMixin(_AlgorithmBase):
             if ids is None:
                 raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
             expert_buffer = InstanceBalancedExpertBuffer(
-                self.observation_space, self.action_space, ids, self.slot_capacity, demos, self.device,  # type: ignore[arg-type]
+                self.observation_space, self.action_space, ids, int(slot_capacity), demos, self.device,  # type: ignore[arg-type]
                 seed=self._buffer_seed(1),
             )
         else:
             expert_buffer = ExpertBuffer(
-                self.observation_space, self.action_space, self.expert_buffer_size, demos, self.device,  # type: ignore[arg-type]
+                self.observation_space, self.action_space, int(fifo_size), demos, self.device,  # type: ignore[arg-type]
                 seed=self._buffer_seed(1),
             )
         generated = GeneratedBuffer(
@@ -199,7 +267,13 @@ class AdversarialImitationMixin(_AlgorithmBase):
         )
         self._attach_reward()
         self.self_imitation_callback: Optional[SelfImitationCallback] = (
-            SelfImitationCallback(buffer_getter=lambda: self.adversary.expert_buffer) if self.self_imitation else None
+            SelfImitationCallback(
+                buffer_getter=lambda: self.adversary.expert_buffer,
+                actions=self.self_imitation_actions,
+                start_timesteps=self.self_imitation_start,
+            )
+            if self.self_imitation
+            else None
         )
 
     def _attach_reward(self) -> None:
@@ -315,14 +389,18 @@ class AdversarialImitationMixin(_AlgorithmBase):
                           reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
         # _last_obs is still s_t here; the parent moves it to s_{t+1}.
         self.adversary.observe(self._last_obs, buffer_action)  # type: ignore[arg-type]
+        self._episodes_since_disc_phase += int(np.sum(dones))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         super().train(gradient_steps, batch_size)
         self._iterations_since_disc_phase += 1
-        if self._iterations_since_disc_phase >= self.disc_train_freq:
+        n, unit = self._disc_phase_every
+        done = self._episodes_since_disc_phase if unit == "episode" else self._iterations_since_disc_phase
+        if done >= n:
             self.adversary.train(self.num_timesteps, self.logger)
             self._iterations_since_disc_phase = 0
+            self._episodes_since_disc_phase = 0
             if self.grow_generator:
                 self._sync_generator_alpha()
 
@@ -344,15 +422,23 @@ class AdversarialImitationMixin(_AlgorithmBase):
         cb = self.self_imitation_callback
         assert cb is not None
         self.logger.record("clib/pushed_episodes", cb.pushed_episodes)
+        storages = list(buffer.slots.values()) if isinstance(buffer, InstanceBalancedExpertBuffer) else [buffer.storage]
+        n_demo = sum(s.source_counts()[0] for s in storages)
+        self.logger.record("clib/demo_share", n_demo / max(1, len(buffer)))
         if isinstance(buffer, InstanceBalancedExpertBuffer):
             for iid, slot in buffer.slots.items():
-                n_demo, n_self = slot.source_counts()
                 # Per-instance values go to csv/tensorboard only: 42 rows would drown the stdout table.
                 self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity, exclude="stdout")
-                self.logger.record(f"clib/self_share/{iid}", n_self / max(1, len(slot)), exclude="stdout")
-        else:
-            n_demo, n_self = buffer.storage.source_counts()
-            self.logger.record("clib/self_share/all", n_self / max(1, len(buffer)))
+                self.logger.record(f"clib/demo_share/{iid}", slot.source_counts()[0] / max(1, len(slot)), exclude="stdout")
+        for iid, share in buffer.sampling_shares().items():
+            self.logger.record(f"clib/sample_share/{iid}", share, exclude="stdout")
+        # How noisy the pushed actions are next to the demos' (the evidence for self_imitation_actions).
+        for name, source in (("demo", DEMO_SOURCE), ("self", SELF_SOURCE)):
+            actions = [s.actions[s.order()][s.source[s.order()] == source] for s in storages]
+            held = np.concatenate(actions) if actions else np.zeros((0, 1))
+            if len(held) > 1:
+                self.logger.record(f"clib/action_std_{name}", float(held.std(axis=0).mean()))
+                self.logger.record(f"clib/action_abs_{name}", float(np.abs(held).mean()))
         for iid, rate in cb.success_rates().items():
             self.logger.record(f"clib/success_rate/{iid}", rate, exclude="stdout")
 

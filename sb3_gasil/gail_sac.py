@@ -24,7 +24,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_gasil.gail import METHODS, AdversarialImitationMixin, DemoSource
+from sb3_gasil.gail import METHODS, AdversarialImitationMixin, DemoSource, DiscTrainFreq
 from sb3_gasil.policies import PointCloudPolicy
 
 __all__ = ["GAILSAC", "METHODS"]
@@ -43,9 +43,10 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         of a ManiSkill-format ``.h5`` (``.json`` beside it). Never saved in the model zip;
         pass it again to :meth:`load` (``GAILSAC.load(path, env, expert_demos=...)``).
     :param n_disc_updates: discriminator updates per discriminator phase (paper: 5)
-    :param disc_train_freq: iterations (``train`` calls) per discriminator phase; B_G collects the
-        rollouts of those iterations and is emptied after the phase. 1 is the paper's schedule; more
-        gives D a larger generated batch when few envs run per iteration
+    :param disc_train_freq: how often a discriminator phase runs, spelled as SB3's ``train_freq``:
+        an int ``n`` or ``(n, "step")`` is every ``n`` iterations (``train`` calls); ``(n, "episode")``
+        is the first iteration after at least ``n`` episodes have finished over all envs (the authors'
+        code: ``(8, "episode")``). B_G holds every transition since the last phase and is emptied by it
     :param disc_batch_size: samples per side per discriminator update (paper: 1024)
     :param disc_learning_rate: discriminator learning rate (paper: 5e-4)
     :param disc_weight_decay: Adam weight decay of the discriminator
@@ -59,13 +60,19 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     :param progressive_schedule: :class:`~sb3_gasil.schedules.ProgressiveSchedule` keyword arguments
     :param self_imitation: successful episodes join the expert buffer (Method III)
     :param instance_balanced: one expert slot per training instance (CLIB, Method IV)
-    :param expert_buffer_size: capacity of the single FIFO expert buffer (paper: 6e5)
-    :param slot_capacity: capacity of each CLIB slot (paper: 6e3)
+    :param expert_buffer_size: capacity of the single FIFO expert buffer (paper: 6e5), or ``"auto"``:
+        1.5x the demonstrations' transitions (see :func:`~sb3_gasil.gail.auto_buffer_sizes`)
+    :param slot_capacity: capacity of each CLIB slot (paper: 6e3), or ``"auto"``: 3x an instance's
+        mean demo transitions, so that B_E starts and stays mostly demonstrations, as in the authors' code
     :param expert_instance_ids: CLIB slots; by default the instances of the demonstrations
     :param compact_storage: keep point clouds compact in every buffer (int16 xyz, bit masks;
         see :mod:`sb3_gasil.storage`)
     :param grow_generator: grow the policy's and critics' heads on the discriminator's schedule
         too (the paper's Table II ablation; needs ``"PointCloudPolicy"``)
+    :param self_imitation_actions: the actions pushed with a successful episode's states:
+        ``"sampled"`` (those the rollout took; the paper's) or ``"mean"`` (the policy's mean action
+        at each state, computed when the episode is pushed)
+    :param self_imitation_start: env steps before which successes are counted but not pushed
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -103,7 +110,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         seed: Optional[int] = None,
         device: Union[th.device, str] = "auto",
         n_disc_updates: int = 5,
-        disc_train_freq: int = 1,
+        disc_train_freq: DiscTrainFreq = 1,
         disc_batch_size: int = 1024,
         disc_learning_rate: float = 5e-4,
         disc_weight_decay: float = 0.0,
@@ -116,11 +123,13 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         progressive_schedule: Optional[dict[str, Any]] = None,
         self_imitation: bool = False,
         instance_balanced: bool = False,
-        expert_buffer_size: int = 600_000,
-        slot_capacity: int = 6_000,
+        expert_buffer_size: Union[int, str] = 600_000,
+        slot_capacity: Union[int, str] = 6_000,
         expert_instance_ids: Optional[list[int]] = None,
         compact_storage: bool = True,
         grow_generator: bool = False,
+        self_imitation_actions: str = "sampled",
+        self_imitation_start: int = 0,
         _init_setup_model: bool = True,
     ) -> None:
         self._init_adversarial(
@@ -144,6 +153,8 @@ class GAILSAC(AdversarialImitationMixin, SAC):
             expert_instance_ids=expert_instance_ids,
             compact_storage=compact_storage,
             grow_generator=grow_generator,
+            self_imitation_actions=self_imitation_actions,
+            self_imitation_start=self_imitation_start,
         )
         SAC.__init__(
             self,

@@ -183,31 +183,58 @@ class PointCloudBackbone(nn.Module):
         return th.stack(tokens, dim=1)
 
 
-class FlatTokenBackbone(nn.Module):
-    """Tokens for flat (state) observations: ``n_tokens`` MLP branches on ``[obs, extra]``.
+def check_token_groups(groups: Sequence[Sequence[int]], in_dim: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` index ranges of a flat observation, checked to lie in it and not to overlap."""
+    ranges = []
+    for g in groups:
+        if len(g) != 2 or not 0 <= int(g[0]) < int(g[1]) <= in_dim:
+            raise ValueError(f"token group: expected [start, stop) with 0 <= start < stop <= {in_dim}, got {list(g)}")
+        ranges.append((int(g[0]), int(g[1])))
+    ordered = sorted(ranges)
+    for (a0, a1), (b0, b1) in zip(ordered, ordered[1:]):
+        if b0 < a1:
+            raise ValueError(f"token groups must be disjoint: [{a0}, {a1}) and [{b0}, {b1}) overlap")
+    if not ranges:
+        raise ValueError("token groups: expected at least one group, got none")
+    return ranges
 
-    The analogue of the point-cloud backbone for a state vector, so that the
-    max-pool, attention and progressive heads (and so Methods II and V) also run
-    on state observations.
+
+class FlatTokenBackbone(nn.Module):
+    """Tokens for flat (state) observations, so that the max-pool, attention and progressive heads
+    (and so Methods II and V) also run on state observations.
+
+    Two layouts:
+
+    - ``groups=None``: ``n_tokens`` MLP branches, each on the whole ``[obs, extra]``;
+    - ``groups=[[start, stop), ...]``: one branch per group of observation entries (robot state,
+      gripper-to-handle, object geometry...), each seeing only its own entries, plus one branch on
+      ``extra`` (the action). No token then sees the whole input: only the head can combine them,
+      as it combines the per-part PointNets' tokens of a point cloud.
 
     :param in_dim: flattened observation size
     :param extra_dim: per-sample extra input (the action, for a discriminator)
-    :param n_tokens: branches, one token each
+    :param n_tokens: branches without ``groups``
     :param width: token width
     :param hidden: hidden widths of each branch
+    :param groups: disjoint ``[start, stop)`` ranges of the observation, one token each
     """
 
-    def __init__(self, in_dim: int, extra_dim: int = 0, n_tokens: int = 4, width: int = 64, hidden: Sequence[int] = (64,)) -> None:
+    def __init__(self, in_dim: int, extra_dim: int = 0, n_tokens: int = 4, width: int = 64, hidden: Sequence[int] = (64,),
+                 groups: Optional[Sequence[Sequence[int]]] = None) -> None:
         super().__init__()
-        if n_tokens < 1:
+        self.groups = check_token_groups(groups, in_dim) if groups is not None else None
+        if self.groups is None and n_tokens < 1:
             raise ValueError(f"n_tokens: expected >= 1, got {n_tokens}")
         self.extra_dim = extra_dim
-        self.n_tokens = n_tokens
         self.width = width
+        if self.groups is None:
+            inputs = [in_dim + extra_dim] * n_tokens
+        else:
+            inputs = [stop - start for start, stop in self.groups] + ([extra_dim] if extra_dim else [])
+        self.n_tokens = len(inputs)
         self.branches = nn.ModuleList()
-        for _ in range(n_tokens):
+        for w_in in inputs:
             layers: list[nn.Module] = []
-            w_in = in_dim + extra_dim
             for w in hidden:
                 layers += [nn.Linear(w_in, w), nn.ReLU()]
                 w_in = w
@@ -216,11 +243,16 @@ class FlatTokenBackbone(nn.Module):
 
     def forward(self, obs: th.Tensor, extra: Optional[th.Tensor] = None) -> th.Tensor:
         x = th.flatten(obs, start_dim=1).float()
+        if self.extra_dim and extra is None:
+            raise ValueError(f"this backbone takes a per-sample input of size {self.extra_dim} (the action)")
+        if self.groups is None:
+            if self.extra_dim:
+                x = th.cat([x, extra.float()], dim=1)  # type: ignore[union-attr]
+            return th.stack([branch(x) for branch in self.branches], dim=1)
+        parts = [x[:, start:stop] for start, stop in self.groups]
         if self.extra_dim:
-            if extra is None:
-                raise ValueError(f"this backbone takes a per-sample input of size {self.extra_dim} (the action)")
-            x = th.cat([x, extra.float()], dim=1)
-        return th.stack([branch(x) for branch in self.branches], dim=1)
+            parts.append(extra.float())  # type: ignore[union-attr]
+        return th.stack([branch(part) for branch, part in zip(self.branches, parts)], dim=1)
 
 
 class MaxPoolHead(nn.Module):

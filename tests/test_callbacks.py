@@ -103,7 +103,46 @@ def test_per_instance_buffer_statistics_are_logged(tmp_path):
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(60, log_interval=1)
     cols = read_progress(tmp_path / "progress.csv")
-    for key in ("clib/slot_fill/0", "clib/self_share/1", "clib/success_rate/0", "clib/pushed_episodes", "disc/expert_reward"):
+    for key in ("clib/slot_fill/0", "clib/demo_share/1", "clib/sample_share/1", "clib/success_rate/0",
+                "clib/pushed_episodes", "disc/expert_reward", "clib/demo_share", "disc/acc_expert_demo",
+                "disc/acc_expert_self", "clib/action_std_self"):
         assert key in cols, key
     assert np.nanmax(cols["clib/success_rate/0"]) == 1.0
-    assert 0 < np.nanmax(cols["clib/self_share/0"]) < 1
+    assert 0 < np.nanmin(cols["clib/demo_share/0"]) < 1
+    # The demo share only falls as successes are pushed (nothing else leaves or enters B_E).
+    share = np.asarray(cols["clib/demo_share"])
+    share = share[np.isfinite(share)]
+    assert share[0] > share[-1] and np.all(np.diff(share) <= 1e-12)
+    assert np.allclose(np.asarray(cols["clib/sample_share/0"])[np.isfinite(cols["clib/sample_share/0"])], 0.5)
+
+
+def test_mean_actions_are_the_policys_deterministic_actions_at_the_pushed_states():
+    venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2, 1: 3}, max_steps=4, seed_offset=i) for i in range(2)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=_demos([0, 1]), self_imitation=True, instance_balanced=True,
+                    self_imitation_actions="mean", learning_starts=10_000, buffer_size=500, slot_capacity=200, seed=0)
+    model.learn(30)
+    slot = model.expert_buffer.slots[0]
+    held = slot.order()[slot.source[slot.order()] == SELF_SOURCE]
+    obs, actions = slot.get(held)
+    assert len(actions) > 0
+    expected, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(actions, model.policy.scale_action(expected), atol=1e-5)
+    # The default pushes what the rollout did: here warm-up's uniform random actions.
+    sampled = GAILSAC("MlpPolicy", venv, expert_demos=_demos([0, 1]), self_imitation=True, instance_balanced=True,
+                      learning_starts=10_000, buffer_size=500, slot_capacity=200, seed=0)
+    sampled.learn(30)
+    s_slot = sampled.expert_buffer.slots[0]
+    s_obs, s_actions = s_slot.get(s_slot.order()[s_slot.source[s_slot.order()] == SELF_SOURCE])
+    s_expected, _ = sampled.predict(s_obs, deterministic=True)
+    assert not np.allclose(s_actions, sampled.policy.scale_action(s_expected), atol=1e-2)
+
+
+def test_self_imitation_start_delays_pushing():
+    venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2, 1: 3}, max_steps=4, seed_offset=i) for i in range(2)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=_demos([0, 1]), self_imitation=True, self_imitation_start=20,
+                    learning_starts=10_000, buffer_size=500, expert_buffer_size=500, seed=0)
+    counter = CountSuccesses()
+    model.learn(40, callback=counter)
+    cb = model.self_imitation_callback
+    assert cb.skipped_early > 0 and cb.pushed_episodes > 0
+    assert cb.skipped_early + cb.pushed_episodes == len(counter.done_success)

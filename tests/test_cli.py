@@ -63,6 +63,8 @@ def test_shipped_configs_build_every_method(config, method):
     from sb3_gasil.envs import make
 
     env_id, cfg = load_config(config)
-    demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), 1)
+    # Every setting as shipped, but two envs in this process (the paper profile asks for 8 in subprocesses).
+    cfg = {**cfg, "n_envs": min(2, int(cfg.get("n_envs", 2))), "vec_env": "dummy"}
+    demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), 1, instance_ids=[0, 1])
     model = build_model(env_id, cfg, method, 0, demos, verbose=0)
     assert model.progressive_discriminator == (method == "V")

@@ -48,6 +48,43 @@ def test_instances_vary_in_geometry_and_strategy():
     assert yaws.std() > 0.2
 
 
+def _expert_episode(env, expert, iid, seed):
+    env.reset(seed=seed, options={"instance_id": iid})
+    expert.reset()
+    actions, success = [], False
+    for _ in range(100):
+        action = expert.act()
+        actions.append(action)
+        _, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            success = bool(terminated and info["success"])
+            break
+    return np.array(actions), success
+
+
+def test_per_instance_experts_differ_by_instance_and_solve_the_category():
+    from sb3_gasil.envs.fast_drawer import DrawerStrategy
+
+    env = make_env(obs_mode="state", expert_style="per_instance")
+    base = env.unwrapped
+    expert = base.make_expert()
+    ids = base.instance_ids("all")
+    wins = [_expert_episode(env, expert, iid, seed=k)[1] for k, iid in enumerate(ids)]
+    assert np.mean(wins) >= 0.9
+    strategies = [DrawerStrategy.of(base.category[i], 0) for i in ids]
+    assert strategies[0] == DrawerStrategy.of(base.category[0], 0), "fixed by the instance"
+    for field in ("standoff", "grasp_t", "approach_gain", "pull_gain", "pull_wobble", "noise"):
+        values = np.array([getattr(s, field) for s in strategies])
+        assert np.std(values) > 0.15 * np.mean(np.abs(values)), field
+    assert {np.sign(s.side[0]) for s in strategies} == {-1.0, 1.0}, "both approach sides occur"
+    # Episode lengths spread with the strategy: demos of different instances differ in kind.
+    lengths = [len(_expert_episode(env, expert, iid, seed=0)[0]) for iid in ids[:20]]
+    uniform_env = make_env(obs_mode="state")
+    uniform = uniform_env.unwrapped.make_expert()
+    uniform_lengths = [len(_expert_episode(uniform_env, uniform, iid, seed=0)[0]) for iid in ids[:20]]
+    assert np.std(lengths) > 1.5 * np.std(uniform_lengths)
+
+
 def test_reset_respects_split_and_instance_option():
     env = make_env(obs_mode="state", split="heldout")
     seen = {env.reset(seed=s)[1]["instance_id"] for s in range(40)}
@@ -108,6 +145,8 @@ def test_drawer_moves_with_grasped_handle_in_cloud():
 
 
 def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="expert_style"):
+        make_env(expert_style="clever")
     with pytest.raises(ValueError, match="obs_mode"):
         FastDrawerEnv(obs_mode="rgbd")
     with pytest.raises(KeyError, match="instance_id 99"):

@@ -4,6 +4,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_gasil import GAILSAC, METHODS
@@ -235,3 +236,84 @@ def test_subprocess_vector_env(state_demos):
         assert model.adversary.disc_updates_done > 0
     finally:
         venv.close()
+
+
+def _countdown_demos(ids=(0, 1)):
+    trajs = []
+    for k, iid in enumerate(ids):
+        for rep in range(1 + iid):  # instance 1 has twice instance 0's demo transitions
+            obs = np.array([[0, iid, -1], [1, iid, -1], [2, iid, -1]], np.float32)
+            trajs.append(Trajectory(obs, np.zeros((2, 1), np.float32), np.array([False, True]), np.array([False, False]),
+                                    np.array([False, True]), iid, 10 * k + rep))
+    return DemoDataset(trajs)
+
+
+def test_episode_triggered_disc_phase_holds_every_transition_since_the_last():
+    venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2, 1: 3}, max_steps=5, seed_offset=i) for i in range(3)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=_countdown_demos(), seed=0, learning_starts=0, batch_size=8,
+                    disc_batch_size=8, buffer_size=1000, n_disc_updates=1, train_freq=2, gradient_steps=1,
+                    disc_train_freq=(4, "episode"))
+    phases, finished = [], [0]
+    trainer = model.adversary
+    original = trainer.train
+
+    def spy(num_timesteps=0, logger=None):
+        phases.append((model.num_timesteps, len(trainer.generated_buffer), finished[0]))
+        return original(num_timesteps, logger)
+
+    trainer.train = spy
+
+    iterations = []  # (env steps, episodes finished) at the end of every rollout, just before train()
+
+    class CountEpisodes(BaseCallback):
+        def _on_step(self):
+            finished[0] += int(np.sum(self.locals["dones"]))
+            return True
+
+        def _on_rollout_end(self):
+            iterations.append((self.num_timesteps, finished[0]))
+
+    model.learn(120, callback=CountEpisodes())
+    assert len(phases) >= 3
+    last_steps, last_episodes = 0, 0
+    for steps, held, episodes in phases:
+        assert held == steps - last_steps, "B_G holds exactly the transitions since the last phase"
+        last_steps, last_episodes = steps, episodes
+    # A phase runs at exactly those iterations where >= 4 episodes have finished since the last one.
+    expected, since = [], 0
+    for steps, episodes in iterations:
+        if episodes - since >= 4:
+            expected.append(steps)
+            since = episodes
+    assert [p[0] for p in phases] == expected[: len(phases)]
+    assert len(expected) - len(phases) <= 1  # the last rollout may end the run before its train()
+
+
+def test_disc_train_freq_spellings():
+    from sb3_gasil.gail import parse_disc_train_freq
+
+    assert parse_disc_train_freq(3) == (3, "step")
+    assert parse_disc_train_freq((8, "episode")) == (8, "episode")
+    assert parse_disc_train_freq([8, "episode"]) == (8, "episode")  # as YAML gives it
+    for bad in (0, (2, "episodes"), (1.5, "step"), (1, 2, 3)):
+        with pytest.raises(ValueError, match="disc_train_freq"):
+            parse_disc_train_freq(bad)
+
+
+def test_auto_buffer_sizes_follow_the_demos():
+    from sb3_gasil.buffers import InstanceBalancedExpertBuffer
+
+    demos = _countdown_demos()  # instance 0: 2 transitions, instance 1: 4
+    venv = DummyVecEnv([lambda: CountdownEnv()])
+    clib = GAILSAC("MlpPolicy", venv, expert_demos=demos, **METHODS["IV"], slot_capacity="auto", buffer_size=100)
+    assert isinstance(clib.expert_buffer, InstanceBalancedExpertBuffer)
+    assert {len(s) for s in clib.expert_buffer.slots.values()} == {2, 4}
+    assert all(s.capacity == 9 for s in clib.expert_buffer.slots.values())  # ceil(3 x mean 3)
+    fifo = GAILSAC("MlpPolicy", venv, expert_demos=demos, **METHODS["III"], expert_buffer_size="auto", buffer_size=100)
+    assert fifo.expert_buffer.storage.capacity == 9  # ceil(1.5 x 6)
+    more = DemoDataset(list(demos) * 3)
+    fifo.set_expert_demos(more)
+    assert fifo.expert_buffer.storage.capacity == 27, "sized again from the new demos"
+    assert fifo.expert_buffer_size == "auto", "kept as given, so a loaded model sizes its buffer again"
+    with pytest.raises(ValueError, match="slot_capacity"):
+        GAILSAC("MlpPolicy", venv, expert_demos=demos, slot_capacity="big")

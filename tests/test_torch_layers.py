@@ -110,3 +110,37 @@ def test_shared_extractor_falls_back_to_concatenated_action():
     model = SAC("PointCloudPolicy", env, buffer_size=100,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, share_features_extractor=True))
     assert not isinstance(model.critic, PointCloudCritic)
+
+
+def test_token_groups_are_disjoint_and_each_token_sees_only_its_group():
+    from sb3_gasil.torch_layers import FlatTokenBackbone
+
+    groups = [[0, 7], [7, 10], [10, 20]]
+    net = FlatTokenBackbone(20, extra_dim=4, width=8, hidden=(16,), groups=groups)
+    assert net.n_tokens == 4  # three groups and the action
+    g = th.Generator().manual_seed(0)
+    obs, act = th.randn(5, 20, generator=g), th.randn(5, 4, generator=g)
+    base = net(obs, act)
+    for k, (start, stop) in enumerate(groups):
+        changed = obs.clone()
+        changed[:, start:stop] += 1.0
+        diff = (net(changed, act) - base).abs().amax(dim=(0, 2))
+        assert diff[k] > 0 and all(diff[j] == 0 for j in range(4) if j != k), (k, diff)
+    diff = (net(obs, act + 1.0) - base).abs().amax(dim=(0, 2))
+    assert diff[3] > 0 and th.all(diff[:3] == 0)
+    for bad, match in (([[0, 8], [7, 10]], "disjoint"), ([[0, 21]], "start < stop"), ([[5, 5]], "start < stop")):
+        with pytest.raises(ValueError, match=match):
+            FlatTokenBackbone(20, 4, groups=bad)
+
+
+def test_progressive_discriminator_runs_on_token_groups():
+    from gymnasium import spaces
+
+    from sb3_gasil.discriminator import Discriminator
+
+    obs_space = spaces.Box(-1, 1, (20,))
+    act_space = spaces.Box(-1, 1, (4,))
+    disc = Discriminator(obs_space, act_space, progressive=True, width=8, mlp_hidden=(8,), n_heads=2,
+                         flat_token_groups=[[0, 7], [7, 10], [10, 20]])
+    disc.set_alpha(0.5)
+    assert disc(th.zeros(3, 20), th.zeros(3, 4)).shape == (3, 1)

@@ -25,10 +25,14 @@ from sb3_gasil.envs.category import InstanceSplit, check_split, instance_from_op
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
 HANDLE_TYPES = ("hbar", "vbar", "knob")
+EXPERT_STYLES = ("uniform", "per_instance")
 MAX_STEP_M = 0.04  # gripper displacement per step at |action| = 1
 GRASP_RADIUS_M = 0.035
 ROBOT_STATE_DIM = 7  # gripper xyz, gripper velocity, finger opening
 PRIVILEGED_STATE_DIM = 20
+#: ``[start, stop)`` groups of the privileged state: robot, gripper-to-handle, drawer and handle
+#: geometry (for ``Discriminator(flat_token_groups=...)``)
+PRIVILEGED_STATE_GROUPS = ((0, 7), (7, 10), (10, 20))
 N_MASKS = 2  # target drawer, handle
 
 
@@ -182,6 +186,10 @@ class FastDrawerEnv(gym.Env):
     :param n_heldout: held-out instances in the category
     :param reward_mode: ``"sparse"`` (1 on success) or ``"dense"`` (shaped, for the dense-reward variant)
     :param instance_ids: restrict reset to these ids (overrides ``split``)
+    :param expert_style: what :meth:`make_expert` gives: ``"uniform"``, one smooth feedback law for
+        every instance, or ``"per_instance"``, the hard variant: a strategy fixed by the instance
+        (approach side and detour, grasp point, speeds, pull path, action noise) that the
+        observation does not reveal, as demonstrations from separate per-instance experts are
     """
 
     metadata = {"render_modes": ["rgb_array"]}
@@ -197,8 +205,12 @@ class FastDrawerEnv(gym.Env):
         reward_mode: str = "sparse",
         instance_ids: Optional[list[int]] = None,
         render_mode: Optional[str] = None,
+        expert_style: str = "uniform",
     ) -> None:
         self.render_mode = render_mode
+        if expert_style not in EXPERT_STYLES:
+            raise ValueError(f"expert_style: expected one of {EXPERT_STYLES}, got {expert_style!r}")
+        self.expert_style = expert_style
         if obs_mode not in ("pointcloud", "state"):
             raise ValueError(f"obs_mode: expected 'pointcloud' or 'state', got {obs_mode!r}")
         if reward_mode not in ("sparse", "dense"):
@@ -238,6 +250,8 @@ class FastDrawerEnv(gym.Env):
         return self._inst
 
     def make_expert(self) -> FastDrawerExpert:
+        if self.expert_style == "per_instance":
+            return PerInstanceDrawerExpert(self)
         return FastDrawerExpert(self)
 
     # --- gym API ----------------------------------------------------------------
@@ -475,3 +489,117 @@ class FastDrawerExpert:
         if norm > gain:
             delta = delta * (gain / norm)
         return np.concatenate([delta, [-1.0]]).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class DrawerStrategy:
+    """How the per-instance expert of one instance opens its drawer (cabinet frame, metres).
+
+    :param side: the pre-grasp point's offset across the front (y, z), from which the hand comes in
+    :param standoff: the pre-grasp point's distance out from the handle along the pull axis
+    :param detour: a waypoint's offset from the pre-grasp point, visited first
+    :param grasp_t: where along a bar the hand grasps (0 and 1 are its ends)
+    :param approach_gain: largest action magnitude while approaching
+    :param pull_gain: largest action magnitude along the pull axis while pulling
+    :param pull_wobble: amplitude of the pull's sideways action, which moves nothing (the hand
+        follows the drawer) but differs between instances, as a real expert's path would
+    :param noise: standard deviation of the Gaussian noise on the motion actions
+    """
+
+    side: tuple[float, float]
+    standoff: float
+    detour: tuple[float, float, float]
+    grasp_t: float
+    approach_gain: float
+    pull_gain: float
+    pull_wobble: float
+    noise: float
+
+    @classmethod
+    def of(cls, instance: DrawerInstance, category_seed: int) -> DrawerStrategy:
+        """The strategy of ``instance`` (same instance and category seed, same strategy)."""
+        rng = np.random.default_rng([category_seed, instance.instance_id, 0x5EED])
+        side_y, side_z = rng.choice([-1.0, 1.0]) * rng.uniform(0.04, 0.12), rng.uniform(-0.06, 0.10)
+        if instance.drawer_z_center < 0.3:
+            side_z = abs(side_z) + 0.04  # low drawers: come from above, as the uniform expert does
+        detour = (rng.uniform(0.05, 0.20), rng.uniform(-0.15, 0.15), rng.uniform(-0.05, 0.15))
+        return cls(
+            side=(float(side_y), float(side_z)),
+            standoff=float(rng.uniform(0.08, 0.18)),
+            detour=tuple(float(d) for d in detour),  # type: ignore[arg-type]
+            grasp_t=float(rng.uniform(0.1, 0.9)),
+            approach_gain=float(rng.uniform(0.45, 1.0)),
+            pull_gain=float(rng.uniform(0.35, 1.0)),
+            pull_wobble=float(rng.uniform(0.0, 0.3)),
+            noise=float(rng.uniform(0.03, 0.12)),
+        )
+
+
+class PerInstanceDrawerExpert(FastDrawerExpert):
+    """The hard variant's expert: one :class:`DrawerStrategy` per instance, noise from the env's seeded generator.
+
+    Phases: detour waypoint, pre-grasp point on the strategy's side, in to the grasp point, close,
+    pull at the strategy's speed with its sideways wobble. Losing the handle starts it again.
+    """
+
+    def __init__(self, env: FastDrawerEnv) -> None:
+        super().__init__(env)
+        self.phase = "detour"
+        self._t = 0
+
+    def reset(self) -> None:
+        self.phase = "detour"
+        self._t = 0
+
+    def _grasp_point(self, strategy: DrawerStrategy) -> np.ndarray:
+        env = self.env
+        if env.instance.handle_type == "knob":
+            return env._seg_a + env._handle_origin()
+        a, b = env._seg_a + env._handle_origin(), env._seg_b + env._handle_origin()
+        return a + strategy.grasp_t * (b - a)
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        inst = env.instance
+        strategy = DrawerStrategy.of(inst, env.category.category_seed)
+        rot = env._rot
+        self._t += 1
+        if env.grasped:
+            self.phase = "pull"
+        if self.phase == "pull" and not env.grasped:
+            self.phase = "pre"  # lost the handle: come in again
+        if self.phase == "pull":
+            remaining = 0.97 * inst.travel - env.q
+            along = np.clip(remaining / MAX_STEP_M, 0.0, strategy.pull_gain)
+            sideways = rot @ np.array([0.0, np.sin(0.7 * self._t), np.cos(0.5 * self._t)]) * strategy.pull_wobble
+            motion = env._axis * along + sideways
+            return self._with_noise(motion, close=True, strategy=strategy)
+
+        grasp = self._grasp_point(strategy)
+        pre = grasp + rot @ np.array([strategy.standoff, strategy.side[0], strategy.side[1]])
+        pre[2] = max(pre[2], 0.05)
+        if self.phase == "detour":
+            target = pre + rot @ np.asarray(strategy.detour)
+            target[2] = max(target[2], 0.05)
+            if np.linalg.norm(target - env.pos) < 0.04:
+                self.phase = "pre"
+        if self.phase == "pre":
+            target = pre
+            if np.linalg.norm(pre - env.pos) < 0.025:
+                self.phase = "insert"
+        if self.phase == "insert":
+            target = grasp
+            if np.linalg.norm(grasp - env.pos) < 0.5 * GRASP_RADIUS_M:
+                return np.array([0.0, 0.0, 0.0, 1.0], np.float32)
+        gain = strategy.approach_gain if self.phase != "insert" else min(strategy.approach_gain, 0.5)
+        delta = (target - env.pos) / MAX_STEP_M
+        norm = np.max(np.abs(delta))
+        if norm > gain:
+            delta = delta * (gain / norm)
+        # Near the handle, noise would knock the hand off its line: it is damped there.
+        return self._with_noise(delta, close=False, strategy=strategy, damp=self.phase == "insert")
+
+    def _with_noise(self, motion: np.ndarray, close: bool, strategy: DrawerStrategy, damp: bool = False) -> np.ndarray:
+        sigma = strategy.noise * (0.3 if damp else 1.0)
+        noisy = motion + self.env.np_random.normal(0.0, sigma, size=3)
+        return np.concatenate([np.clip(noisy, -1.0, 1.0), [1.0 if close else -1.0]]).astype(np.float32)

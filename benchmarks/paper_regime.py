@@ -1,0 +1,287 @@
+"""Methods I-V in the paper's regime: the authors' cadence, demo-filled expert buffers, a hard category.
+
+The regime is ``zoo_configs/fastdrawer_paper_regime.yml`` (hard FastDrawer, state observations,
+1 SAC update per 16 env steps, one D phase per >= 8 episodes, 50 demos per instance). Each run is
+its own process with one torch thread, writes SB3's ``progress.csv`` and a ``result.json`` to
+``<out>/runs/<tag>/<method>_<form>_s<seed>/``, and is skipped when its ``result.json`` exists, so
+a study can be stopped and resumed. Success is measured with the deterministic *and* the
+stochastic policy on every train and held-out instance.
+
+    python -m benchmarks.paper_regime --methods I II III IV V --seeds 0 1 2 3 4 \\
+        --reward-forms logit neg_log_d --workers 2          # make bench-paper
+    python -m benchmarks.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
+    python -m benchmarks.paper_regime --report-only          # tables and plots from the runs on disk
+
+Outputs in ``<out>``: ``paper_regime[_<tag>].{md,json,csv}`` (a Table III layout with mean +/- std,
+per-seed values and a 95% bootstrap interval of each method's difference from Method I) and plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import multiprocessing as mp
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import yaml
+
+CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "fastdrawer_paper_regime.yml"
+SPLITS = ("train", "heldout")
+POLICIES = ("det", "stoch")
+METHOD_ORDER = ("I", "II", "III", "IV", "V")
+
+
+def run_name(method: str, reward_form: str, seed: int) -> str:
+    return f"{method}_{reward_form}_s{seed}"
+
+
+def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str = str(CONFIG),
+            steps: Optional[int] = None, eval_episodes: Optional[int] = None,
+            overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None) -> dict[str, Any]:
+    """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``."""
+    import torch as th
+    from stable_baselines3.common.logger import configure
+
+    import sb3_gasil  # noqa: F401  (registers the envs)
+    from sb3_gasil.cli import build_model, load_config
+    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.envs import make
+    from sb3_gasil.evaluation import evaluate_success, model_policy
+
+    th.set_num_threads(1)
+    out = Path(run_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    env_id, cfg = load_config(Path(config))
+    cfg = dict(cfg)
+    cfg["hyperparams"] = {**cfg.get("hyperparams", {}), "disc_reward_form": reward_form, **(overrides or {})}
+    env_kwargs = dict(cfg.get("env_kwargs", {}))
+    n_demos = int(demos_per_instance or cfg.get("demos", {}).get("episodes_per_instance", 50))
+    total = int(steps or cfg.get("n_timesteps", 100_000))
+    t0 = time.time()
+    demos = record_expert_demos(make(env_id, **env_kwargs), n_demos, seed=1_000_000 + 10_000 * seed)
+    demo_seconds = time.time() - t0
+    model = build_model(env_id, cfg, method, seed, demos, verbose=0)
+    model.set_logger(configure(str(out), ["csv"]))
+    t0 = time.time()
+    model.learn(total, log_interval=int(cfg.get("log_interval", 20)))
+    train_seconds = time.time() - t0
+
+    episodes = int(eval_episodes or cfg.get("eval", {}).get("episodes_per_instance", 10))
+    result: dict[str, Any] = {
+        "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
+        "overrides": overrides or {}, "demos": len(demos), "demo_transitions": demos.n_transitions,
+        "demo_seconds": demo_seconds, "train_seconds": train_seconds,
+    }
+    t0 = time.time()
+    for split in SPLITS:
+        env = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
+        ids = env.unwrapped.instance_ids(split)  # type: ignore[attr-defined]
+        for policy in POLICIES:
+            rates = evaluate_success(model_policy(model, deterministic=policy == "det"), env, ids, episodes,
+                                     seed=500_000 + 1000 * seed)
+            result[f"{split}_{policy}"] = float(np.mean(list(rates.values())))
+            result[f"{split}_{policy}_per_instance"] = {str(k): v for k, v in rates.items()}
+    result["eval_seconds"] = time.time() - t0
+    cb = model.self_imitation_callback
+    if cb is not None:
+        result["pushed_episodes"] = cb.pushed_episodes
+        result["training_success_rates"] = {str(k): v for k, v in cb.success_rates().items()}
+    result["disc_updates"] = model.adversary.disc_updates_done
+    result["tsne"] = _tsne_features(model)
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]]:
+    """D's global feature on demo and pushed samples of B_E at the end of a run (the paper's Fig. 4 input)."""
+    import torch as th
+
+    from sb3_gasil.buffers import DEMO_SOURCE, SELF_SOURCE, InstanceBalancedExpertBuffer
+    from sb3_gasil.buffers import to_torch_obs
+
+    buffer = model.expert_buffer
+    storages = (list(buffer.slots.items()) if isinstance(buffer, InstanceBalancedExpertBuffer)
+                else [(None, buffer.storage)])
+    rng = np.random.default_rng(0)
+    picked: dict[int, list[tuple[np.ndarray, Optional[int]]]] = {DEMO_SOURCE: [], SELF_SOURCE: []}
+    for iid, storage in storages:
+        order = storage.order()
+        for source in picked:
+            idx = order[storage.source[order] == source]
+            ids = buffer.instance[idx] if iid is None else np.full(len(idx), iid)
+            picked[source] += list(zip(idx, ids, [storage] * len(idx)))  # type: ignore[arg-type]
+    if not picked[SELF_SOURCE]:
+        return None
+    out: dict[str, Any] = {}
+    for source, name in ((DEMO_SOURCE, "demo"), (SELF_SOURCE, "self")):
+        items = picked[source]
+        chosen = rng.choice(len(items), size=min(per_source, len(items)), replace=False)
+        obs, acts = zip(*[items[i][2].get(np.array([items[i][0]])) for i in chosen])
+        obs_b = np.concatenate(obs)
+        acts_b = np.concatenate(acts)
+        with th.no_grad():
+            feats = model.discriminator.features(to_torch_obs(obs_b, model.device), th.as_tensor(acts_b, device=model.device))
+        out[name] = {"features": feats.cpu().numpy().round(4).tolist(),
+                     "instance": [int(items[i][1]) for i in chosen]}
+    return out
+
+
+# --- study ----------------------------------------------------------------------------
+def _job(args: tuple) -> dict[str, Any]:
+    kwargs = args[-1]
+    return run_one(*args[:-1], **kwargs)
+
+
+def run_study(methods: Sequence[str], seeds: Sequence[int], reward_forms: Sequence[str], out: Path, tag: str = "main",
+              workers: int = 2, **kwargs: Any) -> list[dict[str, Any]]:
+    runs_dir = out / "runs" / tag
+    jobs = []
+    for form in reward_forms:
+        for seed in seeds:
+            for method in methods:
+                run_dir = runs_dir / run_name(method, form, seed)
+                if not (run_dir / "result.json").is_file():
+                    jobs.append((method, form, seed, str(run_dir), kwargs))
+    print(f"{len(jobs)} runs to do in {runs_dir} ({workers} workers)", flush=True)
+    if jobs:
+        t0 = time.time()
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for done, res in enumerate(pool.imap_unordered(_job, jobs), 1):
+                print(f"[{done}/{len(jobs)} {time.time() - t0:.0f} s] {res['method']} {res['reward_form']} s{res['seed']}: "
+                      f"held-out det {res['heldout_det']:.2f} stoch {res['heldout_stoch']:.2f}, "
+                      f"train det {res['train_det']:.2f} stoch {res['train_stoch']:.2f} "
+                      f"({res['train_seconds']:.0f} s training)", flush=True)
+    return load_runs(runs_dir)
+
+
+def load_runs(runs_dir: Path) -> list[dict[str, Any]]:
+    return [json.loads(p.read_text()) for p in sorted(runs_dir.glob("*/result.json"))]
+
+
+def bootstrap_difference(a: Sequence[float], b: Sequence[float], n: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile interval of mean(a) - mean(b), resampling the seeds of each side."""
+    rng = np.random.default_rng(seed)
+    a_arr, b_arr = np.asarray(a, float), np.asarray(b, float)
+    diffs = (a_arr[rng.integers(len(a_arr), size=(n, len(a_arr)))].mean(1)
+             - b_arr[rng.integers(len(b_arr), size=(n, len(b_arr)))].mean(1))
+    lo, hi = np.percentile(diffs, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per reward form and method: mean, std and per-seed values of every split x policy, and the
+    bootstrap interval of the difference from Method I."""
+    table: dict[str, Any] = {}
+    for form in sorted({r["reward_form"] for r in runs}):
+        rows: dict[str, Any] = {}
+        methods = [m for m in METHOD_ORDER if any(r["method"] == m and r["reward_form"] == form for r in runs)]
+        for m in methods:
+            rs = sorted((r for r in runs if r["method"] == m and r["reward_form"] == form), key=lambda r: r["seed"])
+            row: dict[str, Any] = {"seeds": [r["seed"] for r in rs],
+                                   "train_seconds": float(np.mean([r["train_seconds"] for r in rs]))}
+            for split in SPLITS:
+                for policy in POLICIES:
+                    key = f"{split}_{policy}"
+                    vals = [r[key] for r in rs]
+                    row[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_seed": vals}
+            rows[m] = row
+        if "I" in rows:
+            for m, row in rows.items():
+                if m == "I":
+                    continue
+                for policy in POLICIES:
+                    key = f"heldout_{policy}"
+                    row[f"{key}_minus_I_ci95"] = bootstrap_difference(row[key]["per_seed"], rows["I"][key]["per_seed"])
+        table[form] = rows
+    return table
+
+
+def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title: str = "") -> dict[str, Any]:
+    table = summarise(runs)
+    stem = "paper_regime" if tag == "main" else f"paper_regime_{tag}"
+    (out / f"{stem}.json").write_text(json.dumps({"table": table, "runs": [
+        {k: v for k, v in r.items() if k != "tsne"} for r in runs]}, indent=1))
+    with open(out / f"{stem}.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["reward_form", "method", "seed", *[f"{s}_{p}" for s in SPLITS for p in POLICIES], "train_seconds"])
+        for r in sorted(runs, key=lambda r: (r["reward_form"], METHOD_ORDER.index(r["method"]), r["seed"])):
+            w.writerow([r["reward_form"], r["method"], r["seed"], *[r[f"{s}_{p}"] for s in SPLITS for p in POLICIES],
+                        round(r["train_seconds"], 1)])
+    lines = [f"# {title or 'Methods I-V in the paper regime'}", ""]
+    for form, rows in table.items():
+        n_seeds = max(len(row["seeds"]) for row in rows.values())
+        lines += [f"## reward `{form}` ({n_seeds} seeds; success, mean +/- std over seeds)", "",
+                  "| method | train det | held-out det | train stoch | held-out stoch | held-out det - I (95% CI) "
+                  "| held-out stoch - I (95% CI) | held-out det per seed | held-out stoch per seed |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for m, row in rows.items():
+            def cell(key: str, row: dict[str, Any] = row) -> str:
+                return f"{row[key]['mean']:.2f} +/- {row[key]['std']:.2f}"
+
+            def ci(key: str, row: dict[str, Any] = row) -> str:
+                if f"{key}_minus_I_ci95" not in row:
+                    return ""
+                lo, hi = row[f"{key}_minus_I_ci95"]
+                d = row[key]["mean"] - rows["I"][key]["mean"]
+                return f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+            lines.append(
+                f"| {m} | {cell('train_det')} | {cell('heldout_det')} | {cell('train_stoch')} | {cell('heldout_stoch')} "
+                f"| {ci('heldout_det')} | {ci('heldout_stoch')} "
+                f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
+                f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} |")
+        lines.append("")
+    (out / f"{stem}.md").write_text("\n".join(lines))
+    from benchmarks.plot_paper_regime import plot_all
+
+    plot_all(runs, out / "runs" / tag, out, stem)
+    return table
+
+
+def _parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if not value:
+            raise SystemExit(f"--set: expected key=value, got {item!r}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--methods", nargs="+", default=list(METHOD_ORDER))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    parser.add_argument("--reward-forms", nargs="+", default=["logit", "neg_log_d"])
+    parser.add_argument("--config", default=str(CONFIG))
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's)")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per instance and policy")
+    parser.add_argument("--demos-per-instance", type=int, default=None)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--tag", default="main", help="a name for a variant (runs go to runs/<tag>/)")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="GAILSAC argument overrides")
+    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--report-only", action="store_true")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        runs = load_runs(out / "runs" / args.tag)
+    else:
+        runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,
+                         steps=args.steps, eval_episodes=args.eval_episodes, overrides=_parse_overrides(args.set),
+                         demos_per_instance=args.demos_per_instance)
+    runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
+    if not runs:
+        raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
+    title = f"Methods I-V in the paper regime ({args.tag})"
+    write_report(runs, out, args.tag, title)
+    print((out / ("paper_regime.md" if args.tag == "main" else f"paper_regime_{args.tag}.md")).read_text())
+
+
+if __name__ == "__main__":
+    main()

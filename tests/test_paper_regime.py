@@ -1,0 +1,74 @@
+"""The paper-regime study's harness in miniature (the study itself: make bench-paper)."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from benchmarks import paper_regime
+
+
+@pytest.fixture()
+def tiny_config(tmp_path):
+    raw = yaml.safe_load(paper_regime.CONFIG.read_text())
+    cfg = raw["GASIL-FastDrawer-v0"]
+    cfg["env_kwargs"].update(n_train=4, n_heldout=2)
+    cfg["n_envs"] = 2
+    cfg["n_timesteps"] = 900
+    cfg["demos"]["episodes_per_instance"] = 3
+    cfg["eval"]["episodes_per_instance"] = 1
+    cfg["log_interval"] = 2
+    cfg["hyperparams"].update(learning_starts=200, batch_size=32, disc_batch_size=32, buffer_size=5000,
+                              disc_train_freq=[2, "episode"],
+                              progressive_schedule=dict(unit="env_steps", stable_steps=300, growth_steps=300))
+    path = tmp_path / "tiny.yml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
+    out = tmp_path / "results"
+    kwargs = dict(config=str(tiny_config))
+    runs = paper_regime.run_study(["I", "IV"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
+    assert {(r["method"], r["seed"]) for r in runs} == {("I", 0), ("IV", 0)}
+    for r in runs:
+        for key in ("train_det", "train_stoch", "heldout_det", "heldout_stoch"):
+            assert 0.0 <= r[key] <= 1.0
+        assert len(r["heldout_det_per_instance"]) == 2 and len(r["train_stoch_per_instance"]) == 4
+        assert r["disc_updates"] > 0
+    iv = next(r for r in runs if r["method"] == "IV")
+    assert "pushed_episodes" in iv
+    # A second call finds every result on disk and runs nothing.
+    before = {p: p.stat().st_mtime for p in (out / "runs" / "tiny").glob("*/result.json")}
+    again = paper_regime.run_study(["I", "IV"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
+    assert len(again) == 2 and before == {p: p.stat().st_mtime for p in before}
+
+    table = paper_regime.write_report(runs, out, "tiny")
+    assert set(table["logit"]) == {"I", "IV"}
+    assert "heldout_det_minus_I_ci95" in table["logit"]["IV"]
+    md = (out / "paper_regime_tiny.md").read_text()
+    assert "| IV |" in md and "held-out stoch" in md
+    assert json.loads((out / "paper_regime_tiny.json").read_text())["table"]["logit"]["I"]["seeds"] == [0]
+    assert len((out / "paper_regime_tiny.csv").read_text().splitlines()) == 3
+    for name in ("success", "expert_reward", "buffer"):
+        assert (out / f"paper_regime_tiny_{name}.png").stat().st_size > 1000
+
+
+def test_bootstrap_interval_covers_the_difference_and_excludes_zero_when_clear():
+    lo, hi = paper_regime.bootstrap_difference([0.8, 0.9, 0.85, 0.9, 0.8], [0.1, 0.2, 0.15, 0.1, 0.2])
+    assert 0.6 < lo < 0.7 < hi < 0.8
+    lo, hi = paper_regime.bootstrap_difference([0.1, 0.9, 0.5], [0.2, 0.8, 0.5])
+    assert lo < 0 < hi
+    assert paper_regime.bootstrap_difference([0.5] * 3, [0.5] * 3) == (0.0, 0.0)
+
+
+def test_summary_orders_methods_and_reports_every_split_and_policy():
+    runs = [dict(method=m, reward_form="logit", seed=s, steps=10, train_seconds=1.0,
+                 **{f"{sp}_{p}": v for sp in ("train", "heldout") for p in ("det", "stoch")})
+            for m, v in (("V", 0.6), ("I", 0.2)) for s in (0, 1)]
+    table = paper_regime.summarise(runs)
+    assert list(table["logit"]) == ["I", "V"]
+    row = table["logit"]["V"]
+    assert row["heldout_stoch"]["mean"] == pytest.approx(0.6) and row["heldout_det"]["per_seed"] == [0.6, 0.6]
+    assert np.allclose(row["heldout_det_minus_I_ci95"], (0.4, 0.4))
