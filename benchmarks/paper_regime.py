@@ -278,6 +278,10 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
     if not runs:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
+    if args.tag != "main" and "I" not in args.methods:
+        # A variant's differences are taken from the main study's Method I, same regime and seeds.
+        runs += [r for r in load_runs(out / "runs" / "main")
+                 if r["method"] == "I" and r["reward_form"] in args.reward_forms and r["seed"] in args.seeds]
     title = f"Methods I-V in the paper regime ({args.tag})"
     write_report(runs, out, args.tag, title)
     print((out / ("paper_regime.md" if args.tag == "main" else f"paper_regime_{args.tag}.md")).read_text())

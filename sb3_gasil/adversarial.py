@@ -118,9 +118,15 @@ class DiscriminatorTrainer:
             self._apply_schedule(num_timesteps)
             expert = self.expert_buffer.sample(self.batch_size)
             generated = self.generated_buffer.sample(self.batch_size)
-            logits_e = self.discriminator(expert.observations, expert.actions)
-            logits_g = self.discriminator(generated.observations, generated.actions)
-            loss = Discriminator.loss(logits_e, logits_g)
+            if self.discriminator.warm_attention and self.alpha < 1.0:
+                logits_e, attention_e = self.discriminator.forward_with_attention_logits(expert.observations, expert.actions)
+                logits_g, attention_g = self.discriminator.forward_with_attention_logits(
+                    generated.observations, generated.actions)
+                loss = Discriminator.loss(logits_e, logits_g) + Discriminator.loss(attention_e, attention_g)
+            else:
+                logits_e = self.discriminator(expert.observations, expert.actions)
+                logits_g = self.discriminator(generated.observations, generated.actions)
+                loss = Discriminator.loss(logits_e, logits_g)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()

@@ -75,6 +75,9 @@ class Discriminator(nn.Module):
     :param flat_token_groups: on flat observations, disjoint ``[start, stop)`` ranges of the
         observation, one token each, plus one token for the action (instead of ``flat_tokens``
         branches that each see everything); see :class:`~sb3_gasil.torch_layers.FlatTokenBackbone`
+    :param warm_attention: with ``progressive``, train the attention branch on a loss of its own
+        while alpha < 1, so that it is not blended in untrained (the paper's, and the authors',
+        attention branch gets no gradient while alpha = 0)
     """
 
     logits_generated_is_high = True
@@ -91,6 +94,7 @@ class Discriminator(nn.Module):
         flat_tokens: int = 0,
         flat_hidden: Sequence[int] = (64,),
         flat_token_groups: Optional[Sequence[Sequence[int]]] = None,
+        warm_attention: bool = False,
     ) -> None:
         super().__init__()
         self.observation_space = observation_space
@@ -122,6 +126,9 @@ class Discriminator(nn.Module):
             self.head = nn.Identity()
             feature_dim = get_flattened_obs_dim(observation_space) + self.action_dim
         self.mlp = _mlp(feature_dim, mlp_hidden, 1)
+        if warm_attention and not progressive:
+            raise ValueError("warm_attention=True trains the progressive head's attention branch: it needs progressive=True")
+        self.warm_attention = warm_attention
 
     @property
     def alpha(self) -> float:
@@ -143,6 +150,14 @@ class Discriminator(nn.Module):
     def forward(self, obs: TensorObs, actions: th.Tensor) -> th.Tensor:
         """Logits ``(B, 1)``; high means *generated*."""
         return self.mlp(self.features(obs, actions))
+
+    def forward_with_attention_logits(self, obs: TensorObs, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """The logits and, from the same tokens, the logits of the attention branch alone."""
+        if not isinstance(self.head, ProgressiveHead) or self.backbone is None:
+            raise TypeError("attention logits need the progressive head")
+        obs = preprocess_obs(obs, self.observation_space, normalize_images=False)  # type: ignore[arg-type]
+        tokens = self.backbone(obs, actions)
+        return self.mlp(self.head(tokens)), self.mlp(self.head.attention_pool(tokens))
 
     def reward(self, obs: TensorObs, actions: th.Tensor, form: str = "neg_log_d") -> th.Tensor:
         """``-log D(s, a)`` (or another of :data:`REWARD_FORMS`), shape ``(B, 1)``, computed stably from the logits."""

@@ -73,10 +73,11 @@ def test_per_instance_experts_differ_by_instance_and_solve_the_category():
     assert np.mean(wins) >= 0.9
     strategies = [DrawerStrategy.of(base.category[i], 0) for i in ids]
     assert strategies[0] == DrawerStrategy.of(base.category[0], 0), "fixed by the instance"
-    for field in ("standoff", "grasp_t", "approach_gain", "pull_gain", "pull_wobble", "noise"):
+    for field in ("standoff", "grasp_t", "approach_gain", "pull_gain", "noise"):
         values = np.array([getattr(s, field) for s in strategies])
         assert np.std(values) > 0.15 * np.mean(np.abs(values)), field
     assert {np.sign(s.side[0]) for s in strategies} == {-1.0, 1.0}, "both approach sides occur"
+    assert np.std([s.pull_lean for s in strategies]) > 0.1
     # Episode lengths spread with the strategy: demos of different instances differ in kind.
     lengths = [len(_expert_episode(env, expert, iid, seed=0)[0]) for iid in ids[:20]]
     uniform_env = make_env(obs_mode="state")

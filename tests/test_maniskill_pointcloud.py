@@ -113,3 +113,20 @@ def test_the_same_wrapper_runs_maniskill_own_cabinet_tasks(env_id, kind):
         assert env.observation_space.contains(obs)
         assert np.all(obs["mask"].sum(axis=0) > 0)
         env.close()
+
+
+def test_state_observations_hold_the_privileged_quantities_and_serve_the_expert():
+    from sb3_gasil.demos import record_expert_demos
+
+    env = make("GASIL-OpenCabinetDrawer-v0", obs_mode="state", instance_ids=[3])
+    check_env(env, warn=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (39,) and obs.dtype == np.float32  # 9 qpos, 9 qvel, TCP pose, part pose, handle, TCP-to-handle, open
+    base = env.unwrapped
+    np.testing.assert_allclose(obs[32:35], base.handle_grasp_point()[0].numpy(), atol=1e-5)
+    np.testing.assert_allclose(obs[35:38], obs[32:35] - obs[18:21], atol=1e-5)
+    demos = record_expert_demos(env, 1, instance_ids=[3])
+    assert len(demos) == 1 and demos.trajectories[0].obs.shape[1] == 39
+    assert demos.trajectories[0].obs[-1, 38] >= 0.9, "the last observation has the drawer open"
+    with pytest.raises(ValueError, match="obs_mode"):
+        make("GASIL-OpenCabinetDrawer-v0", obs_mode="rgbd")

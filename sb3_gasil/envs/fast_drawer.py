@@ -501,8 +501,8 @@ class DrawerStrategy:
     :param grasp_t: where along a bar the hand grasps (0 and 1 are its ends)
     :param approach_gain: largest action magnitude while approaching
     :param pull_gain: largest action magnitude along the pull axis while pulling
-    :param pull_wobble: amplitude of the pull's sideways action, which moves nothing (the hand
-        follows the drawer) but differs between instances, as a real expert's path would
+    :param pull_lean: the pull's sideways action (y, z), which moves nothing (the hand follows
+        the drawer) but differs between instances, as separate experts' pull paths would
     :param noise: standard deviation of the Gaussian noise on the motion actions
     """
 
@@ -512,7 +512,7 @@ class DrawerStrategy:
     grasp_t: float
     approach_gain: float
     pull_gain: float
-    pull_wobble: float
+    pull_lean: tuple[float, float]
     noise: float
 
     @classmethod
@@ -530,7 +530,7 @@ class DrawerStrategy:
             grasp_t=float(rng.uniform(0.1, 0.9)),
             approach_gain=float(rng.uniform(0.45, 1.0)),
             pull_gain=float(rng.uniform(0.35, 1.0)),
-            pull_wobble=float(rng.uniform(0.0, 0.3)),
+            pull_lean=(float(rng.uniform(-0.4, 0.4)), float(rng.uniform(-0.4, 0.4))),
             noise=float(rng.uniform(0.03, 0.12)),
         )
 
@@ -539,17 +539,15 @@ class PerInstanceDrawerExpert(FastDrawerExpert):
     """The hard variant's expert: one :class:`DrawerStrategy` per instance, noise from the env's seeded generator.
 
     Phases: detour waypoint, pre-grasp point on the strategy's side, in to the grasp point, close,
-    pull at the strategy's speed with its sideways wobble. Losing the handle starts it again.
+    pull at the strategy's speed, leaning its way. Losing the handle starts it again.
     """
 
     def __init__(self, env: FastDrawerEnv) -> None:
         super().__init__(env)
         self.phase = "detour"
-        self._t = 0
 
     def reset(self) -> None:
         self.phase = "detour"
-        self._t = 0
 
     def _grasp_point(self, strategy: DrawerStrategy) -> np.ndarray:
         env = self.env
@@ -563,7 +561,6 @@ class PerInstanceDrawerExpert(FastDrawerExpert):
         inst = env.instance
         strategy = DrawerStrategy.of(inst, env.category.category_seed)
         rot = env._rot
-        self._t += 1
         if env.grasped:
             self.phase = "pull"
         if self.phase == "pull" and not env.grasped:
@@ -571,7 +568,7 @@ class PerInstanceDrawerExpert(FastDrawerExpert):
         if self.phase == "pull":
             remaining = 0.97 * inst.travel - env.q
             along = np.clip(remaining / MAX_STEP_M, 0.0, strategy.pull_gain)
-            sideways = rot @ np.array([0.0, np.sin(0.7 * self._t), np.cos(0.5 * self._t)]) * strategy.pull_wobble
+            sideways = rot @ np.array([0.0, *strategy.pull_lean])
             motion = env._axis * along + sideways
             return self._with_noise(motion, close=True, strategy=strategy)
 

@@ -115,7 +115,8 @@ class _CabinetEnv(CategoryTaskEnv):
     def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
         obs = {"tcp_pose": self.agent.tcp.pose.raw_pose}
         if self.obs_mode_struct.use_state:
-            obs.update(handle_pos=info["handle_pos"], tcp_to_handle=info["handle_pos"] - self.agent.tcp.pose.p,
+            obs.update(target_pose=self.target_link.pose.raw_pose, handle_pos=info["handle_pos"],
+                       tcp_to_handle=info["handle_pos"] - self.agent.tcp.pose.p,
                        open_fraction=info["open_fraction"][:, None])
         return obs
 

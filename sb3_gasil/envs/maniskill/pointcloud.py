@@ -351,6 +351,9 @@ class SB3Adapter(gym.Wrapper):
         return self._unbatch(frame) if frame is not None else None
 
 
+OBS_MODES = ("pointcloud", "state")
+
+
 def make_env(
     env_id: str,
     source: str = "mesh",
@@ -358,17 +361,22 @@ def make_env(
     record_dir: Optional[str] = None,
     trajectory_name: Optional[str] = None,
     pointcloud_seed: int = 0,
+    obs_mode: str = "pointcloud",
     **env_kwargs: Any,
 ) -> gym.Env:
-    """A ManiSkill task with point-cloud observations, ready for Stable-Baselines3.
+    """A ManiSkill task with point-cloud (or flat privileged-state) observations, ready for Stable-Baselines3.
 
     Chain: ``gym.make(env_id)`` -> (flattened actions for several arms) ->
-    :class:`PointCloudObservationWrapper` -> (``RecordEpisode`` when
-    ``record_dir`` is given) -> :class:`SB3Adapter`.
+    :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``) -> (``RecordEpisode``
+    when ``record_dir`` is given) -> :class:`SB3Adapter`.
 
     :param env_id: a registered ManiSkill env (the project's ``GASIL-*`` tasks, or ManiSkill's own)
     :param source: ``"camera"`` or ``"mesh"``
     :param n_points: points per observation
+    :param obs_mode: ``"pointcloud"`` (the project's layout) or ``"state"``: ManiSkill's flat state
+        vector (robot qpos, qvel, TCP pose and the task's privileged extras: for the cabinets the
+        target part's pose, the handle position, the TCP-to-handle vector and the open fraction),
+        the CPU-sized check that a task can be learned without the point-cloud network
     :param record_dir: write every episode to ``<record_dir>/<trajectory_name>.h5/.json`` with ManiSkill's RecordEpisode
     :param env_kwargs: passed to ``gym.make`` (``split``, ``instance_ids``, ``reward_mode``, ...)
     """
@@ -378,12 +386,15 @@ def make_env(
 
     if source not in SOURCES:
         raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
+    if obs_mode not in OBS_MODES:
+        raise ValueError(f"obs_mode: expected one of {OBS_MODES}, got {obs_mode!r}")
     env_kwargs.setdefault("sim_backend", "physx_cpu")
-    obs_mode = "pointcloud" if source == "camera" else "none"
-    env = gym.make(env_id, obs_mode=obs_mode, num_envs=1, **env_kwargs)
+    sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
+    env = gym.make(env_id, obs_mode=sim_obs_mode, num_envs=1, **env_kwargs)
     if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):  # type: ignore[attr-defined]
         env = FlattenActionSpaceWrapper(env)
-    env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed)
+    if obs_mode == "pointcloud":
+        env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed)
     if record_dir is not None:
         from mani_skill.utils.wrappers.record import RecordEpisode
 
