@@ -32,7 +32,9 @@ import yaml
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "fastdrawer_paper_regime.yml"
 SPLITS = ("train", "heldout")
 POLICIES = ("det", "stoch")
-METHOD_ORDER = ("I", "II", "III", "IV", "V")
+METHOD_ORDER = ("BC", "SACfD", "I", "II", "III", "IV", "V")
+#: the baselines' rows, and the zoo ``algo`` each runs (the GAILSAC methods are ``gailsac``)
+BASELINES = {"BC": "bc", "SACfD": "sacfd"}
 
 
 def run_name(method: str, reward_form: str, seed: int) -> str:
@@ -47,7 +49,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     from stable_baselines3.common.logger import configure
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.cli import build_model, load_config
+    from sb3_gasil.cli import build_model, load_config, total_budget
     from sb3_gasil.demos import record_expert_demos
     from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
@@ -58,16 +60,18 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     env_id, cfg = load_config(Path(config))
     cfg = dict(cfg)
     cfg["hyperparams"] = {**cfg.get("hyperparams", {}), "disc_reward_form": reward_form, **(overrides or {})}
+    cfg["algo"] = BASELINES.get(method, "gailsac")
     env_kwargs = dict(cfg.get("env_kwargs", {}))
     n_demos = int(demos_per_instance or cfg.get("demos", {}).get("episodes_per_instance", 50))
-    total = int(steps or cfg.get("n_timesteps", 100_000))
+    # BC's budget is gradient updates (it never steps the env); the others' env steps.
+    total = int(steps or total_budget(cfg)) if method != "BC" else total_budget(cfg)
     t0 = time.time()
     demos = record_expert_demos(make(env_id, **env_kwargs), n_demos, seed=1_000_000 + 10_000 * seed)
     demo_seconds = time.time() - t0
-    model = build_model(env_id, cfg, method, seed, demos, verbose=0)
+    model = build_model(env_id, cfg, "I" if method in BASELINES else method, seed, demos, verbose=0)
     model.set_logger(configure(str(out), ["csv"]))
     t0 = time.time()
-    model.learn(total, log_interval=int(cfg.get("log_interval", 20)))
+    model.learn(total, log_interval=500 if method == "BC" else int(cfg.get("log_interval", 20)))
     train_seconds = time.time() - t0
 
     episodes = int(eval_episodes or cfg.get("eval", {}).get("episodes_per_instance", 10))
@@ -75,6 +79,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
         "overrides": overrides or {}, "demos": len(demos), "demo_transitions": demos.n_transitions,
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
+        "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),
     }
     t0 = time.time()
     for split in SPLITS:
@@ -86,12 +91,13 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
             result[f"{split}_{policy}"] = float(np.mean(list(rates.values())))
             result[f"{split}_{policy}_per_instance"] = {str(k): v for k, v in rates.items()}
     result["eval_seconds"] = time.time() - t0
-    cb = model.self_imitation_callback
+    cb = getattr(model, "self_imitation_callback", None)
     if cb is not None:
         result["pushed_episodes"] = cb.pushed_episodes
         result["training_success_rates"] = {str(k): v for k, v in cb.success_rates().items()}
-    result["disc_updates"] = model.adversary.disc_updates_done
-    result["tsne"] = _tsne_features(model)
+    if method not in BASELINES:
+        result["disc_updates"] = model.adversary.disc_updates_done
+        result["tsne"] = _tsne_features(model)
     (out / "result.json").write_text(json.dumps(result, indent=1))
     return result
 
@@ -182,7 +188,9 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         for m in methods:
             rs = sorted((r for r in runs if r["method"] == m and r["reward_form"] == form), key=lambda r: r["seed"])
             row: dict[str, Any] = {"seeds": [r["seed"] for r in rs],
-                                   "train_seconds": float(np.mean([r["train_seconds"] for r in rs]))}
+                                   "train_seconds": float(np.mean([r["train_seconds"] for r in rs])),
+                                   "env_steps": int(np.mean([r.get("env_steps", r["steps"]) for r in rs])),
+                                   "gradient_updates": int(np.mean([r.get("gradient_updates", 0) for r in rs]))}
             for split in SPLITS:
                 for policy in POLICIES:
                     key = f"{split}_{policy}"
@@ -216,8 +224,9 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
         n_seeds = max(len(row["seeds"]) for row in rows.values())
         lines += [f"## reward `{form}` ({n_seeds} seeds; success, mean +/- std over seeds)", "",
                   "| method | train det | held-out det | train stoch | held-out stoch | held-out det - I (95% CI) "
-                  "| held-out stoch - I (95% CI) | held-out det per seed | held-out stoch per seed |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+                  "| held-out stoch - I (95% CI) | held-out det per seed | held-out stoch per seed "
+                  "| env steps | SAC / BC updates | training s |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for m, row in rows.items():
             def cell(key: str, row: dict[str, Any] = row) -> str:
                 return f"{row[key]['mean']:.2f} +/- {row[key]['std']:.2f}"
@@ -233,7 +242,8 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {m} | {cell('train_det')} | {cell('heldout_det')} | {cell('train_stoch')} | {cell('heldout_stoch')} "
                 f"| {ci('heldout_det')} | {ci('heldout_stoch')} "
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
-                f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} |")
+                f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
+                f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
         lines.append("")
     (out / f"{stem}.md").write_text("\n".join(lines))
     from benchmarks.plot_paper_regime import plot_all

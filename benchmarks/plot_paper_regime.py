@@ -23,8 +23,9 @@ import numpy as np  # noqa: E402
 
 from sb3_gasil.plotting import read_progress  # noqa: E402
 
-METHOD_ORDER = ("I", "II", "III", "IV", "V")
-COLORS = {"I": "tab:gray", "II": "tab:blue", "III": "tab:orange", "IV": "tab:green", "V": "tab:red"}
+METHOD_ORDER = ("BC", "SACfD", "I", "II", "III", "IV", "V")
+COLORS = {"BC": "tab:brown", "SACfD": "tab:pink", "I": "tab:gray", "II": "tab:blue", "III": "tab:orange",
+          "IV": "tab:green", "V": "tab:red"}
 
 
 def _progress(runs_dir: Path, run: dict[str, Any]) -> Optional[dict[str, list[float]]]:
@@ -209,7 +210,7 @@ def plot_tsne(runs: list[dict[str, Any]], path: Path) -> bool:
 
 def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -> list[Path]:
     """Every figure the runs allow; returns the files written."""
-    steps = max(r["steps"] for r in runs)
+    steps = max(r.get("env_steps", r["steps"]) for r in runs)
     grid = np.linspace(0, steps, 101)
     written = [out / f"{stem}_success.png", out / f"{stem}_expert_reward.png", out / f"{stem}_buffer.png"]
     plot_success(runs, written[0])

@@ -187,6 +187,103 @@ def is_relabelling_buffer(buffer_class: type) -> bool:
     return issubclass(buffer_class, _RelabelMixin)
 
 
+# --- SAC from demonstrations: a set share of every batch from the demos ------------------------
+class _DemoMixMixin:
+    """Keeps the demonstrations in a buffer of their own and draws ``demo_ratio`` of each batch from it.
+
+    ``demo_ratio=0.5`` is RLPD's symmetric sampling; ``0`` draws demos in proportion to their share
+    of all transitions held, as if they had been added to the replay buffer first (but they are
+    never overwritten). Until the online part holds anything, batches are all demos. Sampling uses
+    numpy's global generator, as SB3's own replay buffers do (seeded by ``set_random_seed``).
+    """
+
+    demo_buffer: Optional[ReplayBuffer] = None
+    demo_ratio: float = 0.5
+
+    def _init_demo_mix(self, demo_ratio: float) -> None:
+        if not 0.0 <= demo_ratio <= 1.0:
+            raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
+        self.demo_ratio = float(demo_ratio)
+        self.demo_buffer = None
+
+    def set_demos(self, obs: NpObs, next_obs: NpObs, actions: np.ndarray, rewards: np.ndarray, dones: np.ndarray) -> None:
+        """The demonstrations' transitions (actions in [-1, 1], ``dones`` True only where an episode terminated)."""
+        n = int(actions.shape[0])
+        if n == 0:
+            raise ValueError("set_demos: expected at least one demonstration transition, got none")
+        base = DictReplayBuffer if isinstance(obs, dict) else ReplayBuffer
+        inner = base(n, self.observation_space, self.action_space, self.device, n_envs=1,  # type: ignore[attr-defined]
+                     handle_timeout_termination=False)
+        if isinstance(obs, dict):
+            for key in inner.observations:  # type: ignore[union-attr]
+                inner.observations[key][:, 0] = obs[key]  # type: ignore[index]
+                inner.next_observations[key][:, 0] = next_obs[key]  # type: ignore[index]
+        else:
+            inner.observations[:, 0] = obs
+            inner.next_observations[:, 0] = next_obs
+        inner.actions[:, 0] = actions.reshape(n, -1)
+        inner.rewards[:, 0] = rewards
+        inner.dones[:, 0] = dones
+        inner.full, inner.pos = True, 0
+        self.demo_buffer = inner
+
+    def _demo_count(self, batch_size: int, online: int) -> int:
+        if self.demo_buffer is None:
+            return 0
+        if online == 0:
+            return batch_size
+        if self.demo_ratio > 0:
+            return int(round(self.demo_ratio * batch_size))
+        held = self.demo_buffer.size()
+        return int(np.random.binomial(batch_size, held / (held + online)))
+
+    def _mixed(self, batch_size: int, env: Optional[VecNormalize], online_sample: Callable[[int], Any]) -> Any:
+        n_demo = self._demo_count(batch_size, self.size())  # type: ignore[attr-defined]
+        if n_demo == 0:
+            return online_sample(batch_size)
+        demo = self.demo_buffer.sample(n_demo, env)  # type: ignore[union-attr]
+        if n_demo == batch_size:
+            return demo
+        online = online_sample(batch_size - n_demo)
+
+        def cat(a: Any, b: Any) -> Any:
+            if a is None or b is None:
+                return None
+            if isinstance(a, dict):
+                return {k: th.cat([a[k], b[k]]) for k in a}
+            return th.cat([a, b])
+
+        return type(online)(*(cat(x, y) for x, y in zip(online, demo)))
+
+
+class DemoMixReplayBuffer(_DemoMixMixin, ReplayBuffer):
+    """SB3's :class:`ReplayBuffer` whose batches hold ``demo_ratio`` demonstrations (see :meth:`set_demos`)."""
+
+    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
+                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True, demo_ratio: float = 0.5) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
+                         handle_timeout_termination)
+        self._init_demo_mix(demo_ratio)
+
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> ReplayBufferSamples:
+        return self._mixed(batch_size, env, lambda n: ReplayBuffer.sample(self, n, env))
+
+
+class DemoMixDictReplayBuffer(_DemoMixMixin, DictReplayBuffer):
+    """SB3's :class:`DictReplayBuffer` whose batches hold ``demo_ratio`` demonstrations (see :meth:`set_demos`)."""
+
+    def __init__(self, buffer_size: int, observation_space: spaces.Dict, action_space: spaces.Space,
+                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True, demo_ratio: float = 0.5) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
+                         handle_timeout_termination)
+        self._init_demo_mix(demo_ratio)
+
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        return self._mixed(batch_size, env, lambda n: DictReplayBuffer.sample(self, n, env))
+
+
 # --- (s, a) storage -----------------------------------------------------------------
 class TransitionStorage:
     """A fixed-capacity FIFO ring of (observation, action) pairs with per-item tags.

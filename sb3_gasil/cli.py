@@ -102,11 +102,25 @@ def load_config(path: Path) -> tuple[str, dict[str, Any]]:
     if not isinstance(raw, dict) or len(raw) != 1:
         raise SystemExit(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
     env_id, cfg = next(iter(raw.items()))
-    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "vec_env", "n_timesteps", "method", "policy", "demos", "hyperparams", "eval", "log_interval"}
+    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "vec_env", "n_timesteps", "method", "policy", "demos", "hyperparams",
+             "eval", "log_interval", "algo", "sacfd", "bc"}
     unknown = set(cfg) - known
     if unknown:
         raise SystemExit(f"{path}: unknown keys {sorted(unknown)} under {env_id}; known: {sorted(known)}")
+    if cfg.get("algo", "gailsac") not in ALGOS:
+        raise SystemExit(f"{path}: algo: expected one of {ALGOS}, got {cfg['algo']!r}")
     return env_id, cfg
+
+
+#: What a zoo config's ``algo`` may name: GAILSAC (Methods I-V), SAC from demonstrations, behaviour cloning.
+ALGOS = ("gailsac", "sacfd", "bc")
+
+
+def total_budget(cfg: dict[str, Any]) -> int:
+    """What ``learn`` is given: env steps, or for ``algo: bc`` gradient updates (``bc.n_updates``)."""
+    if cfg.get("algo", "gailsac") == "bc":
+        return int(cfg.get("bc", {}).get("n_updates", 20_000))
+    return int(cfg.get("n_timesteps", 50_000))
 
 
 def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
@@ -124,8 +138,21 @@ def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos:
     venv = make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
                         env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_cls)
     hyper = dict(cfg.get("hyperparams", {}))
-    return GAILSAC(cfg.get("policy", "PointCloudPolicy"), venv, expert_demos=demos, seed=seed, verbose=verbose,
-                   **METHODS[method], **hyper)
+    policy = cfg.get("policy", "PointCloudPolicy")
+    algo = cfg.get("algo", "gailsac")
+    if algo == "gailsac":
+        return GAILSAC(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **METHODS[method], **hyper)
+    # The baselines share the config's env, demos and SAC settings; the discriminator's have no meaning there.
+    from sb3_gasil.bc import BC
+    from sb3_gasil.gail_tqc import _GAIL_ARGS
+    from sb3_gasil.sacfd import SACfD
+
+    shared = {k: v for k, v in hyper.items() if k not in _GAIL_ARGS}
+    if algo == "sacfd":
+        return SACfD(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**shared, **cfg.get("sacfd", {})})
+    bc_cfg = {k: v for k, v in cfg.get("bc", {}).items() if k != "n_updates"}
+    bc_shared = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
+    return BC(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -143,12 +170,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     if method not in METHODS:
         raise SystemExit(f"--method: expected one of {sorted(METHODS)}, got {method!r}")
     seed = args.seed
-    out = Path(args.out or f"runs/{env_id}_{method}_seed{seed}")
+    label = method if cfg.get("algo", "gailsac") == "gailsac" else cfg["algo"]
+    out = Path(args.out or f"runs/{env_id}_{label}_seed{seed}")
     out.mkdir(parents=True, exist_ok=True)
     if args.threads:
         th.set_num_threads(args.threads)
     env_kwargs = dict(cfg.get("env_kwargs", {}))
-    total = int(args.total_timesteps or cfg.get("n_timesteps", 50_000))
+    total = int(args.total_timesteps or total_budget(cfg))
 
     if args.demos:
         demos = load_demos(args.demos)
@@ -168,7 +196,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     eval_cfg = cfg.get("eval", {})
     episodes = int(eval_cfg.get("episodes_per_instance", 3))
-    results: dict[str, Any] = {"env_id": env_id, "method": method, "seed": seed, "timesteps": total, "train_seconds": train_s}
+    results: dict[str, Any] = {"env_id": env_id, "algo": cfg.get("algo", "gailsac"), "method": method, "seed": seed,
+                               "timesteps": total, "train_seconds": train_s}
     for split in ("train", "heldout"):
         ev = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
         rates = evaluate_success(model_policy(model), ev, ev.unwrapped.instance_ids(split), episodes)  # type: ignore[attr-defined]

@@ -218,6 +218,19 @@ def trajectories_to_transitions(trajs: Sequence[Trajectory]) -> dict[str, Any]:
 
 
 # --- files ----------------------------------------------------------------------------
+def scale_demo_actions(demos: DemoDataset, action_space: gym.spaces.Box) -> DemoDataset:
+    """The demonstrations with actions mapped from ``action_space`` to [-1, 1], as SB3's buffers hold them."""
+    low, high = action_space.low, action_space.high
+    if np.all(low == -1.0) and np.all(high == 1.0):
+        return demos
+    scaled = [
+        Trajectory(t.obs, (2.0 * (t.actions - low) / (high - low) - 1.0).astype(np.float32), t.terminated,
+                   t.truncated, t.success, t.instance_id, t.episode_id, t.extra)
+        for t in demos
+    ]
+    return DemoDataset(scaled, source=demos.source)
+
+
 def _json_path(h5_path: Path) -> Path:
     return h5_path.with_suffix(".json")
 

@@ -68,3 +68,33 @@ def test_shipped_configs_build_every_method(config, method):
     demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), 1, instance_ids=[0, 1])
     model = build_model(env_id, cfg, method, 0, demos, verbose=0)
     assert model.progressive_discriminator == (method == "V")
+
+
+@pytest.mark.parametrize("algo", ["bc", "sacfd"])
+def test_baseline_configs_train_through_the_cli(tmp_path, algo):
+    cfg = tmp_path / f"{algo}.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        f"  algo: {algo}\n"
+        "  env_kwargs: {obs_mode: state, n_train: 3, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 120\n  policy: MlpPolicy\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 1000,\n"
+        "                disc_train_freq: [2, episode], slot_capacity: auto}\n"
+        "  sacfd: {demo_ratio: 0.5}\n"
+        "  bc: {n_updates: 50}\n"
+        "  eval: {episodes_per_instance: 1}\n"
+    )
+    rc = main(["train", "--config", str(cfg), "--out", str(tmp_path / "run")])
+    assert rc == 0
+    results = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert results["algo"] == algo and results["timesteps"] == (50 if algo == "bc" else 120)
+    assert 0.0 <= results["success_heldout"] <= 1.0
+    assert (tmp_path / "run" / "model.zip").is_file()
+
+
+def test_unknown_algo_is_refused(tmp_path):
+    cfg = tmp_path / "bad.yml"
+    cfg.write_text("GASIL-FastDrawer-v0:\n  algo: ppo\n")
+    with pytest.raises(SystemExit, match="algo: expected one of"):
+        main(["train", "--config", str(cfg)])

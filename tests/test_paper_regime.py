@@ -19,6 +19,7 @@ def tiny_config(tmp_path):
     cfg["demos"]["episodes_per_instance"] = 3
     cfg["eval"]["episodes_per_instance"] = 1
     cfg["log_interval"] = 2
+    cfg["bc"]["n_updates"] = 200
     cfg["hyperparams"].update(learning_starts=200, batch_size=32, disc_batch_size=32, buffer_size=5000,
                               disc_train_freq=[2, "episode"],
                               progressive_schedule=dict(unit="env_steps", stable_steps=300, growth_steps=300))
@@ -30,27 +31,30 @@ def tiny_config(tmp_path):
 def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
     out = tmp_path / "results"
     kwargs = dict(config=str(tiny_config))
-    runs = paper_regime.run_study(["I", "IV"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
-    assert {(r["method"], r["seed"]) for r in runs} == {("I", 0), ("IV", 0)}
+    runs = paper_regime.run_study(["I", "IV", "BC", "SACfD"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
+    assert {(r["method"], r["seed"]) for r in runs} == {("I", 0), ("IV", 0), ("BC", 0), ("SACfD", 0)}
     for r in runs:
         for key in ("train_det", "train_stoch", "heldout_det", "heldout_stoch"):
             assert 0.0 <= r[key] <= 1.0
         assert len(r["heldout_det_per_instance"]) == 2 and len(r["train_stoch_per_instance"]) == 4
-        assert r["disc_updates"] > 0
+        assert r["gradient_updates"] > 0
+        assert ("disc_updates" in r) == (r["method"] in ("I", "IV"))
+    bc = next(r for r in runs if r["method"] == "BC")
+    assert bc["env_steps"] == 0 and bc["gradient_updates"] == 200
     iv = next(r for r in runs if r["method"] == "IV")
     assert "pushed_episodes" in iv
     # A second call finds every result on disk and runs nothing.
     before = {p: p.stat().st_mtime for p in (out / "runs" / "tiny").glob("*/result.json")}
-    again = paper_regime.run_study(["I", "IV"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
-    assert len(again) == 2 and before == {p: p.stat().st_mtime for p in before}
+    again = paper_regime.run_study(["I", "IV", "BC", "SACfD"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
+    assert len(again) == 4 and before == {p: p.stat().st_mtime for p in before}
 
     table = paper_regime.write_report(runs, out, "tiny")
-    assert set(table["logit"]) == {"I", "IV"}
+    assert list(table["logit"]) == ["BC", "SACfD", "I", "IV"]
     assert "heldout_det_minus_I_ci95" in table["logit"]["IV"]
     md = (out / "paper_regime_tiny.md").read_text()
     assert "| IV |" in md and "held-out stoch" in md
     assert json.loads((out / "paper_regime_tiny.json").read_text())["table"]["logit"]["I"]["seeds"] == [0]
-    assert len((out / "paper_regime_tiny.csv").read_text().splitlines()) == 3
+    assert len((out / "paper_regime_tiny.csv").read_text().splitlines()) == 5
     for name in ("success", "expert_reward", "buffer"):
         assert (out / f"paper_regime_tiny_{name}.png").stat().st_size > 1000
 

@@ -55,5 +55,11 @@ GASIL-FastDrawer-v0:
       flat_hidden: [128]
       mlp_hidden: [128]
       n_heads: 2
+  # The baselines' rows (benchmarks.paper_regime --methods BC SACfD) share the env, demos, SAC settings
+  # and evaluation; the discriminator's settings do not apply to them.
+  sacfd:
+    demo_ratio: 0.5             # RLPD's symmetric sampling; LayerNorm critics are SACfD's default
+  bc:
+    n_updates: 20000
   eval:
     episodes_per_instance: 10

@@ -1,0 +1,109 @@
+"""SAC from demonstrations: SB3's SAC on the env's sparse reward, with the demos in a buffer of their own.
+
+The baseline a user with demos and a success signal would try before GAIL. Each replay batch
+draws ``demo_ratio`` of its samples from the demonstrations
+(:class:`~sb3_gasil.buffers.DemoMixReplayBuffer`): ``0.5`` is RLPD's symmetric sampling, ``0``
+samples them in proportion, as a replay buffer prefilled with them would. RLPD's other parts
+are SB3 arguments: LayerNorm critics (``policy_kwargs=dict(critic_layer_norm=True)``, the
+default of this class's ``"MlpPolicy"`` and ``"MultiInputPolicy"``), a critic ensemble
+(``policy_kwargs=dict(n_critics=10)``) and the update-to-data ratio (``gradient_steps`` per
+``train_freq``).
+
+Demo transitions are rewarded as the sparse env reward would reward them: 1 at the step that
+ends an episode by success, 0 elsewhere.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, ClassVar, Optional, Union
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv
+
+from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
+from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions
+from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
+
+__all__ = ["SACfD"]
+
+
+class SACfD(SAC):
+    """SAC with a set share of every batch drawn from demonstrations.
+
+    :param policy: ``"MlpPolicy"`` / ``"MultiInputPolicy"`` (LayerNorm critics by default) or
+        ``"PointCloudPolicy"`` (``critic_layer_norm`` off unless asked for)
+    :param env: the env, with its sparse success reward
+    :param expert_demos: a :class:`~sb3_gasil.demos.DemoDataset` or a ``.h5`` path; never saved in the zip
+        (pass it again to :meth:`load`)
+    :param demo_ratio: share of every batch drawn from the demonstrations (RLPD: 0.5)
+    :param kwargs: SAC's arguments, with SAC's defaults
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **SAC.policy_aliases,
+        "MlpPolicy": LayerNormMlpPolicy,
+        "MultiInputPolicy": LayerNormMultiInputPolicy,
+        "PointCloudPolicy": PointCloudPolicy,
+    }
+
+    def __init__(
+        self,
+        policy: Union[str, type[BasePolicy]],
+        env: Union[GymEnv, str],
+        expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
+        demo_ratio: float = 0.5,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if not 0.0 <= demo_ratio <= 1.0:
+            raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
+        self.expert_demos = expert_demos
+        self.demo_ratio = demo_ratio
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            dict_obs = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = DemoMixDictReplayBuffer if dict_obs else DemoMixReplayBuffer
+        elif not issubclass(self.replay_buffer_class, _DemoMixMixin):
+            raise TypeError(f"replay_buffer_class: expected a DemoMixReplayBuffer (or a subclass), got "
+                            f"{self.replay_buffer_class.__name__}; it would not sample the demonstrations")
+        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "demo_ratio": self.demo_ratio}
+        super()._setup_model()
+        if isinstance(self.expert_demos, (str, pathlib.Path)):
+            self.expert_demos = load_demos(self.expert_demos)
+        if self.expert_demos is not None:
+            self.set_expert_demos(self.expert_demos)
+
+    def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
+        """Put these demonstrations in the replay buffer's demo part (replacing any there)."""
+        if isinstance(demos, (str, pathlib.Path)):
+            demos = load_demos(demos)
+        demos.check_spaces(self.observation_space, self.action_space)
+        self.expert_demos = demos
+        data = scale_demo_actions(demos, self.action_space).transitions()  # type: ignore[arg-type]
+        ends_in_success = np.concatenate([t.terminated & t.success for t in demos])
+        self.replay_buffer.set_demos(  # type: ignore[union-attr]
+            data["obs"], data["next_obs"], data["actions"], ends_in_success.astype(np.float32), data["dones"]
+        )
+
+    def learn(self, *args: Any, **kwargs: Any) -> SACfD:
+        if getattr(self.replay_buffer, "demo_buffer", None) is None:
+            raise ValueError("no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) "
+                             "or call set_expert_demos()")
+        return super().learn(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "expert_demos"]
+
+    def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
+        demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)
+        super().load_replay_buffer(path, truncate_last_traj)
+        if getattr(self.replay_buffer, "demo_buffer", None) is None and demo_buffer is not None:
+            self.replay_buffer.demo_buffer = demo_buffer  # type: ignore[union-attr]

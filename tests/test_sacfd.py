@@ -1,0 +1,72 @@
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+
+from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer
+from sb3_gasil.sacfd import SACfD
+
+from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_EXTRACTOR, make_env
+
+
+def _fill(buffer, n, value, dict_obs=False):
+    for _ in range(n):
+        o = {"a": np.full((1, 2), value, np.float32)} if dict_obs else np.full((1, 2), value, np.float32)
+        buffer.add(o, o, np.zeros((1, 1), np.float32), np.zeros(1), np.zeros(1), [{}])
+
+
+@pytest.mark.parametrize("dict_obs", [False, True])
+@pytest.mark.parametrize("ratio", [0.5, 0.25])
+def test_batches_hold_the_set_share_of_demos_and_keep_sb3s_samples(dict_obs, ratio):
+    obs_space = spaces.Dict({"a": spaces.Box(-9, 9, (2,))}) if dict_obs else spaces.Box(-9, 9, (2,))
+    cls = DemoMixDictReplayBuffer if dict_obs else DemoMixReplayBuffer
+    buffer = cls(100, obs_space, spaces.Box(-1, 1, (1,)), "cpu", demo_ratio=ratio)
+    demo_obs = {"a": np.full((20, 2), 7.0, np.float32)} if dict_obs else np.full((20, 2), 7.0, np.float32)
+    buffer.set_demos(demo_obs, demo_obs, np.zeros((20, 1), np.float32), np.ones(20), np.zeros(20))
+    assert (buffer.sample(16).rewards == 1).all(), "all demos while the online part is empty"
+    _fill(buffer, 50, 1.0, dict_obs)
+    batch = buffer.sample(64)
+    assert isinstance(batch, DictReplayBufferSamples if dict_obs else ReplayBufferSamples)
+    obs = batch.observations["a"] if dict_obs else batch.observations
+    assert obs.shape == (64, 2) and batch.rewards.shape == (64, 1) and batch.dones.shape == (64, 1)
+    assert int((obs[:, 0] == 7.0).sum()) == round(ratio * 64)
+    assert th.equal(batch.rewards[:, 0] == 1, obs[:, 0] == 7.0), "rewards travel with their demos"
+
+
+def test_ratio_zero_samples_demos_in_proportion():
+    np.random.seed(0)
+    buffer = DemoMixReplayBuffer(1000, spaces.Box(-9, 9, (2,)), spaces.Box(-1, 1, (1,)), "cpu", demo_ratio=0.0)
+    demo = np.full((100, 2), 7.0, np.float32)
+    buffer.set_demos(demo, demo, np.zeros((100, 1), np.float32), np.ones(100), np.zeros(100))
+    _fill(buffer, 300, 1.0)
+    share = np.mean([(buffer.sample(256).observations[:, 0] == 7.0).float().mean().item() for _ in range(40)])
+    assert share == pytest.approx(0.25, abs=0.02)
+    with pytest.raises(ValueError, match="demo_ratio"):
+        DemoMixReplayBuffer(10, spaces.Box(-9, 9, (2,)), spaces.Box(-1, 1, (1,)), demo_ratio=1.5)
+
+
+def test_sacfd_learns_on_sparse_reward_with_layer_norm_critics(state_demos, tmp_path):
+    env = make_env(**SMALL_STATE)
+    model = SACfD("MlpPolicy", env, expert_demos=state_demos, seed=0, learning_starts=50, batch_size=32,
+                  buffer_size=2000, policy_kwargs=dict(net_arch=[32], n_critics=3))
+    assert len(model.critic.q_networks) == 3
+    assert any(isinstance(m, th.nn.LayerNorm) for m in model.critic.q_networks[0])
+    rewards = model.replay_buffer.demo_buffer.rewards[:, 0]
+    assert rewards.sum() == len(state_demos), "1 at each demo's terminal success step"
+    model.learn(120)
+    model.save(tmp_path / "sacfd.zip")
+    loaded = SACfD.load(tmp_path / "sacfd.zip", env=env, expert_demos=state_demos)
+    assert loaded.replay_buffer.demo_buffer.size() == state_demos.n_transitions
+    assert any(isinstance(m, th.nn.LayerNorm) for m in loaded.critic.q_networks[0])
+    with pytest.raises(ValueError, match="no expert demonstrations"):
+        SACfD("MlpPolicy", env, learning_starts=10).learn(20)
+
+
+def test_sacfd_runs_the_pointcloud_policy(cloud_demos):
+    env = make_env(**SMALL_CLOUD)
+    model = SACfD("PointCloudPolicy", env, expert_demos=cloud_demos, seed=0, learning_starts=20, batch_size=16,
+                  buffer_size=500, policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[16],
+                                                      critic_layer_norm=True))
+    model.learn(40)
+    assert any(isinstance(m, th.nn.LayerNorm) for m in model.critic.q_networks[0])
