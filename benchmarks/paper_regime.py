@@ -139,7 +139,10 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
 # --- study ----------------------------------------------------------------------------
 def _job(args: tuple) -> dict[str, Any]:
     kwargs = args[-1]
-    return run_one(*args[:-1], **kwargs)
+    try:
+        return run_one(*args[:-1], **kwargs)
+    except BaseException as err:  # noqa: B036  (a SystemExit in a pool worker would hang the pool)
+        return {"error": f"{type(err).__name__}: {err}", "method": args[0], "reward_form": args[1], "seed": args[2]}
 
 
 def run_study(methods: Sequence[str], seeds: Sequence[int], reward_forms: Sequence[str], out: Path, tag: str = "main",
@@ -157,6 +160,10 @@ def run_study(methods: Sequence[str], seeds: Sequence[int], reward_forms: Sequen
         t0 = time.time()
         with mp.get_context("spawn").Pool(workers) as pool:
             for done, res in enumerate(pool.imap_unordered(_job, jobs), 1):
+                if "error" in res:
+                    print(f"[{done}/{len(jobs)}] {res['method']} {res['reward_form']} s{res['seed']} FAILED: {res['error']}",
+                          flush=True)
+                    continue
                 print(f"[{done}/{len(jobs)} {time.time() - t0:.0f} s] {res['method']} {res['reward_form']} s{res['seed']}: "
                       f"held-out det {res['heldout_det']:.2f} stoch {res['heldout_stoch']:.2f}, "
                       f"train det {res['train_det']:.2f} stoch {res['train_stoch']:.2f} "
