@@ -106,8 +106,7 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
     """D's global feature on demo and pushed samples of B_E at the end of a run (the paper's Fig. 4 input)."""
     import torch as th
 
-    from sb3_gasil.buffers import DEMO_SOURCE, SELF_SOURCE, InstanceBalancedExpertBuffer
-    from sb3_gasil.buffers import to_torch_obs
+    from sb3_gasil.buffers import DEMO_SOURCE, SELF_SOURCE, InstanceBalancedExpertBuffer, to_torch_obs
 
     buffer = model.expert_buffer
     storages = (list(buffer.slots.items()) if isinstance(buffer, InstanceBalancedExpertBuffer)
@@ -238,7 +237,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
             def cell(key: str, row: dict[str, Any] = row) -> str:
                 return f"{row[key]['mean']:.2f} +/- {row[key]['std']:.2f}"
 
-            def ci(key: str, row: dict[str, Any] = row) -> str:
+            def ci(key: str, row: dict[str, Any] = row, rows: dict[str, Any] = rows) -> str:
                 if f"{key}_minus_I_ci95" not in row:
                     return ""
                 lo, hi = row[f"{key}_minus_I_ci95"]

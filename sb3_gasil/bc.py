@@ -25,7 +25,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import FloatSchedule
-from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_gasil.buffers import to_torch_obs
 from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions
@@ -118,13 +118,15 @@ class BC(BaseAlgorithm):
         log-std head alone. A plain likelihood fit lets the demos' saturated dimensions (the gripper
         at +-1, pre-image at infinity) shrink their std without bound and dominate the shared layers.
         """
-        actor = self.policy.actor  # type: ignore[attr-defined]
+        actor: Actor = self.policy.actor  # type: ignore[assignment]
         features = actor.extract_features(obs, actor.features_extractor)
         latent = actor.latent_pi(features)
         mean = actor.mu(latent)
-        log_std = th.clamp(actor.log_std(latent.detach()), LOG_STD_MIN, LOG_STD_MAX)
+        if actor.use_sde:
+            raise ValueError("BC fits a squashed Gaussian actor; policy_kwargs use_sde=True is not supported")
+        log_std = th.clamp(actor.log_std(latent.detach()), LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
         mse = th.mean((th.tanh(mean) - actions) ** 2)
-        dist = actor.action_dist.proba_distribution(mean.detach(), log_std)
+        dist = actor.action_dist.proba_distribution(mean.detach(), log_std)  # type: ignore[call-arg]
         nll = -dist.log_prob(actions.clamp(-0.999, 0.999)).mean()
         return mse + self.std_loss_coef * nll, mse
 
@@ -143,7 +145,7 @@ class BC(BaseAlgorithm):
                              "or call set_expert_demos()")
         total, callback = self._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
         callback.on_training_start(locals(), globals())
-        optimizer = self.policy.actor.optimizer  # type: ignore[attr-defined]
+        optimizer: th.optim.Optimizer = self.policy.actor.optimizer  # type: ignore[union-attr, assignment]
         self.policy.set_training_mode(True)
         losses, errors = [], []
         while self.num_timesteps < total:

@@ -46,7 +46,7 @@ from sb3_gasil.buffers import (
     is_relabelling_buffer,
 )
 from sb3_gasil.callbacks import SelfImitationCallback
-from sb3_gasil.demos import DemoDataset, Trajectory, load_demos, trajectories_to_transitions
+from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.discriminator import Discriminator
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
@@ -284,15 +284,7 @@ class AdversarialImitationMixin(_AlgorithmBase):
         demos = self.expert_demos
         if demos is None or not isinstance(demos, DemoDataset):
             return None
-        low, high = self.action_space.low, self.action_space.high  # type: ignore[attr-defined]
-        if np.all(low == -1.0) and np.all(high == 1.0):
-            return demos
-        scaled = [
-            Trajectory(t.obs, self.policy.scale_action(t.actions).astype(np.float32), t.terminated, t.truncated,
-                       t.success, t.instance_id, t.episode_id, t.extra)
-            for t in demos
-        ]
-        return DemoDataset(scaled, source=demos.source)
+        return scale_demo_actions(demos, self.action_space)  # type: ignore[arg-type]
 
     def _prefill_replay(self, demos: DemoDataset) -> None:
         """Add every demo transition to SAC's replay buffer (as the authors' public code does).

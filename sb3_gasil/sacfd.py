@@ -16,7 +16,7 @@ ends an episode by success, 0 elsewhere.
 from __future__ import annotations
 
 import pathlib
-from typing import Any, ClassVar, Optional, Union
+from typing import Any, ClassVar, Union
 
 import numpy as np
 from gymnasium import spaces

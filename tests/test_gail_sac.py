@@ -275,10 +275,10 @@ def test_episode_triggered_disc_phase_holds_every_transition_since_the_last():
 
     model.learn(120, callback=CountEpisodes())
     assert len(phases) >= 3
-    last_steps, last_episodes = 0, 0
-    for steps, held, episodes in phases:
+    last_steps = 0
+    for steps, held, _ in phases:
         assert held == steps - last_steps, "B_G holds exactly the transitions since the last phase"
-        last_steps, last_episodes = steps, episodes
+        last_steps = steps
     # A phase runs at exactly those iterations where >= 4 episodes have finished since the last one.
     expected, since = [], 0
     for steps, episodes in iterations:
