@@ -196,7 +196,9 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             row: dict[str, Any] = {"seeds": [r["seed"] for r in rs],
                                    "train_seconds": float(np.mean([r["train_seconds"] for r in rs])),
                                    "env_steps": int(np.mean([r.get("env_steps", r["steps"]) for r in rs])),
-                                   "gradient_updates": int(np.mean([r.get("gradient_updates", 0) for r in rs]))}
+                                   # (runs recorded before the field existed have no count)
+                                   "gradient_updates": int(np.mean([r["gradient_updates"] for r in rs if "gradient_updates" in r]
+                                                                   or [0]))}
             for split in SPLITS:
                 for policy in POLICIES:
                     key = f"{split}_{policy}"
@@ -214,10 +216,42 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return table
 
 
+EVIDENCE_KEYS = ("clib/demo_share", "disc/acc_expert_demo", "disc/acc_expert_self", "disc/acc_generated",
+                 "clib/action_std_demo", "clib/action_std_self", "train/ent_coef", "rollout/ep_rew_mean")
+
+
+def buffer_evidence(runs: list[dict[str, Any]], runs_dir: Path, last: float = 0.2) -> dict[str, dict[str, float]]:
+    """Per (reward form, method): the mean over seeds of each :data:`EVIDENCE_KEYS` column over the
+    last ``last`` of training (what B_E holds, how well D tells its demos and the pushed successes
+    from the policy, and how noisy the pushed actions are)."""
+    from sb3_gasil.plotting import read_progress
+
+    per: dict[str, dict[str, list[float]]] = {}
+    for r in runs:
+        path = runs_dir / run_name(r["method"], r["reward_form"], r["seed"]) / "progress.csv"
+        if not path.is_file():
+            continue
+        cols = read_progress(path)
+        steps = np.asarray(cols.get("time/total_timesteps", []), float)
+        if len(steps) == 0:
+            continue
+        late = steps >= (1 - last) * np.nanmax(steps)
+        row = per.setdefault(f"{r['reward_form']} {r['method']}", {})
+        for key in EVIDENCE_KEYS:
+            vals = np.asarray(cols.get(key, []), float)
+            vals = vals[late[: len(vals)]] if len(vals) else vals
+            if np.isfinite(vals).any():
+                row.setdefault(key, []).append(float(np.nanmean(vals)))
+        if "pushed_episodes" in r:
+            row.setdefault("pushed_episodes", []).append(float(r["pushed_episodes"]))
+    return {name: {k: float(np.mean(v)) for k, v in row.items()} for name, row in per.items()}
+
+
 def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title: str = "") -> dict[str, Any]:
     table = summarise(runs)
+    evidence = buffer_evidence(runs, out / "runs" / tag)
     stem = "paper_regime" if tag == "main" else f"paper_regime_{tag}"
-    (out / f"{stem}.json").write_text(json.dumps({"table": table, "runs": [
+    (out / f"{stem}.json").write_text(json.dumps({"table": table, "evidence": evidence, "runs": [
         {k: v for k, v in r.items() if k != "tsne"} for r in runs]}, indent=1))
     with open(out / f"{stem}.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -250,6 +284,15 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
                 f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
+        lines.append("")
+    if evidence:
+        short = ["demo share", "D acc demos", "D acc pushed", "D acc policy", "action std demos", "action std pushed",
+                 "ent coef", "rollout success", "pushed episodes"]
+        lines += ["## Over the last 20% of training (mean over seeds)", "",
+                  "| run | " + " | ".join(short) + " |", "| --- |" + " --- |" * len(short)]
+        for name, row in sorted(evidence.items()):
+            cells = [row.get(k) for k in (*EVIDENCE_KEYS, "pushed_episodes")]
+            lines.append(f"| {name} | " + " | ".join("" if c is None else f"{c:.3g}" for c in cells) + " |")
         lines.append("")
     (out / f"{stem}.md").write_text("\n".join(lines))
     from benchmarks.plot_paper_regime import plot_all
