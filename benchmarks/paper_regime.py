@@ -49,6 +49,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     from stable_baselines3.common.logger import configure
 
     import sb3_gasil  # noqa: F401  (registers the envs)
+    from sb3_gasil.callbacks import SuccessEvalCallback
     from sb3_gasil.cli import build_model, load_config, total_budget
     from sb3_gasil.demos import record_expert_demos
     from sb3_gasil.envs import make
@@ -70,9 +71,13 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     demo_seconds = time.time() - t0
     model = build_model(env_id, cfg, "I" if method in BASELINES else method, seed, demos, verbose=0)
     model.set_logger(configure(str(out), ["csv"]))
+    heldout_env = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": "heldout"})
+    # Held-out success during training (deterministic, one episode per instance) for the curves.
+    curve = SuccessEvalCallback(heldout_env, heldout_env.unwrapped.instance_ids("heldout"),  # type: ignore[attr-defined]
+                                eval_freq=max(1, total // 10), episodes_per_instance=1)
     t0 = time.time()
-    model.learn(total, log_interval=500 if method == "BC" else int(cfg.get("log_interval", 20)))
-    train_seconds = time.time() - t0
+    model.learn(total, callback=curve, log_interval=500 if method == "BC" else int(cfg.get("log_interval", 20)))
+    train_seconds = time.time() - t0 - sum(curve.seconds)
 
     episodes = int(eval_episodes or cfg.get("eval", {}).get("episodes_per_instance", 10))
     result: dict[str, Any] = {
@@ -80,6 +85,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
         "overrides": overrides or {}, "demos": len(demos), "demo_transitions": demos.n_transitions,
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
         "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),
+        "heldout_det_curve": curve.curve,
     }
     t0 = time.time()
     for split in SPLITS:

@@ -1,6 +1,7 @@
 """Plots of the paper-regime study (``benchmarks.paper_regime``), after the paper's figures.
 
 - ``<stem>_success.png``: held-out and train success per method, deterministic and stochastic, seeds as dots;
+- ``<stem>_heldout_curves.png``: held-out success over env steps per method, the baselines drawn in;
 - ``<stem>_expert_reward.png``: ``disc/expert_reward`` over env steps per method (Fig. 3);
 - ``<stem>_buffer.png``: B_E's demo share, D's accuracy on demos / pushed successes / policy samples,
   and the action spread of demos and pushed successes, over env steps (the self-imitation evidence);
@@ -78,6 +79,37 @@ def plot_success(runs: list[dict[str, Any]], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_heldout_curves(runs: list[dict[str, Any]], path: Path) -> bool:
+    """Held-out success (deterministic, one episode per instance) over env steps, mean over seeds;
+    BC, which takes no env steps, as a dashed line at its final value."""
+    forms = sorted({r["reward_form"] for r in runs if r.get("heldout_det_curve")})
+    if not forms:
+        return False
+    fig, axes = plt.subplots(1, len(forms), figsize=(5.8 * len(forms), 3.8), squeeze=False)
+    for ax, form in zip(axes[0], forms):
+        for m in METHOD_ORDER:
+            rs = [r for r in runs if r["method"] == m and r["reward_form"] == form and r.get("heldout_det_curve")]
+            if not rs:
+                continue
+            if m == "BC":
+                ax.axhline(np.mean([r["heldout_det"] for r in rs]), color=COLORS[m], linestyle="--",
+                           label=f"BC ({len(rs)} seeds, after {rs[0]['gradient_updates']} updates)")
+                continue
+            n = min(len(r["heldout_det_curve"]) for r in rs)
+            steps = np.asarray([p[0] for p in rs[0]["heldout_det_curve"][:n]])
+            vals = np.asarray([[p[1] for p in r["heldout_det_curve"][:n]] for r in rs])
+            ax.plot(steps, vals.mean(axis=0), color=COLORS[m], label=f"{m} ({len(rs)} seeds)", marker=".")
+        ax.set_ylim(0, 1)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("held-out success (deterministic)")
+        ax.set_title(f"held-out success during training, reward {form}", fontsize=9)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
 
 
 def plot_expert_reward(runs: list[dict[str, Any]], runs_dir: Path, path: Path, grid: np.ndarray) -> None:
@@ -216,7 +248,8 @@ def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -
     plot_success(runs, written[0])
     plot_expert_reward(runs, runs_dir, written[1], grid)
     plot_buffer(runs, runs_dir, written[2], grid)
-    for name, fn in (("instance_share", lambda p: plot_instance_share(runs, runs_dir, p)),
+    for name, fn in (("heldout_curves", lambda p: plot_heldout_curves(runs, p)),
+                     ("instance_share", lambda p: plot_instance_share(runs, runs_dir, p)),
                      ("per_instance", lambda p: plot_per_instance(runs, p)),
                      ("tsne", lambda p: plot_tsne(runs, p))):
         p = out / f"{stem}_{name}.png"

@@ -15,6 +15,7 @@ the discriminator that noise is expert-like.
 
 from __future__ import annotations
 
+import time
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -160,3 +161,52 @@ class SelfImitationCallback(BaseCallback):
         self.skipped_early = int(state.get("skipped_early", 0))
         self._running = []
         self._last_seen_timesteps = None
+
+
+class SuccessEvalCallback(BaseCallback):
+    """Success rate on a split's instances every ``eval_freq`` steps, logged as ``eval/success_<name>``.
+
+    Steps are env steps for the RL algorithms and gradient updates for :class:`~sb3_gasil.bc.BC`
+    (whatever the model's ``num_timesteps`` counts). The deterministic policy is evaluated,
+    which draws no random numbers, so training runs as it would without the callback.
+
+    :param eval_env: a single env of the category (not vectorised), with a time limit
+    :param instance_ids: the instances to run (e.g. ``env.unwrapped.instance_ids("heldout")``)
+    :param eval_freq: steps between evaluations
+    :param episodes_per_instance: episodes per instance and evaluation
+    :param name: the split's name in the logged key
+    :param seed: episode seeds start here, the same at every evaluation
+    """
+
+    def __init__(self, eval_env: Any, instance_ids: list[int], eval_freq: int, episodes_per_instance: int = 1,
+                 name: str = "heldout", seed: int = 900_000, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if eval_freq < 1:
+            raise ValueError(f"eval_freq: expected >= 1, got {eval_freq}")
+        self.eval_env = eval_env
+        self.instance_ids = list(instance_ids)
+        self.eval_freq = int(eval_freq)
+        self.episodes_per_instance = int(episodes_per_instance)
+        self.name = name
+        self.seed = seed
+        self.curve: list[tuple[int, float]] = []
+        self.seconds: list[float] = []  # wall time of each evaluation, to keep it out of training time
+        self._next = self.eval_freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> float:
+        from sb3_gasil.evaluation import evaluate_success, model_policy
+
+        start = time.perf_counter()
+        rates = evaluate_success(model_policy(self.model, deterministic=True), self.eval_env, self.instance_ids,
+                                 self.episodes_per_instance, seed=self.seed)
+        success = float(np.mean(list(rates.values())))
+        self.curve.append((int(self.num_timesteps), success))
+        self.logger.record(f"eval/success_{self.name}", success)
+        self.seconds.append(time.perf_counter() - start)
+        return success

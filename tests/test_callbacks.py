@@ -1,4 +1,5 @@
 import numpy as np
+import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -146,3 +147,26 @@ def test_self_imitation_start_delays_pushing():
     cb = model.self_imitation_callback
     assert cb.skipped_early > 0 and cb.pushed_episodes > 0
     assert cb.skipped_early + cb.pushed_episodes == len(counter.done_success)
+
+
+def test_success_eval_during_training_logs_a_curve_and_leaves_training_as_it_was(state_demos):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_gasil.callbacks import SuccessEvalCallback
+
+    from .conftest import SMALL_STATE, make_env
+
+    params = []
+    for with_eval in (False, True):
+        venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(2)])
+        venv.seed(0)
+        model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, seed=0, learning_starts=40, batch_size=16,
+                        disc_batch_size=16, buffer_size=1000, expert_buffer_size=1000)
+        ev = make_env(**SMALL_STATE, split="heldout")
+        cb = SuccessEvalCallback(ev, ev.unwrapped.instance_ids("heldout"), eval_freq=40) if with_eval else None
+        model.learn(120, callback=cb)
+        params.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach())
+        if with_eval:
+            assert [s for s, _ in cb.curve] == [40, 80, 120]
+            assert all(0.0 <= v <= 1.0 for _, v in cb.curve) and len(cb.seconds) == 3
+    assert th.equal(params[0], params[1]), "deterministic evaluation draws no random numbers"

@@ -55,7 +55,7 @@ def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
     assert "| IV |" in md and "held-out stoch" in md
     assert json.loads((out / "paper_regime_tiny.json").read_text())["table"]["logit"]["I"]["seeds"] == [0]
     assert len((out / "paper_regime_tiny.csv").read_text().splitlines()) == 5
-    for name in ("success", "expert_reward", "buffer"):
+    for name in ("success", "expert_reward", "buffer", "heldout_curves"):
         assert (out / f"paper_regime_tiny_{name}.png").stat().st_size > 1000
 
 
