@@ -268,7 +268,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
     lines = [f"# {title or 'Methods I-V in the paper regime'}", ""]
     for form, rows in table.items():
         n_seeds = max(len(row["seeds"]) for row in rows.values())
-        lines += [f"## reward `{form}` ({n_seeds} seeds; success, mean +/- std over seeds)", "",
+        lines += [f"## reward `{form}` ({n_seeds} seed{'s' if n_seeds > 1 else ''}; success, mean +/- std over seeds)", "",
                   "| method | train det | held-out det | train stoch | held-out stoch | held-out det - I (95% CI) "
                   "| held-out stoch - I (95% CI) | held-out det per seed | held-out stoch per seed "
                   "| env steps | SAC / BC updates | training s |",

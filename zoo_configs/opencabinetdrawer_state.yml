@@ -6,6 +6,7 @@
 GASIL-OpenCabinetDrawer-v0:
   env_kwargs:
     obs_mode: state
+    reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse
   n_envs: 8
   vec_env: dummy
   n_timesteps: 100000
