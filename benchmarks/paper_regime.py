@@ -104,8 +104,28 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     if method not in BASELINES:
         result["disc_updates"] = model.adversary.disc_updates_done
         result["tsne"] = _tsne_features(model)
-    (out / "result.json").write_text(json.dumps(result, indent=1))
+    return write_result(out, result)
+
+
+def write_result(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
+    """``result.json``, with D's t-SNE input moved to ``tsne.npz`` beside it (it is most of the bytes)."""
+    tsne = result.pop("tsne", None)
+    if isinstance(tsne, dict):
+        np.savez_compressed(run_dir / "tsne.npz", **{f"{name}_{part}": np.asarray(tsne[name][part])
+                                                    for name in ("demo", "self") for part in ("features", "instance")})
+    (run_dir / "result.json").write_text(json.dumps(result, indent=1))
     return result
+
+
+def compact_runs(runs_dir: Path) -> int:
+    """Rewrite the ``result.json`` files that still hold their t-SNE input inline; returns how many."""
+    done = 0
+    for path in sorted(runs_dir.glob("*/result.json")):
+        result = json.loads(path.read_text())
+        if "tsne" in result:
+            write_result(path.parent, result)
+            done += 1
+    return done
 
 
 def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]]:
@@ -258,7 +278,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
     evidence = buffer_evidence(runs, out / "runs" / tag)
     stem = "paper_regime" if tag == "main" else f"paper_regime_{tag}"
     (out / f"{stem}.json").write_text(json.dumps({"table": table, "evidence": evidence, "runs": [
-        {k: v for k, v in r.items() if k != "tsne"} for r in runs]}, indent=1))
+        {k: v for k, v in r.items() if k != "tsne" and not k.endswith("_per_instance")} for r in runs]}, indent=1))
     with open(out / f"{stem}.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["reward_form", "method", "seed", *[f"{s}_{p}" for s in SPLITS for p in POLICIES], "train_seconds"])
@@ -335,6 +355,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.report_only:
+        compact_runs(out / "runs" / args.tag)
         runs = load_runs(out / "runs" / args.tag)
     else:
         runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,

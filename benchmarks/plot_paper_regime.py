@@ -213,22 +213,34 @@ def plot_per_instance(runs: list[dict[str, Any]], path: Path) -> bool:
     return True
 
 
-def plot_tsne(runs: list[dict[str, Any]], path: Path) -> bool:
-    run = next((r for m in ("V", "IV", "III") for r in runs if r["method"] == m and r.get("tsne")), None)
-    if run is None:
+def _tsne_input(runs_dir: Path, run: dict[str, Any]) -> Optional[dict[str, np.ndarray]]:
+    path = runs_dir / f"{run['method']}_{run['reward_form']}_s{run['seed']}" / "tsne.npz"
+    if path.is_file():
+        with np.load(path) as data:
+            return {k: data[k] for k in data.files}
+    if run.get("tsne"):
+        return {f"{name}_{part}": np.asarray(run["tsne"][name][part]) for name in ("demo", "self")
+                for part in ("features", "instance")}
+    return None
+
+
+def plot_tsne(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
+    found = next(((r, d) for m in ("V", "IV", "III") for r in runs if r["method"] == m
+                  for d in [_tsne_input(runs_dir, r)] if d is not None), None)
+    if found is None:
         return False
     from sklearn.manifold import TSNE
 
-    demo, own = run["tsne"]["demo"], run["tsne"]["self"]
-    feats = np.asarray(demo["features"] + own["features"], float)
+    run, data = found
+    feats = np.concatenate([data["demo_features"], data["self_features"]]).astype(float)
     emb = TSNE(n_components=2, perplexity=30, init="pca", random_state=0).fit_transform(feats)
-    n = len(demo["features"])
+    n = len(data["demo_features"])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
     axes[0].scatter(emb[:n, 0], emb[:n, 1], s=6, label="initial demos", color="tab:blue")
     axes[0].scatter(emb[n:, 0], emb[n:, 1], s=6, label="pushed successes", color="tab:red")
     axes[0].legend(fontsize=8)
     axes[0].set_title(f"D's global feature, method {run['method']} seed {run['seed']} (t-SNE)", fontsize=9)
-    inst = np.asarray(demo["instance"] + own["instance"])
+    inst = np.concatenate([data["demo_instance"], data["self_instance"]])
     axes[1].scatter(emb[:, 0], emb[:, 1], s=6, c=inst % 20, cmap="tab20")
     axes[1].set_title("the same, coloured by instance", fontsize=9)
     for ax in axes:
@@ -251,7 +263,7 @@ def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -
     for name, fn in (("heldout_curves", lambda p: plot_heldout_curves(runs, p)),
                      ("instance_share", lambda p: plot_instance_share(runs, runs_dir, p)),
                      ("per_instance", lambda p: plot_per_instance(runs, p)),
-                     ("tsne", lambda p: plot_tsne(runs, p))):
+                     ("tsne", lambda p: plot_tsne(runs, runs_dir, p))):
         p = out / f"{stem}_{name}.png"
         if fn(p):
             written.append(p)

@@ -42,7 +42,10 @@ def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
     bc = next(r for r in runs if r["method"] == "BC")
     assert bc["env_steps"] == 0 and bc["gradient_updates"] == 200
     iv = next(r for r in runs if r["method"] == "IV")
-    assert "pushed_episodes" in iv
+    assert "pushed_episodes" in iv and "tsne" not in iv
+    iv_dir = out / "runs" / "tiny" / "IV_logit_s0"
+    if iv["pushed_episodes"]:
+        assert (iv_dir / "tsne.npz").is_file(), "D's t-SNE input sits beside result.json"
     # A second call finds every result on disk and runs nothing.
     before = {p: p.stat().st_mtime for p in (out / "runs" / "tiny").glob("*/result.json")}
     again = paper_regime.run_study(["I", "IV", "BC", "SACfD"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
