@@ -28,7 +28,7 @@ from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_gasil.buffers import to_torch_obs
-from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions
+from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import PointCloudPolicy
 
 SelfBC = TypeVar("SelfBC", bound="BC")
@@ -96,9 +96,7 @@ class BC(BaseAlgorithm):
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
         """Use these demonstrations (their actions scaled to the policy's [-1, 1]) from the next update on."""
-        if isinstance(demos, (str, pathlib.Path)):
-            demos = load_demos(demos)
-        demos.check_spaces(self.observation_space, self.action_space)
+        demos = demos_for(demos, self.observation_space, self.action_space)  # type: ignore[arg-type]
         self.expert_demos = demos
         data = scale_demo_actions(demos, self.action_space).transitions()  # type: ignore[arg-type]
         self._data = (data["obs"], data["actions"].astype(np.float32))

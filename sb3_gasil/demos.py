@@ -218,6 +218,14 @@ def trajectories_to_transitions(trajs: Sequence[Trajectory]) -> dict[str, Any]:
 
 
 # --- files ----------------------------------------------------------------------------
+def demos_for(demos: Union[DemoDataset, str, Path], observation_space: gym.Space, action_space: gym.spaces.Box) -> DemoDataset:
+    """A dataset (loaded first if given a ``.h5`` path), checked against the spaces of the model that will use it."""
+    if isinstance(demos, (str, Path)):
+        demos = load_demos(demos)
+    demos.check_spaces(observation_space, action_space)
+    return demos
+
+
 def scale_demo_actions(demos: DemoDataset, action_space: gym.spaces.Box) -> DemoDataset:
     """The demonstrations with actions mapped from ``action_space`` to [-1, 1], as SB3's buffers hold them."""
     low, high = action_space.low, action_space.high

@@ -70,7 +70,11 @@ class CriticLayerNormMixin:
                 critic.add_module(f"qf{idx}", normed)
         return critic
 
-    def _layer_norm_parameters(self, data: dict[str, Any]) -> dict[str, Any]:
+    def make_critic(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> ContinuousCritic:
+        return self._normed(super().make_critic(features_extractor))  # type: ignore[misc]
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
         data["critic_layer_norm"] = self.critic_layer_norm
         return data
 
@@ -82,12 +86,6 @@ class LayerNormMlpPolicy(CriticLayerNormMixin, SACPolicy):
         self._init_layer_norm(critic_layer_norm)
         super().__init__(*args, **kwargs)
 
-    def make_critic(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> ContinuousCritic:
-        return self._normed(super().make_critic(features_extractor))
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        return self._layer_norm_parameters(super()._get_constructor_parameters())
-
 
 class LayerNormMultiInputPolicy(CriticLayerNormMixin, MultiInputPolicy):
     """SAC's ``MultiInputPolicy`` with ``critic_layer_norm`` (default True)."""
@@ -95,12 +93,6 @@ class LayerNormMultiInputPolicy(CriticLayerNormMixin, MultiInputPolicy):
     def __init__(self, *args: Any, critic_layer_norm: bool = True, **kwargs: Any) -> None:
         self._init_layer_norm(critic_layer_norm)
         super().__init__(*args, **kwargs)
-
-    def make_critic(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> ContinuousCritic:
-        return self._normed(super().make_critic(features_extractor))
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        return self._layer_norm_parameters(super()._get_constructor_parameters())
 
 
 class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
@@ -136,11 +128,11 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["critic_action_per_point"] = self.critic_action_per_point
-        return self._layer_norm_parameters(data)
+        return data
 
     def make_critic(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> ContinuousCritic:
         if not self.critic_action_per_point or not issubclass(self.features_extractor_class, PointCloudExtractor):
-            return self._normed(super().make_critic(features_extractor))
+            return super().make_critic(features_extractor)  # normed by the mixin
         extractor = self.features_extractor_class(
             self.observation_space, action_dim=int(self.action_space.shape[0]), **self.features_extractor_kwargs  # type: ignore[index, arg-type]
         )

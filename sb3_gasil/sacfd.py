@@ -25,7 +25,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
-from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions
+from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
 
 __all__ = ["SACfD"]
@@ -83,9 +83,7 @@ class SACfD(SAC):
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
         """Put these demonstrations in the replay buffer's demo part (replacing any there)."""
-        if isinstance(demos, (str, pathlib.Path)):
-            demos = load_demos(demos)
-        demos.check_spaces(self.observation_space, self.action_space)
+        demos = demos_for(demos, self.observation_space, self.action_space)  # type: ignore[arg-type]
         self.expert_demos = demos
         data = scale_demo_actions(demos, self.action_space).transitions()  # type: ignore[arg-type]
         ends_in_success = np.concatenate([t.terminated & t.success for t in demos])
