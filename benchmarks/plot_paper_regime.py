@@ -29,6 +29,12 @@ COLORS = {"BC": "tab:brown", "SACfD": "tab:pink", "I": "tab:gray", "II": "tab:bl
           "IV": "tab:green", "V": "tab:red"}
 
 
+def _save(fig: Any, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def _progress(runs_dir: Path, run: dict[str, Any]) -> Optional[dict[str, list[float]]]:
     path = runs_dir / f"{run['method']}_{run['reward_form']}_s{run['seed']}" / "progress.csv"
     return read_progress(path) if path.is_file() else None
@@ -76,9 +82,7 @@ def plot_success(runs: list[dict[str, Any]], path: Path) -> None:
             ax.set_ylim(0, 1)
             ax.set_ylabel("success")
             ax.set_title(f"{split}, reward {form} (dark: deterministic, light: stochastic)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_heldout_curves(runs: list[dict[str, Any]], path: Path) -> bool:
@@ -106,9 +110,7 @@ def plot_heldout_curves(runs: list[dict[str, Any]], path: Path) -> bool:
         ax.set_ylabel("held-out success (deterministic)")
         ax.set_title(f"held-out success during training, reward {form}", fontsize=9)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 
@@ -124,9 +126,7 @@ def plot_expert_reward(runs: list[dict[str, Any]], runs_dir: Path, path: Path, g
         ax.set_ylabel("-log D on policy samples")
         ax.set_title(f"expert reward, reward {form} (mean over seeds)", fontsize=9)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_buffer(runs: list[dict[str, Any]], runs_dir: Path, path: Path, grid: np.ndarray) -> None:
@@ -158,9 +158,7 @@ def plot_buffer(runs: list[dict[str, Any]], runs_dir: Path, path: Path, grid: np
             ax.tick_params(labelsize=7)
             if col == 0:
                 ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_instance_share(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
@@ -185,9 +183,7 @@ def plot_instance_share(runs: list[dict[str, Any]], runs_dir: Path, path: Path) 
                      "each instance's share of an expert batch", fontsize=9)
         ax.set_xlabel("env steps")
         ax.set_ylabel("share")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 
@@ -207,9 +203,7 @@ def plot_per_instance(runs: list[dict[str, Any]], path: Path) -> bool:
     ax.set_ylabel("stochastic success")
     ax.set_title("per-instance train success without and with CLIB (mean over seeds and reward forms)", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 
@@ -246,9 +240,7 @@ def plot_tsne(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path)
     return True
 
 

@@ -24,7 +24,6 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.utils import FloatSchedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_gasil.buffers import to_torch_obs
@@ -90,9 +89,6 @@ class BC(BaseAlgorithm):
             self.expert_demos = load_demos(self.expert_demos)
         if self.expert_demos is not None:
             self.set_expert_demos(self.expert_demos)
-
-    def _setup_lr_schedule(self) -> None:
-        self.lr_schedule = FloatSchedule(self.learning_rate)
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
         """Use these demonstrations (their actions scaled to the policy's [-1, 1]) from the next update on."""
