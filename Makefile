@@ -7,6 +7,7 @@ PKG := sb3_gasil
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
+	@$(PY) -c 'from sb3_gasil._vulkan import install_startup_hook as h; print("[vulkan] start-up hook:", h())'
 
 .venv/.installed: setup.cfg pyproject.toml
 	@test -x $(PY) || python3 -m venv .venv

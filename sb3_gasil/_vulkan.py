@@ -7,6 +7,11 @@ creates its instance, so setting it at import time is early enough. The driver's
 own dependencies (a newer ``libdrm``) are not on the default library path, and
 ``LD_LIBRARY_PATH`` is only read when a process starts; loading them by absolute
 path first makes the dynamic linker reuse them when the driver asks by soname.
+
+Programs that never import sb3_gasil (ManiSkill's ``replay_trajectory`` and motion planners)
+are reached through a start-up hook: ``make install`` writes ``sb3_gasil_vulkan.pth`` into the
+venv's site-packages (:func:`install_startup_hook`), and the interpreter runs this module's
+:func:`configure` at start, without importing the package itself.
 """
 
 from __future__ import annotations
@@ -68,3 +73,41 @@ def configure() -> Optional[Path]:
     )
     _configured = driver_dir
     return driver_dir
+
+
+HOOK_NAME = "sb3_gasil_vulkan.pth"
+
+
+def startup_hook_line(module_path: Optional[Path] = None) -> str:
+    """The one line of the ``.pth`` file: run this file's :func:`configure` at interpreter start.
+
+    It loads this file by path (importing the package would pull in torch at every start), and
+    does nothing when the file is gone (the project moved or was removed).
+    """
+    path = str(Path(module_path or __file__).resolve())
+    return (
+        "import os, importlib.util as _u; "
+        f"_p = {path!r}; "
+        "_s = os.path.isfile(_p) and _u.spec_from_file_location('_sb3_gasil_vulkan_boot', _p); "
+        "_m = _s and _u.module_from_spec(_s); "
+        "_s and _s.loader.exec_module(_m); "
+        "_s and _m.configure()\n"
+    )
+
+
+def install_startup_hook(site_dir: Optional[Path] = None) -> Path:
+    """Write the ``.pth`` start-up hook into ``site_dir`` (default: this interpreter's site-packages).
+
+    Written through a temp file and ``os.replace``, so an interrupted install never leaves half a line.
+    """
+    if site_dir is None:
+        import sysconfig
+
+        site_dir = Path(sysconfig.get_paths()["purelib"])
+    site_dir = Path(site_dir)
+    target = site_dir / HOOK_NAME
+    tmp = site_dir / (HOOK_NAME + ".tmp")
+    tmp.write_text(startup_hook_line())
+    os.replace(tmp, target)
+    return target
+
