@@ -16,6 +16,7 @@ the discriminator that noise is expert-like.
 from __future__ import annotations
 
 import time
+import warnings
 from typing import Any, Callable, Optional
 
 import numpy as np
@@ -44,6 +45,9 @@ class SelfImitationCallback(BaseCallback):
     :param success_key: the info key that flags success
     :param actions: ``"sampled"`` (the rollout's actions) or ``"mean"`` (the policy's mean action at each state)
     :param start_timesteps: env steps before which successes are counted but not pushed
+    :param unreported_after: finished episodes after which expert-buffer slots that no env has
+        reported are warned about (once)
+    :raises KeyError: at the first episode end whose info has no ``instance_id``
     """
 
     def __init__(
@@ -53,6 +57,7 @@ class SelfImitationCallback(BaseCallback):
         success_key: str = "success",
         actions: str = "sampled",
         start_timesteps: int = 0,
+        unreported_after: int = 1000,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -73,6 +78,10 @@ class SelfImitationCallback(BaseCallback):
         self.skipped_early = 0
         self._running: list[list[tuple[NpObs, np.ndarray]]] = []
         self._last_seen_timesteps: Optional[int] = None
+        #: episodes ended before the check for slots no env reports (warned once)
+        self.unreported_after = unreported_after
+        self._episodes_seen = 0
+        self._warned_unreported = False
 
     @property
     def expert_buffer(self) -> AnyExpertBuffer:
@@ -109,8 +118,13 @@ class SelfImitationCallback(BaseCallback):
         steps = self._running[env_idx]
         self._running[env_idx] = []
         if "instance_id" not in info:
-            return
+            # Without it no success could ever be pushed: Methods III-V would quietly be Method I.
+            raise KeyError(
+                f"self-imitation: env {env_idx}'s info at the end of an episode has no 'instance_id' key "
+                f"(keys: {sorted(info)}); the category envs set it (sb3_gasil.envs), a custom env must too"
+            )
         iid = int(info["instance_id"])
+        self._check_reported(iid)
         success = bool(info.get(self.success_key, False)) and not info.get("TimeLimit.truncated", False)
         self.episodes[iid] = self.episodes.get(iid, 0) + 1
         if not success:
@@ -128,6 +142,24 @@ class SelfImitationCallback(BaseCallback):
         buffer.add(obs, acts, iid, source=SELF_SOURCE)
         self.pushed_episodes += 1
         self.pushed_transitions += len(steps)
+
+    def _check_reported(self, iid: int) -> None:
+        """Warn once, after every env has finished a few episodes, about slots no env ever reports."""
+        self._episodes_seen += 1
+        if self._warned_unreported or self._episodes_seen < self.unreported_after:
+            return
+        self._warned_unreported = True
+        ids = getattr(self.expert_buffer, "instance_ids", None)
+        if ids is None:
+            return
+        never = sorted(set(int(i) for i in ids) - set(self.episodes) - {iid})
+        if never:
+            warnings.warn(
+                f"self-imitation: no env has reported instance_id {never} in {self._episodes_seen} episodes, but the "
+                f"expert buffer has slots for them (expert_instance_ids or the demos): those slots can never take "
+                f"a success; check that the envs' instances match the demos'",
+                stacklevel=2,
+            )
 
     def _mean_actions(self, obs: NpObs) -> np.ndarray:
         """The policy's deterministic actions at ``obs``, in the buffers' [-1, 1] scale."""

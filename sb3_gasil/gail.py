@@ -234,11 +234,16 @@ class AdversarialImitationMixin(_AlgorithmBase):
             fifo_size = auto_fifo if fifo_size == AUTO else fifo_size
         expert_buffer: AnyExpertBuffer
         if self.instance_balanced:
+            # The slots' ids: given, else the demos', else those a saved model had (a model loaded
+            # without demos can predict and be evaluated; only learn() asks for the demos).
             ids = self.expert_instance_ids
             if ids is None and demos is not None:
                 ids = demos.instance_ids
             if ids is None:
+                ids = getattr(self, "_slot_instance_ids", None)
+            if ids is None:
                 raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
+            self._slot_instance_ids = sorted(int(i) for i in ids)
             expert_buffer = InstanceBalancedExpertBuffer(
                 self.observation_space, self.action_space, ids, int(slot_capacity), demos, self.device,  # type: ignore[arg-type]
                 seed=self._buffer_seed(1),

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -170,3 +171,26 @@ def test_success_eval_during_training_logs_a_curve_and_leaves_training_as_it_was
             assert [s for s, _ in cb.curve] == [40, 80, 120]
             assert all(0.0 <= v <= 1.0 for _, v in cb.curve) and len(cb.seconds) == 3
     assert th.equal(params[0], params[1]), "deterministic evaluation draws no random numbers"
+
+
+class _NoInstanceInfo(CountdownEnv):
+    """A custom env whose infos carry no instance_id."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = super().step(action)
+        return obs, reward, terminated, truncated, {"success": info["success"]}
+
+
+def test_self_imitation_refuses_envs_that_do_not_report_their_instance():
+    model = _model(DummyVecEnv([lambda: _NoInstanceInfo(instance_ids=(0, 1))]), [0, 1])
+    with pytest.raises(KeyError, match="env 0's info at the end of an episode has no 'instance_id'"):
+        model.learn(20)
+
+
+def test_slots_that_no_env_reports_are_warned_about_once():
+    # Demos (and so slots) for instances 0-3, but the envs only ever run 0 and 1.
+    model = _model(DummyVecEnv([lambda: CountdownEnv(instance_ids=(0, 1))]), [0, 1, 2, 3])
+    model.self_imitation_callback.unreported_after = 5
+    with pytest.warns(UserWarning, match=r"no env has reported instance_id \[2, 3\]") as record:
+        model.learn(80)
+    assert sum("no env has reported" in str(w.message) for w in record) == 1

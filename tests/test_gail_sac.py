@@ -317,3 +317,22 @@ def test_auto_buffer_sizes_follow_the_demos():
     assert fifo.expert_buffer_size == "auto", "kept as given, so a loaded model sizes its buffer again"
     with pytest.raises(ValueError, match="slot_capacity"):
         GAILSAC("MlpPolicy", venv, expert_demos=demos, slot_capacity="big")
+
+
+def test_clib_model_loaded_without_demos_keeps_its_slots_and_predicts(tmp_path, state_demos):
+    from sb3_gasil.evaluation import evaluate_success, model_policy
+
+    model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, seed=0, **METHODS["IV"],
+                    **{**FAST, "slot_capacity": 500})
+    model.learn(60)
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=_state_venv())
+    assert loaded.expert_buffer.instance_ids == sorted(set(state_demos.instance_ids))
+    assert len(loaded.expert_buffer) == 0
+    env = make_env(**SMALL_STATE)
+    rates = evaluate_success(model_policy(loaded), env, env.unwrapped.instance_ids("heldout")[:2], episodes_per_instance=1)
+    assert len(rates) == 2
+    with pytest.raises(ValueError, match="no expert demonstrations"):
+        loaded.learn(10)
+    loaded.set_expert_demos(state_demos)
+    loaded.learn(10, reset_num_timesteps=False)
