@@ -26,6 +26,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
+from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.buffers import to_torch_obs
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import PointCloudPolicy
@@ -33,7 +34,7 @@ from sb3_gasil.policies import PointCloudPolicy
 SelfBC = TypeVar("SelfBC", bound="BC")
 
 
-class BC(BaseAlgorithm):
+class BC(AtomicSaveMixin, BaseAlgorithm):
     """Behaviour cloning of a SAC actor on demonstrations.
 
     :param policy: ``"MlpPolicy"``, ``"MultiInputPolicy"``, ``"PointCloudPolicy"`` or a SAC policy class

@@ -25,6 +25,7 @@ from stable_baselines3.common.buffers import BaseBuffer, DictReplayBuffer, Repla
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_gasil.atomic import atomic_write
 from sb3_gasil.demos import DemoDataset, Trajectory
 from sb3_gasil.storage import PointCloudCodec, assign_obs, index_obs, make_codec, obs_nbytes
 
@@ -383,8 +384,8 @@ class _SABuffer:
         return obs, actions, storage.source[idx]
 
     def save(self, path: Union[str, Path]) -> None:
-        """Pickle the buffer (it holds no env handles or tensors on a device)."""
-        with open(path, "wb") as f:
+        """Pickle the buffer (it holds no env handles or tensors on a device); written atomically."""
+        with atomic_write(path) as f:
             pickle.dump(self, f, protocol=pickle.HIGHEST_PROTOCOL)
 
     @classmethod

@@ -184,6 +184,25 @@ class SelfImitationCallback(BaseCallback):
             "skipped_early": self.skipped_early,
         }
 
+    def checkpoint_state(self) -> dict[str, Any]:
+        """What a resume-equivalent checkpoint adds to :meth:`state_dict`: the episodes in flight."""
+        return {
+            "running": self._running,
+            "last_seen_timesteps": self._last_seen_timesteps,
+            "episodes_seen": self._episodes_seen,
+            "warned_unreported": self._warned_unreported,
+        }
+
+    def load_checkpoint_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`checkpoint_state`; ``running=None`` (the envs were reset) drops the episodes in flight."""
+        self._episodes_seen = int(state["episodes_seen"])
+        self._warned_unreported = bool(state["warned_unreported"])
+        if state["running"] is None:
+            self._running, self._last_seen_timesteps = [], None
+        else:
+            self._running = state["running"]
+            self._last_seen_timesteps = state["last_seen_timesteps"]
+
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
         self.episodes = {int(k): int(v) for k, v in state["episodes"].items()}
         self.successes = {int(k): int(v) for k, v in state["successes"].items()}

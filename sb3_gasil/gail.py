@@ -33,6 +33,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
+from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.buffers import (
     DEMO_SOURCE,
     SELF_SOURCE,
@@ -118,7 +119,7 @@ METHODS: dict[str, dict[str, Any]] = {
 }
 
 
-class AdversarialImitationMixin(_AlgorithmBase):
+class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
     """GAIL (with progressive D, self-imitation and CLIB) for an SB3 off-policy algorithm.
 
     Put it before the algorithm in the bases and call :meth:`_init_adversarial`

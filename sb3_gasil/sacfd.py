@@ -24,6 +24,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
@@ -31,7 +32,7 @@ from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, Po
 __all__ = ["SACfD"]
 
 
-class SACfD(SAC):
+class SACfD(AtomicSaveMixin, SAC):
     """SAC with a set share of every batch drawn from demonstrations.
 
     :param policy: ``"MlpPolicy"`` / ``"MultiInputPolicy"`` (LayerNorm critics by default) or
