@@ -24,13 +24,16 @@ reset, so the episodes in flight at the checkpoint are lost and the run goes on 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
 import random
 import re
 import shutil
+import signal
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -93,13 +96,16 @@ def _set_rng_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
         th.cuda.set_rng_state_all(state["torch_cuda"])
 
 
-def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Optional[int] = None) -> Path:
+def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Optional[int] = None,
+                    save_envs: bool = True) -> Path:
     """Write a whole checkpoint of ``model`` into ``directory/step_<num_timesteps>/``.
 
     Call it between two iterations (:class:`CheckpointCallback` does, at the start of a rollout):
     then the replay buffer, B_G and the counters agree with each other.
 
     :param keep: keep only the newest ``keep`` checkpoints in ``directory`` (``None``: all)
+    :param save_envs: pickle the envs where possible; ``False`` when the model stopped inside a
+        rollout (its envs are then a step ahead of it, and a resume must reset them)
     :return: the checkpoint's directory
     """
     directory = Path(directory)
@@ -117,7 +123,7 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
         if adversary is not None:
             adversary.expert_buffer.save(tmp / "expert_buffer.pkl")
             adversary.generated_buffer.save(tmp / "generated_buffer.pkl")
-        envs = _pickled_envs(model.get_env())
+        envs = _pickled_envs(model.get_env()) if save_envs else None
         callback = getattr(model, "self_imitation_callback", None)
         state = {
             "rng": _rng_state(model),
@@ -278,3 +284,39 @@ class CheckpointCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         return True
+
+
+class StopOnSignal(BaseCallback):
+    """Ends ``learn`` at the next env step after SIGINT or SIGTERM, so that the caller can write a checkpoint.
+
+    A second signal stops at once (``KeyboardInterrupt``). Use it with :meth:`installed`::
+
+        stop = StopOnSignal()
+        with stop.installed():
+            model.learn(n, callback=stop)
+        if stop.received is not None:
+            save_checkpoint(model, "checkpoints", save_envs=False)
+    """
+
+    def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM), verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.signals = signals
+        self.received: Optional[int] = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signum
+        print(f"\n{signal.Signals(signum).name}: stopping after this env step (again to stop at once)", flush=True)
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[StopOnSignal]:
+        previous = {s: signal.signal(s, self._handle) for s in self.signals}
+        try:
+            yield self
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+    def _on_step(self) -> bool:
+        return self.received is None

@@ -123,20 +123,25 @@ def total_budget(cfg: dict[str, Any]) -> int:
     return int(cfg.get("n_timesteps", 50_000))
 
 
-def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
-    """The GAILSAC model a zoo config describes, on its vectorised env."""
+def make_train_venv(env_id: str, cfg: dict[str, Any], seed: int) -> Any:
+    """The vectorised training envs a zoo config describes (``n_envs``, ``vec_env``, ``env_kwargs``)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from sb3_gasil import GAILSAC, METHODS
     from sb3_gasil.envs import make
 
     vec_choices: dict[str, Any] = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
     if cfg.get("vec_env", "dummy") not in vec_choices:
         raise SystemExit(f"vec_env: expected one of {sorted(vec_choices)}, got {cfg['vec_env']!r}")
-    vec_cls = vec_choices[cfg.get("vec_env", "dummy")]
-    venv = make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
-                        env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_cls)
+    return make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
+                        env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_choices[cfg.get("vec_env", "dummy")])
+
+
+def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
+    """The model a zoo config describes, on its vectorised env."""
+    from sb3_gasil import GAILSAC, METHODS
+
+    venv = make_train_venv(env_id, cfg, seed)
     hyper = dict(cfg.get("hyperparams", {}))
     policy = cfg.get("policy", "PointCloudPolicy")
     algo = cfg.get("algo", "gailsac")
@@ -155,43 +160,88 @@ def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos:
     return BC(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
 
 
+def _git_commit() -> Optional[str]:
+    """The project's git commit, when it runs from a checkout."""
+    import subprocess
+
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip() if res.returncode == 0 else None
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import torch as th
     from stable_baselines3.common.logger import configure
 
-    from sb3_gasil import METHODS
+    from sb3_gasil import METHODS, checkpoints
     from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
     from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.plotting import plot_training
 
-    env_id, cfg = load_config(Path(args.config))
-    method = args.method or cfg.get("method", "V")
-    if method not in METHODS:
-        raise SystemExit(f"--method: expected one of {sorted(METHODS)}, got {method!r}")
-    seed = args.seed
-    label = method if cfg.get("algo", "gailsac") == "gailsac" else cfg["algo"]
-    out = Path(args.out or f"runs/{env_id}_{label}_seed{seed}")
-    out.mkdir(parents=True, exist_ok=True)
     if args.threads:
         th.set_num_threads(args.threads)
-    env_kwargs = dict(cfg.get("env_kwargs", {}))
-    total = int(args.total_timesteps or total_budget(cfg))
-
-    if args.demos:
-        demos = load_demos(args.demos)
+    if args.resume:
+        # Everything comes from the run directory: its resolved config, its run.json and its newest checkpoint.
+        out = Path(args.resume)
+        if not (out / "run.json").is_file():
+            raise SystemExit(f"--resume {out}: no run.json (not a directory that sb3-gasil train wrote)")
+        run = json.loads((out / "run.json").read_text())
+        env_id, cfg = load_config(out / "config.yml")
+        method, seed, total = run["method"], int(run["seed"]), int(run["timesteps"])
+        ckpt = checkpoints.latest_checkpoint(out / "checkpoints")
+        if ckpt is None:
+            raise SystemExit(f"--resume {out}: no whole checkpoint in {out / 'checkpoints'}")
+        envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else make_train_venv(env_id, cfg, seed)
+        model = checkpoints.load_checkpoint(ckpt, env=envs)
+        print(f"resuming from {ckpt} at {model.num_timesteps} of {total} steps")
     else:
-        demo_cfg = cfg.get("demos", {})
-        demo_env = make(env_id, **env_kwargs)
-        print(f"recording demonstrations on the spot ({demo_cfg.get('episodes_per_instance', 5)} per instance)...")
-        demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
-        save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
-
-    model = build_model(env_id, cfg, method, seed, demos)
+        env_id, cfg = load_config(Path(args.config))
+        method = args.method or cfg.get("method", "V")
+        if method not in METHODS:
+            raise SystemExit(f"--method: expected one of {sorted(METHODS)}, got {method!r}")
+        seed = args.seed
+        label = method if cfg.get("algo", "gailsac") == "gailsac" else cfg["algo"]
+        out = Path(args.out or f"runs/{env_id}_{label}_seed{seed}")
+        out.mkdir(parents=True, exist_ok=True)
+        total = int(args.total_timesteps or total_budget(cfg))
+        (out / "config.yml").write_text(yaml.safe_dump({env_id: cfg}, sort_keys=False))
+        run = {"config": str(args.config), "method": method, "seed": seed, "timesteps": total,
+               "algo": cfg.get("algo", "gailsac"), "git_commit": _git_commit()}
+        (out / "run.json").write_text(json.dumps(run, indent=1))
+        env_kwargs = dict(cfg.get("env_kwargs", {}))
+        if args.demos:
+            demos = load_demos(args.demos)
+        else:
+            demo_cfg = cfg.get("demos", {})
+            demo_env = make(env_id, **env_kwargs)
+            print(f"recording demonstrations on the spot ({demo_cfg.get('episodes_per_instance', 5)} per instance)...")
+            demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
+            save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
+        model = build_model(env_id, cfg, method, seed, demos)
+    env_kwargs = dict(cfg.get("env_kwargs", {}))
     model.set_logger(configure(str(out), ["stdout", "csv"]))
+    callbacks: list[Any] = []
+    if args.checkpoint_freq:
+        if cfg.get("algo", "gailsac") == "bc":
+            raise SystemExit("--checkpoint-freq: BC never steps an env; its runs are short enough to restart")
+        callbacks.append(checkpoints.CheckpointCallback(args.checkpoint_freq, out / "checkpoints", keep=2))
+    stop = checkpoints.StopOnSignal()
+    callbacks.append(stop)
     t0 = time.time()
-    model.learn(total, progress_bar=args.progress_bar, log_interval=int(cfg.get("log_interval", 20)))
+    with stop.installed():
+        model.learn(max(0, total - model.num_timesteps), callback=callbacks, progress_bar=args.progress_bar,
+                    log_interval=int(cfg.get("log_interval", 20)), reset_num_timesteps=not args.resume)
     train_s = time.time() - t0
+    if stop.received is not None:
+        # Stopped inside a rollout: the envs are one step ahead of the model, so they are not kept.
+        path = checkpoints.save_checkpoint(model, out / "checkpoints", save_envs=False)
+        print(f"interrupted at {model.num_timesteps} steps: checkpoint {path}; "
+              f"go on with: sb3-gasil train --resume {out}", file=sys.stderr)
+        return 130
     model.save(out / "model.zip")
 
     eval_cfg = cfg.get("eval", {})
@@ -276,6 +326,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--progress-bar", action="store_true")
+    p.add_argument("--checkpoint-freq", type=int, default=None, metavar="STEPS",
+                   help="write a resume-equivalent checkpoint into OUT/checkpoints every STEPS env steps")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="go on from RUN_DIR's newest checkpoint, with its config (other options are ignored)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("tune", help="Optuna sweep of the discriminator settings, pruned on held-out success")

@@ -98,3 +98,54 @@ def test_unknown_algo_is_refused(tmp_path):
     cfg.write_text("GASIL-FastDrawer-v0:\n  algo: ppo\n")
     with pytest.raises(SystemExit, match="algo: expected one of"):
         main(["train", "--config", str(cfg)])
+
+
+TINY_LONG = (
+    "GASIL-FastDrawer-v0:\n"
+    "  env_kwargs: {obs_mode: state, n_train: 3, n_heldout: 1}\n"
+    "  n_envs: 2\n  n_timesteps: 1600\n  policy: MlpPolicy\n"
+    "  demos: {episodes_per_instance: 1}\n"
+    "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 3000,\n"
+    "                slot_capacity: 300, policy_kwargs: {net_arch: [32]},\n"
+    "                disc_kwargs: {flat_tokens: 3, width: 16, flat_hidden: [16], mlp_hidden: [16]}}\n"
+    "  eval: {episodes_per_instance: 1}\n"
+)
+
+
+def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
+    import signal
+    import time
+
+    from sb3_gasil.checkpoints import latest_checkpoint, read_manifest
+
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(TINY_LONG)
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "sb3_gasil.cli", "train", "--config", str(cfg), "--method", "V", "--out", str(run),
+           "--checkpoint-freq", "200"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    deadline = time.time() + 240
+    while latest_checkpoint(run / "checkpoints") is None and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before its first checkpoint"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted at" in err and "--resume" in err
+    last = latest_checkpoint(run / "checkpoints")
+    manifest = read_manifest(last)
+    assert 200 <= manifest["num_timesteps"] < 1600 and not manifest["envs_saved"]
+    assert not (run / "results.json").exists()
+    res = subprocess.run([sys.executable, "-m", "sb3_gasil.cli", "train", "--resume", str(run)], capture_output=True,
+                         text=True, cwd=ROOT, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f"resuming from {last} at {manifest['num_timesteps']} of 1600 steps" in res.stdout
+    results = json.loads((run / "results.json").read_text())
+    assert results["method"] == "V" and results["timesteps"] == 1600
+    run_info = json.loads((run / "run.json").read_text())
+    assert run_info["method"] == "V" and run_info["seed"] == 0
+
+
+def test_resume_refuses_a_directory_that_is_not_a_run(tmp_path):
+    with pytest.raises(SystemExit, match="no run.json"):
+        main(["train", "--resume", str(tmp_path)])
