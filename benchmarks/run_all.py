@@ -10,7 +10,15 @@ import json
 import time
 from pathlib import Path
 
-from benchmarks import env_speed, extractor_speed, gail_overhead, learning, maniskill_tasks, storage_bytes
+from benchmarks import (
+    checkpoint_cost,
+    env_speed,
+    extractor_speed,
+    gail_overhead,
+    learning,
+    maniskill_tasks,
+    storage_bytes,
+)
 
 
 def main() -> None:
@@ -27,6 +35,7 @@ def main() -> None:
         ("gail_overhead", gail_overhead.run),
         ("storage_bytes", storage_bytes.run),
         ("maniskill_tasks", maniskill_tasks.run),
+        ("checkpoint_cost", checkpoint_cost.run),
     )
     for name, fn in benches:
         t0 = time.time()

@@ -18,6 +18,7 @@ from stable_baselines3.common.logger import Logger
 
 from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, GeneratedBuffer, NpObs, TensorObs
 from sb3_gasil.discriminator import REWARD_FORMS, Discriminator
+from sb3_gasil.guards import NonFiniteError, check_nan_policy, first_nonfinite_parameter
 from sb3_gasil.schedules import ProgressiveSchedule
 
 
@@ -49,7 +50,11 @@ class DiscriminatorTrainer:
         env_reward_coef: float = 0.0,
         schedule: Optional[ProgressiveSchedule] = None,
         reward_form: str = "neg_log_d",
+        nan_policy: str = "raise",
     ) -> None:
+        self.nan_policy = check_nan_policy(nan_policy)
+        #: D updates not applied because their loss was not finite (nan_policy="skip")
+        self.nonfinite_batches = 0
         if reward_form not in REWARD_FORMS:
             raise ValueError(f"reward_form: expected one of {REWARD_FORMS}, got {reward_form!r}")
         if batch_size < 1 or n_updates < 0:
@@ -86,6 +91,13 @@ class DiscriminatorTrainer:
         self.discriminator.train(was_training)
         if self.env_reward_coef and env_rewards is not None:
             rewards = rewards + self.env_reward_coef * env_rewards.reshape(rewards.shape)
+        if not th.isfinite(rewards).all():
+            bad = first_nonfinite_parameter(self.discriminator)
+            raise NonFiniteError(
+                f"relabelled reward: {int((~th.isfinite(rewards)).sum())} of {len(rewards)} rewards of a replay batch "
+                f"are not finite" + (f"; first non-finite discriminator parameter: {bad}" if bad else
+                                     "; D's parameters are finite, so the batch's observations or actions are not")
+            )
         return rewards
 
     # --- discriminator updates -------------------------------------------------------
@@ -127,6 +139,16 @@ class DiscriminatorTrainer:
                 logits_e = self.discriminator(expert.observations, expert.actions)
                 logits_g = self.discriminator(generated.observations, generated.actions)
                 loss = Discriminator.loss(logits_e, logits_g)
+            if not th.isfinite(loss):
+                if self.nan_policy == "skip":
+                    self.nonfinite_batches += 1
+                    continue
+                bad = first_nonfinite_parameter(self.discriminator)
+                raise NonFiniteError(
+                    f"discriminator loss is {loss.item()} at update {self.disc_updates_done}: expert logits finite "
+                    f"{bool(th.isfinite(logits_e).all())}, generated logits finite {bool(th.isfinite(logits_g).all())}"
+                    + (f"; first non-finite discriminator parameter: {bad}" if bad else "")
+                )
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()

@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_gasil.atomic import atomic_write
 from sb3_gasil.demos import DemoDataset, Trajectory
+from sb3_gasil.guards import NonFiniteError
 from sb3_gasil.storage import PointCloudCodec, assign_obs, index_obs, make_codec, obs_nbytes
 
 NpObs = Union[np.ndarray, dict[str, np.ndarray]]
@@ -46,6 +47,10 @@ class _RelabelMixin:
     """
 
     reward_fn: Optional[RewardFn] = None
+    #: "skip": a batch whose relabelled reward is not finite is drawn again (up to MAX_REDRAWS times)
+    nan_policy: str = "raise"
+    nonfinite_batches: int = 0
+    MAX_REDRAWS = 10
 
     def _relabel(self, samples: Any) -> Any:
         if self.reward_fn is None:
@@ -55,6 +60,16 @@ class _RelabelMixin:
             )
         rewards = self.reward_fn(samples.observations, samples.actions, samples.rewards)
         return samples._replace(rewards=rewards)
+
+    def _sample_relabelled(self, draw: Callable[[], Any]) -> Any:
+        for attempt in range(self.MAX_REDRAWS + 1):
+            try:
+                return self._relabel(draw())
+            except NonFiniteError:
+                if self.nan_policy != "skip" or attempt == self.MAX_REDRAWS:
+                    raise
+                self.nonfinite_batches += 1
+        raise AssertionError("unreachable")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()  # type: ignore[attr-defined]
@@ -66,14 +81,14 @@ class GAILReplayBuffer(_RelabelMixin, ReplayBuffer):
     """SB3's :class:`ReplayBuffer` with discriminator rewards at sampling time."""
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> ReplayBufferSamples:
-        return self._relabel(super().sample(batch_size, env))
+        return self._sample_relabelled(lambda: super(_RelabelMixin, self).sample(batch_size, env))
 
 
 class GAILDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
     """SB3's :class:`DictReplayBuffer` with discriminator rewards at sampling time."""
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        return self._relabel(super().sample(batch_size, env))
+        return self._sample_relabelled(lambda: super(_RelabelMixin, self).sample(batch_size, env))
 
 
 class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
@@ -149,11 +164,12 @@ class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
             self.pos = 0
 
     def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
+        return self._sample_relabelled(lambda: self._get_samples(self._draw_indices(batch_size), env))
+
+    def _draw_indices(self, batch_size: int) -> np.ndarray:
         if self.full:
-            batch_inds = (np.random.randint(1, self.buffer_size, size=batch_size) + self.pos) % self.buffer_size
-        else:
-            batch_inds = np.random.randint(0, self.pos, size=batch_size)
-        return self._relabel(self._get_samples(batch_inds, env))
+            return (np.random.randint(1, self.buffer_size, size=batch_size) + self.pos) % self.buffer_size
+        return np.random.randint(0, self.pos, size=batch_size)
 
     def _get_samples(  # type: ignore[override]
         self, batch_inds: np.ndarray, env: Optional[VecNormalize] = None

@@ -15,6 +15,7 @@ episode and the key.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
@@ -364,35 +365,44 @@ def save_demos(dataset: Union[DemoDataset, Sequence[Trajectory]], path: Union[st
     h5_path.parent.mkdir(parents=True, exist_ok=True)
     tmp_h5 = h5_path.with_suffix(".h5.partial")
     tmp_json = h5_path.with_suffix(".json.partial")
-    episodes = []
-    with h5py.File(tmp_h5, "w") as f:
-        for i, traj in enumerate(trajs):
-            g = f.create_group(f"traj_{i}")
-            g.create_dataset("actions", data=traj.actions.astype(np.float32))
-            g.create_dataset("terminated", data=traj.terminated.astype(bool))
-            g.create_dataset("truncated", data=traj.truncated.astype(bool))
-            g.create_dataset("success", data=traj.success.astype(bool))
-            if isinstance(traj.obs, dict):
-                og = g.create_group("obs")
-                for key, arr in traj.obs.items():
-                    og.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
-            else:
-                g.create_dataset("obs", data=traj.obs)
-            seed = traj.extra.get("episode_seed")
-            episodes.append(
-                {
-                    "episode_id": i,
-                    "episode_seed": seed,
-                    "instance_id": int(traj.instance_id),
-                    "reset_kwargs": {"seed": seed, "options": {"instance_id": int(traj.instance_id)}},
-                    "control_mode": (env_info or {}).get("env_kwargs", {}).get("control_mode"),
-                    "elapsed_steps": len(traj),
-                    "success": bool(traj.is_success),
-                }
-            )
-    tmp_json.write_text(json.dumps({"env_info": env_info or {}, "episodes": episodes}, indent=1))
-    tmp_h5.replace(h5_path)
-    tmp_json.replace(_json_path(h5_path))
+    try:
+        episodes = []
+        with h5py.File(tmp_h5, "w") as f:
+            for i, traj in enumerate(trajs):
+                g = f.create_group(f"traj_{i}")
+                g.create_dataset("actions", data=traj.actions.astype(np.float32))
+                g.create_dataset("terminated", data=traj.terminated.astype(bool))
+                g.create_dataset("truncated", data=traj.truncated.astype(bool))
+                g.create_dataset("success", data=traj.success.astype(bool))
+                if isinstance(traj.obs, dict):
+                    og = g.create_group("obs")
+                    for key, arr in traj.obs.items():
+                        og.create_dataset(key, data=arr, compression="gzip", compression_opts=4)
+                else:
+                    g.create_dataset("obs", data=traj.obs)
+                seed = traj.extra.get("episode_seed")
+                episodes.append(
+                    {
+                        "episode_id": i,
+                        "episode_seed": seed,
+                        "instance_id": int(traj.instance_id),
+                        "reset_kwargs": {"seed": seed, "options": {"instance_id": int(traj.instance_id)}},
+                        "control_mode": (env_info or {}).get("env_kwargs", {}).get("control_mode"),
+                        "elapsed_steps": len(traj),
+                        "success": bool(traj.is_success),
+                    }
+                )
+        tmp_json.write_text(json.dumps({"env_info": env_info or {}, "episodes": episodes}, indent=1))
+        for tmp in (tmp_h5, tmp_json):
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
+        tmp_h5.replace(h5_path)
+        tmp_json.replace(_json_path(h5_path))
+    except BaseException:
+        # A full disk (or a Ctrl-C) leaves neither a partial file nor one under the final names.
+        for tmp in (tmp_h5, tmp_json):
+            tmp.unlink(missing_ok=True)
+        raise
     return h5_path
 
 

@@ -49,6 +49,14 @@ from sb3_gasil.buffers import (
 from sb3_gasil.callbacks import SelfImitationCallback
 from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.guards import (
+    NonFiniteError,
+    check_buffer_memory,
+    check_env_arrays,
+    check_nan_policy,
+    first_nonfinite_parameter,
+    replay_nbytes,
+)
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
 from sb3_gasil.storage import index_obs, stack_obs
@@ -154,8 +162,10 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         grow_generator: bool = False,
         self_imitation_actions: str = "sampled",
         self_imitation_start: int = 0,
+        nan_policy: str = "raise",
     ) -> None:
         self.expert_demos = expert_demos
+        self.nan_policy = check_nan_policy(nan_policy)
         parse_disc_train_freq(disc_train_freq)
         for name, size in (("expert_buffer_size", expert_buffer_size), ("slot_capacity", slot_capacity)):
             if size != AUTO and (isinstance(size, str) or int(size) < 1):
@@ -217,8 +227,19 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         if self.expert_demos is not None:
             self.expert_demos.check_spaces(self.observation_space, self.action_space)
         self._setup_adversary()
+        self._check_memory()
         if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
             self._prefill_replay(self.expert_demos)
+
+    def _check_memory(self) -> None:
+        """The buffers are allocated lazily: refuse them before a page is touched if they cannot fit."""
+        buffer = self.adversary.expert_buffer
+        storages = list(buffer.slots.values()) if isinstance(buffer, InstanceBalancedExpertBuffer) else [buffer.storage]
+        check_buffer_memory({
+            "replay buffer": replay_nbytes(self.replay_buffer),
+            "expert buffer": sum(s.nbytes for s in storages),
+            "generated buffer": self.adversary.generated_buffer.storage.nbytes,
+        })
 
     def _buffer_seed(self, offset: int) -> Optional[int]:
         return None if self.seed is None else int(self.seed) + offset
@@ -270,6 +291,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             env_reward_coef=self.env_reward_coef,
             schedule=schedule,
             reward_form=self.disc_reward_form,
+            nan_policy=self.nan_policy,
         )
         self._attach_reward()
         self.self_imitation_callback: Optional[SelfImitationCallback] = (
@@ -284,6 +306,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def _attach_reward(self) -> None:
         self.replay_buffer.reward_fn = self.adversary.reward  # type: ignore[union-attr]
+        self.replay_buffer.nan_policy = self.nan_policy  # type: ignore[union-attr]
 
     def _scaled_demos(self) -> Optional[DemoDataset]:
         """The demonstrations with actions in the policy's [-1, 1] scale, as the buffers hold them."""
@@ -385,6 +408,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def _store_transition(self, replay_buffer: ReplayBuffer, buffer_action: np.ndarray, new_obs: Any,
                           reward: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        check_env_arrays(new_obs, reward, infos)
         # _last_obs is still s_t here; the parent moves it to s_{t+1}.
         self.adversary.observe(self._last_obs, buffer_action)  # type: ignore[arg-type]
         self._episodes_since_disc_phase += int(np.sum(dones))
@@ -392,6 +416,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         super().train(gradient_steps, batch_size)
+        self._check_sac_losses()
         self._iterations_since_disc_phase += 1
         n, unit = self._disc_phase_every
         done = self._episodes_since_disc_phase if unit == "episode" else self._iterations_since_disc_phase
@@ -401,6 +426,21 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             self._episodes_since_disc_phase = 0
             if self.grow_generator:
                 self._sync_generator_alpha()
+
+    def _check_sac_losses(self) -> None:
+        """SB3 has applied the updates already: a non-finite loss is raised whatever nan_policy says."""
+        logged = self.logger.name_to_value
+        for key in ("train/critic_loss", "train/actor_loss", "train/ent_coef_loss", "train/ent_coef"):
+            if key in logged and not np.isfinite(logged[key]):
+                bad = first_nonfinite_parameter(self.policy)  # type: ignore[arg-type]
+                raise NonFiniteError(
+                    f"the SAC update after {self._n_updates} updates logged {key} = {logged[key]}"
+                    + (f"; first non-finite policy parameter: {bad}" if bad else "")
+                    + f" (replay rewards come from D: check disc/loss; nan_policy={self.nan_policy!r} cannot skip this)"
+                )
+        skipped = self.adversary.nonfinite_batches + getattr(self.replay_buffer, "nonfinite_batches", 0)
+        if skipped:
+            self.logger.record("train/nonfinite_batches", skipped)
 
     def _sync_generator_alpha(self) -> None:
         """Give every progressive head of the policy and critics the discriminator's alpha."""

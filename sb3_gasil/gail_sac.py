@@ -130,6 +130,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         grow_generator: bool = False,
         self_imitation_actions: str = "sampled",
         self_imitation_start: int = 0,
+        nan_policy: str = "raise",
         _init_setup_model: bool = True,
     ) -> None:
         self._init_adversarial(
@@ -155,6 +156,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
             grow_generator=grow_generator,
             self_imitation_actions=self_imitation_actions,
             self_imitation_start=self_imitation_start,
+            nan_policy=nan_policy,
         )
         SAC.__init__(
             self,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -209,3 +210,31 @@ def test_model_save_is_atomic(tmp_path, state_demos, monkeypatch):
         model.save(tmp_path / "m.zip")
     assert (tmp_path / "m.zip").read_bytes() == good
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"]
+
+
+def test_a_checkpoint_written_on_cuda_loads_on_cpu(tmp_path, state_demos):
+    """Simulated on a CPU machine: the buffers say cuda and the RNG state carries CUDA generators."""
+    import pickle
+
+    import torch as th
+
+    model = _model("IV", state_demos)
+    model.learn(60)
+    cuda = th.device("cuda")
+    model.replay_buffer.device = cuda
+    model.expert_buffer.device = cuda
+    model.adversary.generated_buffer.device = cuda
+    path = save_checkpoint(model, tmp_path)
+    state_file = path / "state.pkl"
+    state = pickle.loads(state_file.read_bytes())
+    state["rng"]["torch_cuda"] = [th.zeros(16, dtype=th.uint8)]
+    state_file.write_bytes(pickle.dumps(state))
+    manifest = json.loads((path / "manifest.json").read_text())
+    manifest["files"]["state.pkl"] = state_file.stat().st_size
+    (path / "manifest.json").write_text(json.dumps(manifest))
+    loaded = load_checkpoint(path, device="cpu")
+    cpu = th.device("cpu")
+    assert loaded.device == cpu
+    assert loaded.replay_buffer.device == cpu and loaded.expert_buffer.device == cpu
+    assert loaded.adversary.generated_buffer.device == cpu
+    loaded.learn(20, reset_num_timesteps=False)

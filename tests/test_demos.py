@@ -142,3 +142,29 @@ def test_dataset_refuses_mixed_action_dims(cloud_demos):
 def test_save_is_atomic(tmp_path, cloud_demos):
     path = save_demos(cloud_demos, tmp_path / "a" / "d.h5")
     assert sorted(p.name for p in path.parent.iterdir()) == ["d.h5", "d.json"]
+
+
+def test_a_full_disk_while_saving_demos_leaves_no_file(tmp_path, state_demos, monkeypatch):
+    import h5py
+
+    from sb3_gasil.demos import save_demos as save
+
+    path = save(state_demos, tmp_path / "demos.h5")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    real = h5py.Group.create_dataset
+    calls = {"n": 0}
+
+    def fill_up(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise OSError(28, "No space left on device")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", fill_up)
+    with pytest.raises(OSError, match="No space left"):
+        save(state_demos, path)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before, "old pair intact, no partial file"
+    calls["n"] = 0
+    with pytest.raises(OSError):
+        save(state_demos, tmp_path / "new.h5")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)

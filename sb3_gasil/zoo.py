@@ -1,0 +1,255 @@
+"""One experiment from a zoo config: its validated settings, its envs, its demos, its model, its run files.
+
+A zoo config (``zoo_configs/*.yml``) has one top-level key, the env id, mapping to the run's
+settings. :class:`ExperimentConfig` reads and checks it once - an unknown key, a bad type, a bad
+value or two switches that contradict each other raise :class:`ConfigError` naming the file and
+the key - and then builds everything from it, the same way for ``sb3-gasil train``, ``tune``, the
+benchmarks and the tests::
+
+    config = ExperimentConfig.from_yaml("zoo_configs/fastdrawer_paper_regime.yml").with_method("IV")
+    demos = config.record_demos(seed=0)
+    model = config.build_model(seed=0, demos=demos)
+    model.learn(config.budget)
+    heldout = config.make_env("heldout")      # envs.make, wrappers and all, as for training
+
+Only the command line turns a :class:`ConfigError` into an exit status.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import json
+import subprocess
+from functools import partial
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import yaml
+
+#: What ``algo`` may name: GAILSAC (Methods I-V), SAC from demonstrations, behaviour cloning.
+ALGOS = ("gailsac", "sacfd", "bc")
+VEC_ENVS = ("dummy", "subproc")
+_DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
+_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance"}}
+
+
+class ConfigError(ValueError):
+    """A zoo config that cannot be run as written; the message names the file and the key."""
+
+
+def _methods() -> dict[str, dict[str, bool]]:
+    from sb3_gasil.gail import METHODS
+
+    return METHODS
+
+
+def _gailsac_args() -> set[str]:
+    from sb3_gasil.gail_sac import GAILSAC
+
+    return {p for p in inspect.signature(GAILSAC.__init__).parameters if p not in ("self", "policy", "env")}
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    """The settings of one experiment; see the module docstring. Build it with :meth:`from_yaml`."""
+
+    env_id: str
+    env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    eval_env_kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    n_envs: int = 4
+    vec_env: str = "dummy"
+    n_timesteps: int = 50_000
+    method: str = "V"
+    policy: str = "PointCloudPolicy"
+    algo: str = "gailsac"
+    hyperparams: dict[str, Any] = dataclasses.field(default_factory=dict)
+    demos: dict[str, Any] = dataclasses.field(default_factory=dict)
+    eval: dict[str, Any] = dataclasses.field(default_factory=dict)
+    sacfd: dict[str, Any] = dataclasses.field(default_factory=dict)
+    bc: dict[str, Any] = dataclasses.field(default_factory=dict)
+    log_interval: int = 20
+    #: where it came from (the file), for error messages
+    source: str = dataclasses.field(default="<dict>", compare=False)
+
+    # --- reading and checking ----------------------------------------------------------
+    @classmethod
+    def from_yaml(cls, path: Union[str, Path]) -> ExperimentConfig:
+        path = Path(path)
+        try:
+            raw = yaml.safe_load(path.read_text())
+        except OSError as err:
+            raise ConfigError(f"{path}: cannot read it ({err.strerror})") from err
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: expected YAML, got a parse error: {err}") from err
+        if not isinstance(raw, dict) or len(raw) != 1:
+            raise ConfigError(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
+        env_id, settings = next(iter(raw.items()))
+        return cls.from_mapping(str(env_id), settings, source=str(path))
+
+    @classmethod
+    def from_mapping(cls, env_id: str, settings: Any, source: str = "<dict>") -> ExperimentConfig:
+        """Check a config's settings (the mapping under the env id) and build the config."""
+        if not isinstance(settings, dict):
+            raise ConfigError(f"{source}: {env_id}: expected a mapping of settings, got {type(settings).__name__}")
+        fields = {f.name for f in dataclasses.fields(cls)} - {"env_id", "source"}
+        unknown = sorted(set(settings) - fields)
+        if unknown:
+            raise ConfigError(f"{source}: unknown keys {unknown} under {env_id}; known: {sorted(fields)}")
+        config = cls(env_id=env_id, source=source, **{k: v for k, v in settings.items() if v is not None})
+        config.validate()
+        return config
+
+    def _fail(self, key: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {self.env_id}.{key}: {message}")
+
+    def validate(self) -> None:
+        """Types, values, and switches that contradict each other; raises :class:`ConfigError`."""
+        for key in _DICT_KEYS:
+            value = getattr(self, key)
+            if not isinstance(value, dict):
+                raise self._fail(key, f"expected a mapping, got {type(value).__name__} {value!r}")
+            allowed = _SUB_KEYS.get(key)
+            if allowed is not None and set(value) - allowed:
+                raise self._fail(key, f"unknown keys {sorted(set(value) - allowed)}; known: {sorted(allowed)}")
+        for key in ("n_envs", "n_timesteps", "log_interval"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise self._fail(key, f"expected a positive integer, got {value!r}")
+        for key, n in (("demos", self.demos.get("episodes_per_instance", 5)), ("eval", self.eval.get("episodes_per_instance", 3))):
+            if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+                raise self._fail(f"{key}.episodes_per_instance", f"expected a positive integer, got {n!r}")
+        methods = _methods()
+        if self.method not in methods:
+            raise self._fail("method", f"expected one of {sorted(methods)}, got {self.method!r}")
+        if self.algo not in ALGOS:
+            raise self._fail("algo", f"expected one of {ALGOS}, got {self.algo!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise self._fail("vec_env", f"expected one of {VEC_ENVS}, got {self.vec_env!r}")
+        if not isinstance(self.policy, str):
+            raise self._fail("policy", f"expected a policy name such as 'PointCloudPolicy', got {self.policy!r}")
+        known = _gailsac_args() - {"expert_demos", "seed", "verbose", "_init_setup_model"}
+        unknown = sorted(set(self.hyperparams) - known)
+        if unknown:
+            raise self._fail(f"hyperparams.{unknown[0]}", f"not an argument of GAILSAC (unknown: {unknown})")
+        by_method = sorted(set(self.hyperparams) & set(methods[self.method]))
+        if by_method:
+            raise self._fail(f"hyperparams.{by_method[0]}", "is set by `method` (Methods I-V); remove it from hyperparams")
+        if self.algo == "gailsac":
+            progressive = methods[self.method]["progressive_discriminator"]
+            if "progressive_schedule" in self.hyperparams and not progressive:
+                raise self._fail("hyperparams.progressive_schedule",
+                                 f"method {self.method} has no progressive discriminator (only II and V grow D): "
+                                 "the schedule would do nothing; set method: V (or II), or remove it")
+            if "progressive" in self.hyperparams.get("disc_kwargs", {}):
+                raise self._fail("hyperparams.disc_kwargs.progressive", "is set by `method` (II and V); remove it")
+
+    # --- variants -------------------------------------------------------------------------
+    def replace(self, **changes: Any) -> ExperimentConfig:
+        """A copy with some settings changed, checked again."""
+        config = dataclasses.replace(self, **changes)
+        config.validate()
+        return config
+
+    def with_method(self, method: str) -> ExperimentConfig:
+        """The same experiment with another method; a progressive schedule is kept only where it applies."""
+        methods = _methods()
+        if method not in methods:
+            raise ConfigError(f"method: expected one of {sorted(methods)}, got {method!r}")
+        hyper = dict(self.hyperparams)
+        if not methods[method]["progressive_discriminator"]:
+            hyper.pop("progressive_schedule", None)
+        return self.replace(method=method, hyperparams=hyper)
+
+    def with_hyperparams(self, **values: Any) -> ExperimentConfig:
+        return self.replace(hyperparams={**self.hyperparams, **values})
+
+    @property
+    def budget(self) -> int:
+        """What ``learn`` is given: env steps, or for ``algo: bc`` gradient updates (``bc.n_updates``)."""
+        if self.algo == "bc":
+            return int(self.bc.get("n_updates", 20_000))
+        return int(self.n_timesteps)
+
+    @property
+    def label(self) -> str:
+        """The method for GAILSAC runs, else the algorithm (run directory names)."""
+        return self.method if self.algo == "gailsac" else self.algo
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as a zoo file holds it (``{env_id: settings}``)."""
+        settings = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("env_id", "source")}
+        return {self.env_id: settings}
+
+    # --- building -------------------------------------------------------------------------
+    def make_env(self, split: Optional[str] = None) -> Any:
+        """One env through :func:`sb3_gasil.envs.make`; with a ``split`` it is an evaluation env."""
+        from sb3_gasil.envs import make
+
+        if split is None:
+            return make(self.env_id, **self.env_kwargs)
+        return make(self.env_id, **{**self.env_kwargs, **self.eval_env_kwargs, "split": split})
+
+    def make_train_venv(self, seed: int) -> Any:
+        """The vectorised training envs (``n_envs`` of them, ``vec_env`` kind)."""
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+        from sb3_gasil.envs import make
+
+        vec_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[self.vec_env]
+        return make_vec_env(partial(make, self.env_id), n_envs=self.n_envs, seed=seed, env_kwargs=dict(self.env_kwargs),
+                            vec_env_cls=vec_cls)
+
+    @property
+    def demos_per_instance(self) -> int:
+        return int(self.demos.get("episodes_per_instance", 5))
+
+    def record_demos(self, seed: int = 0, episodes_per_instance: Optional[int] = None) -> Any:
+        """The scripted expert's demonstrations on the training instances."""
+        from sb3_gasil.demos import record_expert_demos
+
+        return record_expert_demos(self.make_env(), int(episodes_per_instance or self.demos_per_instance), seed=seed)
+
+    def build_model(self, seed: int, demos: Any, verbose: int = 1, env: Any = None) -> Any:
+        """The model: GAILSAC with the method's switches, or a baseline on the same env, demos and SAC settings."""
+        venv = env if env is not None else self.make_train_venv(seed)
+        hyper = dict(self.hyperparams)
+        if self.algo == "gailsac":
+            from sb3_gasil.gail_sac import GAILSAC
+
+            return GAILSAC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose,
+                           **_methods()[self.method], **hyper)
+        # The baselines share the env, demos and SAC settings; the discriminator's have no meaning there.
+        from sb3_gasil.gail_tqc import _GAIL_ARGS
+
+        shared = {k: v for k, v in hyper.items() if k not in _GAIL_ARGS}
+        if self.algo == "sacfd":
+            from sb3_gasil.sacfd import SACfD
+
+            return SACfD(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**shared, **self.sacfd})
+        from sb3_gasil.bc import BC
+
+        bc_cfg = {k: v for k, v in self.bc.items() if k != "n_updates"}
+        bc_shared = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
+        return BC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
+
+    def write_run_files(self, out: Union[str, Path], **run: Any) -> dict[str, Any]:
+        """``config.yml`` (this config, resolved) and ``run.json`` (``run`` plus the git commit) in ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.yml").write_text(yaml.safe_dump(self.to_dict(), sort_keys=False))
+        info = {"config": self.source, "env_id": self.env_id, "algo": self.algo, "method": self.method, **run,
+                "git_commit": git_commit()}
+        (out / "run.json").write_text(json.dumps(info, indent=1))
+        return info
+
+
+def git_commit() -> Optional[str]:
+    """The project's git commit, when it runs from a checkout."""
+    try:
+        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                             text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return res.stdout.strip() if res.returncode == 0 else None

@@ -1,0 +1,119 @@
+"""Non-finite numbers are caught where they arise; buffers that cannot fit are refused before allocation."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_gasil import GAILSAC, METHODS
+from sb3_gasil.guards import NonFiniteError, check_buffer_memory, check_env_arrays
+
+from .conftest import SMALL_STATE, make_env
+
+FAST = dict(learning_starts=30, batch_size=16, disc_batch_size=16, buffer_size=2000, expert_buffer_size=1000,
+            policy_kwargs=dict(net_arch=[16]), seed=0)
+
+
+class Poison(gym.Wrapper):
+    """Returns a NaN in the observation or the reward from step ``at`` on."""
+
+    def __init__(self, env, what, at=5):
+        super().__init__(env)
+        self.what, self.at, self.t = what, at, 0
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if self.t >= self.at:
+            if self.what == "obs":
+                obs = obs.copy()
+                obs[3] = np.nan
+            else:
+                reward = float("nan")
+        return obs, reward, terminated, truncated, info
+
+
+def _venv(poison_env=None, what="obs"):
+    fns = [lambda: make_env(**SMALL_STATE), lambda: make_env(**SMALL_STATE)]
+    if poison_env is not None:
+        fns[poison_env] = lambda: Poison(make_env(**SMALL_STATE), what)
+    return DummyVecEnv(fns)
+
+
+def test_a_nan_observation_is_raised_with_its_env(state_demos):
+    model = GAILSAC("MlpPolicy", _venv(1, "obs"), expert_demos=state_demos, **FAST)
+    with pytest.raises(NonFiniteError, match=r"env 1 returned a non-finite value in its observation"):
+        model.learn(50)
+
+
+def test_a_nan_env_reward_is_raised_with_its_env(state_demos):
+    model = GAILSAC("MlpPolicy", _venv(0, "reward"), expert_demos=state_demos, **FAST)
+    with pytest.raises(NonFiniteError, match=r"env 0 returned a non-finite reward: nan"):
+        model.learn(50)
+
+
+def test_nan_discriminator_weights_are_raised_with_the_parameter(state_demos):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, **FAST)
+    model.learn(40)
+    name, param = next(iter(model.discriminator.named_parameters()))
+    with th.no_grad():
+        param.view(-1)[0] = float("nan")
+    with pytest.raises(NonFiniteError, match=f"first non-finite discriminator parameter: {name}"):
+        model.learn(40, reset_num_timesteps=False)
+
+
+@pytest.mark.parametrize("policy", ["raise", "skip"])
+def test_skip_draws_replay_batches_again_and_drops_d_updates(state_demos, policy):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, nan_policy=policy, **{**FAST, **METHODS["I"]})
+    disc = model.discriminator
+    real_reward, real_forward = disc.reward, disc.forward
+    calls = {"reward": 0, "forward": 0}
+
+    def reward_once_nan(obs, actions, form):
+        calls["reward"] += 1
+        out = real_reward(obs, actions, form)
+        return out * float("nan") if calls["reward"] == 3 else out
+
+    def forward_once_nan(obs, actions):
+        out = real_forward(obs, actions)
+        if disc.training:  # D updates, not relabelling
+            calls["forward"] += 1
+            if calls["forward"] == 2:
+                return out * float("nan")
+        return out
+
+    disc.reward = reward_once_nan
+    disc.forward = forward_once_nan
+    if policy == "raise":
+        with pytest.raises(NonFiniteError, match="relabelled reward: 16 of 16 rewards"):
+            model.learn(80)
+        return
+    model.learn(80)
+    assert model.replay_buffer.nonfinite_batches == 1
+    assert model.adversary.nonfinite_batches == 1
+    assert model.adversary.disc_updates_done > 0, "the other D updates were applied"
+    for p in list(model.policy.parameters()) + list(disc.parameters()):
+        assert th.isfinite(p).all()
+
+
+def test_terminal_observations_are_checked_too():
+    good = np.zeros((2, 3), np.float32)
+    check_env_arrays(good, np.zeros(2), [{}, {"terminal_observation": np.zeros(3, np.float32)}])
+    with pytest.raises(NonFiniteError, match="env 1 returned a non-finite value in its terminal observation"):
+        check_env_arrays(good, np.zeros(2), [{}, {"terminal_observation": np.array([0, np.inf, 0], np.float32)}])
+    cloud = {"xyz": np.zeros((2, 4, 3), np.float32), "mask": np.ones((2, 4, 2), np.uint8)}
+    cloud["xyz"][0, 1, 2] = np.nan
+    with pytest.raises(NonFiniteError, match="env 0 returned a non-finite value in its observation key 'xyz'"):
+        check_env_arrays(cloud, np.zeros(2), [{}, {}])
+
+
+def test_buffers_larger_than_memory_are_refused_before_allocation(state_demos, monkeypatch):
+    monkeypatch.setenv("SB3_GASIL_MEMORY_LIMIT", str(10_000_000))  # 10 MB
+    with pytest.raises(MemoryError, match=r"the buffers need .* GiB \(replay buffer .* GiB, expert buffer"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, **{**FAST, "buffer_size": 2_000_000})
+    with pytest.warns(ResourceWarning, match="the buffers will take"):
+        check_buffer_memory({"replay buffer": 9_000_000})
+    check_buffer_memory({"replay buffer": 1_000_000})
