@@ -50,36 +50,32 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
 
     import sb3_gasil  # noqa: F401  (registers the envs)
     from sb3_gasil.callbacks import SuccessEvalCallback
-    from sb3_gasil.cli import build_model, load_config, total_budget
-    from sb3_gasil.demos import record_expert_demos
-    from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
+    from sb3_gasil.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
-    env_id, cfg = load_config(Path(config))
-    cfg = dict(cfg)
-    cfg["hyperparams"] = {**cfg.get("hyperparams", {}), "disc_reward_form": reward_form, **(overrides or {})}
-    cfg["algo"] = BASELINES.get(method, "gailsac")
-    env_kwargs = dict(cfg.get("env_kwargs", {}))
-    n_demos = int(demos_per_instance or cfg.get("demos", {}).get("episodes_per_instance", 50))
+    base = ExperimentConfig.from_yaml(config)
+    exp = base.with_method("I" if method in BASELINES else method)
+    exp = exp.replace(algo=BASELINES.get(method, "gailsac"))
+    exp = exp.with_hyperparams(disc_reward_form=reward_form, **(overrides or {}))
     # BC's budget is gradient updates (it never steps the env); the others' env steps.
-    total = int(steps or total_budget(cfg)) if method != "BC" else total_budget(cfg)
+    total = int(steps or exp.budget) if method != "BC" else exp.budget
     t0 = time.time()
-    demos = record_expert_demos(make(env_id, **env_kwargs), n_demos, seed=1_000_000 + 10_000 * seed)
+    demos = exp.record_demos(seed=1_000_000 + 10_000 * seed, episodes_per_instance=demos_per_instance)
     demo_seconds = time.time() - t0
-    model = build_model(env_id, cfg, "I" if method in BASELINES else method, seed, demos, verbose=0)
+    model = exp.build_model(seed, demos, verbose=0)
     model.set_logger(configure(str(out), ["csv"]))
-    heldout_env = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": "heldout"})
+    heldout_env = exp.make_env("heldout")
     # Held-out success during training (deterministic, one episode per instance) for the curves.
     curve = SuccessEvalCallback(heldout_env, heldout_env.unwrapped.instance_ids("heldout"),  # type: ignore[attr-defined]
                                 eval_freq=max(1, total // 10), episodes_per_instance=1)
     t0 = time.time()
-    model.learn(total, callback=curve, log_interval=500 if method == "BC" else int(cfg.get("log_interval", 20)))
+    model.learn(total, callback=curve, log_interval=500 if method == "BC" else exp.log_interval)
     train_seconds = time.time() - t0 - sum(curve.seconds)
 
-    episodes = int(eval_episodes or cfg.get("eval", {}).get("episodes_per_instance", 10))
+    episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
     result: dict[str, Any] = {
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
         "overrides": overrides or {}, "demos": len(demos), "demo_transitions": demos.n_transitions,
@@ -89,7 +85,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     }
     t0 = time.time()
     for split in SPLITS:
-        env = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
+        env = exp.make_env(split)
         ids = env.unwrapped.instance_ids(split)  # type: ignore[attr-defined]
         for policy in POLICIES:
             rates = evaluate_success(model_policy(model, deterministic=policy == "det"), env, ids, episodes,

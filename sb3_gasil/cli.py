@@ -15,13 +15,14 @@ import argparse
 import json
 import sys
 import time
-from functools import partial
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
 import yaml
+
+from sb3_gasil.zoo import ConfigError, ExperimentConfig
 
 
 def _parse_env_kwargs(items: Sequence[str]) -> dict[str, Any]:
@@ -93,92 +94,12 @@ def cmd_demos(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_config(path: Path) -> tuple[str, dict[str, Any]]:
-    """Read a zoo-style config: one top-level key, the env id, mapping to the run's settings."""
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as err:
-        raise SystemExit(f"{path}: expected YAML, got a parse error: {err}") from err
-    if not isinstance(raw, dict) or len(raw) != 1:
-        raise SystemExit(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
-    env_id, cfg = next(iter(raw.items()))
-    known = {"env_kwargs", "eval_env_kwargs", "n_envs", "vec_env", "n_timesteps", "method", "policy", "demos", "hyperparams",
-             "eval", "log_interval", "algo", "sacfd", "bc"}
-    unknown = set(cfg) - known
-    if unknown:
-        raise SystemExit(f"{path}: unknown keys {sorted(unknown)} under {env_id}; known: {sorted(known)}")
-    if cfg.get("algo", "gailsac") not in ALGOS:
-        raise SystemExit(f"{path}: algo: expected one of {ALGOS}, got {cfg['algo']!r}")
-    return env_id, cfg
-
-
-#: What a zoo config's ``algo`` may name: GAILSAC (Methods I-V), SAC from demonstrations, behaviour cloning.
-ALGOS = ("gailsac", "sacfd", "bc")
-
-
-def total_budget(cfg: dict[str, Any]) -> int:
-    """What ``learn`` is given: env steps, or for ``algo: bc`` gradient updates (``bc.n_updates``)."""
-    if cfg.get("algo", "gailsac") == "bc":
-        return int(cfg.get("bc", {}).get("n_updates", 20_000))
-    return int(cfg.get("n_timesteps", 50_000))
-
-
-def make_train_venv(env_id: str, cfg: dict[str, Any], seed: int) -> Any:
-    """The vectorised training envs a zoo config describes (``n_envs``, ``vec_env``, ``env_kwargs``)."""
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from sb3_gasil.envs import make
-
-    vec_choices: dict[str, Any] = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
-    if cfg.get("vec_env", "dummy") not in vec_choices:
-        raise SystemExit(f"vec_env: expected one of {sorted(vec_choices)}, got {cfg['vec_env']!r}")
-    return make_vec_env(partial(make, env_id), n_envs=int(cfg.get("n_envs", 4)), seed=seed,
-                        env_kwargs=dict(cfg.get("env_kwargs", {})), vec_env_cls=vec_choices[cfg.get("vec_env", "dummy")])
-
-
-def build_model(env_id: str, cfg: dict[str, Any], method: str, seed: int, demos: Any, verbose: int = 1) -> Any:
-    """The model a zoo config describes, on its vectorised env."""
-    from sb3_gasil import GAILSAC, METHODS
-
-    venv = make_train_venv(env_id, cfg, seed)
-    hyper = dict(cfg.get("hyperparams", {}))
-    policy = cfg.get("policy", "PointCloudPolicy")
-    algo = cfg.get("algo", "gailsac")
-    if algo == "gailsac":
-        return GAILSAC(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **METHODS[method], **hyper)
-    # The baselines share the config's env, demos and SAC settings; the discriminator's have no meaning there.
-    from sb3_gasil.bc import BC
-    from sb3_gasil.gail_tqc import _GAIL_ARGS
-    from sb3_gasil.sacfd import SACfD
-
-    shared = {k: v for k, v in hyper.items() if k not in _GAIL_ARGS}
-    if algo == "sacfd":
-        return SACfD(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**shared, **cfg.get("sacfd", {})})
-    bc_cfg = {k: v for k, v in cfg.get("bc", {}).items() if k != "n_updates"}
-    bc_shared = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
-    return BC(policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
-
-
-def _git_commit() -> Optional[str]:
-    """The project's git commit, when it runs from a checkout."""
-    import subprocess
-
-    try:
-        res = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
-                             text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return res.stdout.strip() if res.returncode == 0 else None
-
-
 def cmd_train(args: argparse.Namespace) -> int:
     import torch as th
     from stable_baselines3.common.logger import configure
 
-    from sb3_gasil import METHODS, checkpoints
-    from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
-    from sb3_gasil.envs import make
+    from sb3_gasil import checkpoints
+    from sb3_gasil.demos import load_demos, save_demos
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.plotting import plot_training
 
@@ -190,43 +111,34 @@ def cmd_train(args: argparse.Namespace) -> int:
         if not (out / "run.json").is_file():
             raise SystemExit(f"--resume {out}: no run.json (not a directory that sb3-gasil train wrote)")
         run = json.loads((out / "run.json").read_text())
-        env_id, cfg = load_config(out / "config.yml")
-        method, seed, total = run["method"], int(run["seed"]), int(run["timesteps"])
+        config = ExperimentConfig.from_yaml(out / "config.yml")
+        seed, total = int(run["seed"]), int(run["timesteps"])
         ckpt = checkpoints.latest_checkpoint(out / "checkpoints")
         if ckpt is None:
             raise SystemExit(f"--resume {out}: no whole checkpoint in {out / 'checkpoints'}")
-        envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else make_train_venv(env_id, cfg, seed)
+        envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else config.make_train_venv(seed)
         model = checkpoints.load_checkpoint(ckpt, env=envs)
         print(f"resuming from {ckpt} at {model.num_timesteps} of {total} steps")
     else:
-        env_id, cfg = load_config(Path(args.config))
-        method = args.method or cfg.get("method", "V")
-        if method not in METHODS:
-            raise SystemExit(f"--method: expected one of {sorted(METHODS)}, got {method!r}")
+        config = ExperimentConfig.from_yaml(args.config)
+        if args.method:
+            config = config.with_method(args.method)
         seed = args.seed
-        label = method if cfg.get("algo", "gailsac") == "gailsac" else cfg["algo"]
-        out = Path(args.out or f"runs/{env_id}_{label}_seed{seed}")
-        out.mkdir(parents=True, exist_ok=True)
-        total = int(args.total_timesteps or total_budget(cfg))
-        (out / "config.yml").write_text(yaml.safe_dump({env_id: cfg}, sort_keys=False))
-        run = {"config": str(args.config), "method": method, "seed": seed, "timesteps": total,
-               "algo": cfg.get("algo", "gailsac"), "git_commit": _git_commit()}
-        (out / "run.json").write_text(json.dumps(run, indent=1))
-        env_kwargs = dict(cfg.get("env_kwargs", {}))
+        out = Path(args.out or f"runs/{config.env_id}_{config.label}_seed{seed}")
+        total = int(args.total_timesteps or config.budget)
+        config.write_run_files(out, seed=seed, timesteps=total)
         if args.demos:
             demos = load_demos(args.demos)
         else:
-            demo_cfg = cfg.get("demos", {})
-            demo_env = make(env_id, **env_kwargs)
-            print(f"recording demonstrations on the spot ({demo_cfg.get('episodes_per_instance', 5)} per instance)...")
-            demos = record_expert_demos(demo_env, int(demo_cfg.get("episodes_per_instance", 5)), seed=seed * 100_000)
-            save_demos(demos, out / "demos.h5", {"env_id": env_id, "env_kwargs": env_kwargs})
-        model = build_model(env_id, cfg, method, seed, demos)
-    env_kwargs = dict(cfg.get("env_kwargs", {}))
+            print(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
+            demos = config.record_demos(seed=seed * 100_000)
+            save_demos(demos, out / "demos.h5", {"env_id": config.env_id, "env_kwargs": config.env_kwargs})
+        model = config.build_model(seed, demos)
+    env_id, method = config.env_id, config.method
     model.set_logger(configure(str(out), ["stdout", "csv"]))
     callbacks: list[Any] = []
     if args.checkpoint_freq:
-        if cfg.get("algo", "gailsac") == "bc":
+        if config.algo == "bc":
             raise SystemExit("--checkpoint-freq: BC never steps an env; its runs are short enough to restart")
         callbacks.append(checkpoints.CheckpointCallback(args.checkpoint_freq, out / "checkpoints", keep=2))
     stop = checkpoints.StopOnSignal()
@@ -234,7 +146,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     t0 = time.time()
     with stop.installed():
         model.learn(max(0, total - model.num_timesteps), callback=callbacks, progress_bar=args.progress_bar,
-                    log_interval=int(cfg.get("log_interval", 20)), reset_num_timesteps=not args.resume)
+                    log_interval=config.log_interval, reset_num_timesteps=not args.resume)
     train_s = time.time() - t0
     if stop.received is not None:
         # Stopped inside a rollout: the envs are one step ahead of the model, so they are not kept.
@@ -244,12 +156,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         return 130
     model.save(out / "model.zip")
 
-    eval_cfg = cfg.get("eval", {})
-    episodes = int(eval_cfg.get("episodes_per_instance", 3))
-    results: dict[str, Any] = {"env_id": env_id, "algo": cfg.get("algo", "gailsac"), "method": method, "seed": seed,
+    episodes = int(config.eval.get("episodes_per_instance", 3))
+    results: dict[str, Any] = {"env_id": env_id, "algo": config.algo, "method": method, "seed": seed,
                                "timesteps": total, "train_seconds": train_s}
     for split in ("train", "heldout"):
-        ev = make(env_id, **{**env_kwargs, **cfg.get("eval_env_kwargs", {}), "split": split})
+        ev = config.make_env(split)
         rates = evaluate_success(model_policy(model), ev, ev.unwrapped.instance_ids(split), episodes)  # type: ignore[attr-defined]
         results[f"success_{split}"] = float(np.mean(list(rates.values())))
         results[f"success_{split}_per_instance"] = rates
@@ -263,18 +174,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     import optuna
 
-    from sb3_gasil.demos import load_demos, record_expert_demos
-    from sb3_gasil.envs import make
+    from sb3_gasil.demos import load_demos
     from sb3_gasil.tuning import make_objective
 
-    env_id, cfg = load_config(Path(args.config))
+    config = ExperimentConfig.from_yaml(args.config)
     if args.method:
-        cfg["method"] = args.method
-    if args.demos:
-        demos = load_demos(args.demos)
-    else:
-        n = int(cfg.get("demos", {}).get("episodes_per_instance", 5))
-        demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), n)
+        config = config.with_method(args.method)
+    demos = load_demos(args.demos) if args.demos else config.record_demos(seed=0)
     study = optuna.create_study(
         direction="maximize",
         study_name=args.study_name,
@@ -282,7 +188,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         load_if_exists=True,
         pruner=optuna.pruners.MedianPruner(n_startup_trials=2, n_warmup_steps=1),
     )
-    objective = make_objective(env_id, cfg, demos, args.total_timesteps, args.eval_freq)
+    objective = make_objective(config, demos, args.total_timesteps, args.eval_freq)
     study.optimize(objective, n_trials=args.trials, show_progress_bar=args.progress_bar)
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     if done:
@@ -358,7 +264,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     import sb3_gasil  # noqa: F401  (registers the envs)
 
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except ConfigError as err:
+        # The one place a config error becomes an exit status; the library raises it.
+        print(f"sb3-gasil {args.command}: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

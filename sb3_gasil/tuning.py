@@ -4,7 +4,8 @@
 
     study = optuna.create_study(direction="maximize", pruner=optuna.pruners.MedianPruner(n_warmup_steps=2),
                                 storage="sqlite:///gasil.db", study_name="drawer", load_if_exists=True)
-    study.optimize(make_objective("GASIL-FastDrawer-v0", cfg, demos), n_trials=20)
+    config = ExperimentConfig.from_yaml("zoo_configs/fastdrawer.yml")
+    study.optimize(make_objective(config, config.record_demos()), n_trials=20)
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import optuna
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_gasil.evaluation import evaluate_success, model_policy
+from sb3_gasil.zoo import ExperimentConfig
 
 
 def sample_adversarial_params(trial: optuna.Trial) -> dict[str, Any]:
@@ -65,33 +67,31 @@ class TrialEvalCallback(BaseCallback):
 
 
 def make_objective(
-    env_id: str,
-    cfg: dict[str, Any],
+    config: ExperimentConfig,
     demos: Any,
     n_timesteps: Optional[int] = None,
     eval_freq: int = 5000,
     episodes_per_instance: int = 1,
     sampler: Callable[[optuna.Trial], dict[str, Any]] = sample_adversarial_params,
 ) -> Callable[[optuna.Trial], float]:
-    """An objective that trains one GAILSAC per trial from a zoo config and returns held-out success.
+    """An objective that trains one model per trial from an experiment config and returns held-out success.
 
-    :param env_id: the env
-    :param cfg: the config's settings (as :func:`sb3_gasil.cli.load_config` returns them); a trial's
-        sampled values override its ``hyperparams``
+    :param config: the experiment (its method, env, SAC settings); a trial's sampled values override
+        its ``hyperparams``. A sampled combination the config refuses raises :class:`~sb3_gasil.zoo.ConfigError`
+        (a ``ValueError``) in the trial, which Optuna records as a failed trial.
     :param demos: demonstrations shared by all trials
-    :param n_timesteps: budget per trial (default: the config's ``n_timesteps``)
+    :param n_timesteps: budget per trial (default: the config's)
     :param eval_freq: env steps between intermediate evaluations (Optuna's pruning points)
     :param episodes_per_instance: evaluation episodes per held-out instance
     :param sampler: maps a trial to GAILSAC keyword arguments
     """
-    from sb3_gasil.cli import build_model
-
-    budget = int(n_timesteps or cfg.get("n_timesteps", 50_000))
+    budget = int(n_timesteps or config.budget)
 
     def objective(trial: optuna.Trial) -> float:
-        trial_cfg = {**cfg, "hyperparams": {**cfg.get("hyperparams", {}), **sampler(trial)}}
-        model = build_model(env_id, trial_cfg, cfg.get("method", "I"), seed=trial.number, demos=demos, verbose=0)
-        eval_env = gym.make(env_id, **{**cfg.get("env_kwargs", {}), "split": "heldout"})
+        trial_config = config.with_hyperparams(**sampler(trial))
+        model = trial_config.build_model(seed=trial.number, demos=demos, verbose=0)
+        # The evaluation env is made as the training envs are (envs.make: wrappers, point-cloud source and all).
+        eval_env = trial_config.make_env("heldout")
         callback = TrialEvalCallback(trial, eval_env, eval_freq, episodes_per_instance)
         model.learn(budget, callback=callback)
         if callback.pruned:

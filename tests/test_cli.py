@@ -42,11 +42,11 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
     assert (tmp_path / "run" / "progress.csv").is_file()
 
 
-def test_bad_config_is_refused(tmp_path):
+def test_bad_config_is_refused_with_exit_status_2(tmp_path, capsys):
     cfg = tmp_path / "bad.yml"
     cfg.write_text("GASIL-FastDrawer-v0:\n  n_envz: 2\n")
-    with pytest.raises(SystemExit, match="unknown keys \\['n_envz'\\]"):
-        main(["train", "--config", str(cfg)])
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert f"sb3-gasil train: {cfg}: unknown keys ['n_envz']" in capsys.readouterr().err
 
 
 def test_console_script_help():
@@ -58,15 +58,14 @@ def test_console_script_help():
 @pytest.mark.parametrize("config", sorted((ROOT / "zoo_configs").glob("*.yml")), ids=lambda p: p.name)
 @pytest.mark.parametrize("method", ["I", "V"])
 def test_shipped_configs_build_every_method(config, method):
-    from sb3_gasil.cli import build_model, load_config
     from sb3_gasil.demos import record_expert_demos
-    from sb3_gasil.envs import make
+    from sb3_gasil.zoo import ExperimentConfig
 
-    env_id, cfg = load_config(config)
+    shipped = ExperimentConfig.from_yaml(config)
     # Every setting as shipped, but two envs in this process (the paper profile asks for 8 in subprocesses).
-    cfg = {**cfg, "n_envs": min(2, int(cfg.get("n_envs", 2))), "vec_env": "dummy"}
-    demos = record_expert_demos(make(env_id, **cfg.get("env_kwargs", {})), 1, instance_ids=[0, 1])
-    model = build_model(env_id, cfg, method, 0, demos, verbose=0)
+    exp = shipped.with_method(method).replace(n_envs=min(2, shipped.n_envs), vec_env="dummy")
+    demos = record_expert_demos(exp.make_env(), 1, instance_ids=[0, 1])
+    model = exp.build_model(0, demos, verbose=0)
     assert model.progressive_discriminator == (method == "V")
 
 
@@ -93,11 +92,11 @@ def test_baseline_configs_train_through_the_cli(tmp_path, algo):
     assert (tmp_path / "run" / "model.zip").is_file()
 
 
-def test_unknown_algo_is_refused(tmp_path):
+def test_unknown_algo_is_refused(tmp_path, capsys):
     cfg = tmp_path / "bad.yml"
     cfg.write_text("GASIL-FastDrawer-v0:\n  algo: ppo\n")
-    with pytest.raises(SystemExit, match="algo: expected one of"):
-        main(["train", "--config", str(cfg)])
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert "GASIL-FastDrawer-v0.algo: expected one of" in capsys.readouterr().err
 
 
 TINY_LONG = (

@@ -3,20 +3,21 @@ import pytest
 
 from sb3_gasil.cli import main
 from sb3_gasil.tuning import TrialEvalCallback, make_objective, sample_adversarial_params
+from sb3_gasil.zoo import ExperimentConfig
 
 from .conftest import SMALL_STATE
 
-CFG = {
+CFG = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", {
     "env_kwargs": SMALL_STATE,
     "n_envs": 2,
     "method": "IV",
     "policy": "MlpPolicy",
     "hyperparams": dict(learning_starts=60, batch_size=16, disc_batch_size=16, buffer_size=1000),
-}
+})
 
 
 def test_objective_reports_and_can_be_pruned(state_demos):
-    objective = make_objective("GASIL-FastDrawer-v0", CFG, state_demos, n_timesteps=160, eval_freq=80)
+    objective = make_objective(CFG, state_demos, n_timesteps=160, eval_freq=80)
     study = optuna.create_study(direction="maximize", pruner=optuna.pruners.ThresholdPruner(lower=2.0))
     study.optimize(objective, n_trials=2)
     assert all(t.state == optuna.trial.TrialState.PRUNED for t in study.trials)

@@ -18,7 +18,7 @@ GASIL-FastDrawer-v0:
     expert_style: per_instance
   n_envs: 8
   n_timesteps: 100000
-  method: I
+  method: V                   # the full method; --method (or the study) picks another, and the schedule only applies to II and V
   policy: MlpPolicy
   demos:
     episodes_per_instance: 50

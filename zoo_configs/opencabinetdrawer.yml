@@ -19,7 +19,7 @@ GASIL-OpenCabinetDrawer-v0:
   n_envs: 8
   vec_env: dummy              # subproc runs each SAPIEN scene in its own process
   n_timesteps: 200000         # about 1.5 h here (39 env steps/s while training, one torch thread)
-  method: I
+  method: V                   # the full method; --method (or the study) picks another, and the schedule only applies to II and V
   policy: PointCloudPolicy
   demos:
     episodes_per_instance: 10

@@ -10,7 +10,7 @@ GASIL-OpenCabinetDrawer-v0:
   n_envs: 8
   vec_env: dummy
   n_timesteps: 100000
-  method: I
+  method: V                   # the full method; --method (or the study) picks another, and the schedule only applies to II and V
   policy: MlpPolicy
   demos:
     episodes_per_instance: 10

@@ -1,0 +1,85 @@
+"""ExperimentConfig: one validated config builds the envs, demos and model for every entry point."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_gasil.zoo import ConfigError, ExperimentConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = {
+    "env_kwargs": {"obs_mode": "state", "n_train": 3, "n_heldout": 1},
+    "n_envs": 2, "n_timesteps": 100, "policy": "MlpPolicy", "method": "IV",
+    "demos": {"episodes_per_instance": 1},
+    "hyperparams": {"learning_starts": 50, "batch_size": 16, "disc_batch_size": 16, "buffer_size": 1000},
+}
+
+
+def _write(tmp_path: Path, settings: dict, env_id: str = "GASIL-FastDrawer-v0") -> Path:
+    path = tmp_path / "cfg.yml"
+    path.write_text(yaml.safe_dump({env_id: settings}))
+    return path
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"n_envz": 2}, r"unknown keys \['n_envz'\] under GASIL-FastDrawer-v0"),
+    ({"n_envs": 0}, r"GASIL-FastDrawer-v0.n_envs: expected a positive integer, got 0"),
+    ({"n_timesteps": "lots"}, r"GASIL-FastDrawer-v0.n_timesteps: expected a positive integer, got 'lots'"),
+    ({"method": "VI"}, r"GASIL-FastDrawer-v0.method: expected one of"),
+    ({"vec_env": "ray"}, r"GASIL-FastDrawer-v0.vec_env: expected one of \('dummy', 'subproc'\)"),
+    ({"env_kwargs": [1, 2]}, r"GASIL-FastDrawer-v0.env_kwargs: expected a mapping, got list"),
+    ({"demos": {"episodes": 3}}, r"GASIL-FastDrawer-v0.demos: unknown keys \['episodes'\]"),
+    ({"eval": {"episodes_per_instance": -1}}, r"eval.episodes_per_instance: expected a positive integer, got -1"),
+    ({"hyperparams": {"n_disc_updatez": 3}}, r"hyperparams.n_disc_updatez: not an argument of GAILSAC"),
+    ({"hyperparams": {"self_imitation": True}}, r"hyperparams.self_imitation: is set by `method`"),
+    ({"method": "I", "hyperparams": {"progressive_schedule": {"stable_steps": 5}}},
+     r"hyperparams.progressive_schedule: method I has no progressive discriminator"),
+    ({"method": "V", "hyperparams": {"disc_kwargs": {"progressive": False}}},
+     r"hyperparams.disc_kwargs.progressive: is set by `method`"),
+])
+def test_bad_settings_name_the_file_and_the_key(tmp_path, change, message):
+    path = _write(tmp_path, {**TINY, **change})
+    with pytest.raises(ConfigError, match=message) as err:
+        ExperimentConfig.from_yaml(path)
+    assert str(path) in str(err.value)
+    assert isinstance(err.value, ValueError), "a library error, not a SystemExit (Optuna trials and tests catch it)"
+
+
+def test_file_level_errors(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read it"):
+        ExperimentConfig.from_yaml(tmp_path / "missing.yml")
+    (tmp_path / "two.yml").write_text("a: {}\nb: {}\n")
+    with pytest.raises(ConfigError, match="expected exactly one top-level key"):
+        ExperimentConfig.from_yaml(tmp_path / "two.yml")
+    (tmp_path / "bad.yml").write_text("a: [\n")
+    with pytest.raises(ConfigError, match="expected YAML"):
+        ExperimentConfig.from_yaml(tmp_path / "bad.yml")
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "zoo_configs").glob("*.yml")), ids=lambda p: p.name)
+def test_every_shipped_config_is_valid_for_every_method(path):
+    config = ExperimentConfig.from_yaml(path)
+    for method in ("I", "II", "III", "IV", "V"):
+        variant = config.with_method(method)
+        assert variant.method == method
+        assert ("progressive_schedule" in variant.hyperparams) <= (method in ("II", "V"))
+
+
+def test_one_config_builds_envs_demos_model_and_run_files(tmp_path):
+    config = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", TINY, source="tiny")
+    heldout = config.make_env("heldout")
+    assert heldout.unwrapped.split == "heldout" and heldout.unwrapped.obs_mode == "state"
+    demos = config.record_demos(seed=0)
+    assert len(demos) == 3
+    model = config.build_model(seed=0, demos=demos, verbose=0)
+    assert model.instance_balanced and model.self_imitation and model.n_envs == 2
+    info = config.write_run_files(tmp_path, seed=0, timesteps=config.budget)
+    again = ExperimentConfig.from_yaml(tmp_path / "config.yml")
+    assert again == config, "the resolved config reads back as the same experiment"
+    assert json.loads((tmp_path / "run.json").read_text()) == info and info["method"] == "IV"
+    assert config.replace(algo="bc", bc={"n_updates": 7}).budget == 7
+    assert config.with_hyperparams(n_disc_updates=2).hyperparams["n_disc_updates"] == 2
