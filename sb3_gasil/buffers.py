@@ -369,6 +369,30 @@ class TransitionStorage:
     def nbytes(self) -> int:
         return obs_nbytes(self.obs) + int(self.actions.nbytes + self.source.nbytes)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle only the rows in use: until the ring wraps they are ``[0, size)``, after it all of them.
+
+        Rows past ``size`` are never read before they are written again, so the buffer unpickles to
+        one that samples and grows exactly as the original (a B_G of 100k capacity holding a few
+        hundred transitions pickles to a few hundred rows).
+        """
+        state = self.__dict__.copy()
+        used = self.capacity if self.size == self.capacity else self.size
+        state["obs"] = index_obs(self.obs, slice(0, used))
+        state["actions"], state["source"] = self.actions[:used], self.source[:used]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        used = len(self.actions)
+        if used < self.capacity:
+            obs, self.obs = self.obs, self.codec.empty(self.capacity)
+            assign_obs(self.obs, np.arange(used), obs)  # type: ignore[arg-type]
+            actions, source = self.actions, self.source
+            self.actions = np.zeros((self.capacity, *actions.shape[1:]), dtype=actions.dtype)
+            self.source = np.zeros(self.capacity, dtype=source.dtype)
+            self.actions[:used], self.source[:used] = actions, source
+
 
 class SASamples(NamedTuple):
     """A batch of (observation, action) pairs as tensors."""

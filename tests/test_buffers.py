@@ -122,3 +122,21 @@ def test_replay_buffer_relabels_and_drops_reward_fn_when_pickled():
     assert th.allclose(s.rewards, s.observations[:, :1] * 10 + 3.0)
     again = pickle.loads(pickle.dumps(buf))
     assert again.reward_fn is None and again.size() == 5
+
+
+def test_storage_pickles_only_the_rows_in_use_and_grows_as_before():
+    big = TransitionStorage(OBS, ACT, capacity=100_000)
+    big.add(np.ones((10, 2), np.float32), np.ones((10, 1), np.float32), source=1)
+    blob = pickle.dumps(big)
+    assert len(blob) < 2_000, "10 rows, not 100k"
+    back = pickle.loads(blob)
+    assert back.capacity == 100_000 and len(back.actions) == 100_000 and len(back) == 10
+    np.testing.assert_array_equal(back.get(back.order())[0], big.get(big.order())[0])
+    for s in (big, back):
+        s.add(np.full((3, 2), 7, np.float32), np.full((3, 1), 7, np.float32))
+    np.testing.assert_array_equal(back.get(back.order())[1], big.get(big.order())[1])
+    assert back.source_counts() == big.source_counts() == (3, 10)
+    full = TransitionStorage(OBS, ACT, capacity=4)
+    full.add(np.arange(12, dtype=np.float32).reshape(6, 2), np.arange(6, dtype=np.float32)[:, None])
+    again = pickle.loads(pickle.dumps(full))
+    assert again.pos == full.pos and again.get(again.order())[1][:, 0].tolist() == [2, 3, 4, 5]
