@@ -215,7 +215,9 @@ class SelfImitationCallback(BaseCallback):
 
 
 class SuccessEvalCallback(BaseCallback):
-    """Success rate on a split's instances every ``eval_freq`` steps, logged as ``eval/success_<name>``.
+    """Success rate on a split's instances every ``eval_freq`` steps, logged as ``eval/<name>_success``.
+
+    Per instance too, as ``eval/<name>_success/<instance>`` (csv and TensorBoard, not stdout).
 
     Steps are env steps for the RL algorithms and gradient updates for :class:`~sb3_gasil.bc.BC`
     (whatever the model's ``num_timesteps`` counts). The deterministic policy is evaluated,
@@ -258,6 +260,11 @@ class SuccessEvalCallback(BaseCallback):
                                  self.episodes_per_instance, seed=self.seed)
         success = float(np.mean(list(rates.values())))
         self.curve.append((int(self.num_timesteps), success))
-        self.logger.record(f"eval/success_{self.name}", success)
+        self.logger.record(f"eval/{self.name}_success", success)
+        for iid, rate in rates.items():
+            self.logger.record(f"eval/{self.name}_success/{iid}", rate, exclude="stdout")
+        # As SB3's EvalCallback: written at once, at this step (a short run may never reach log_interval).
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(self.num_timesteps)
         self.seconds.append(time.perf_counter() - start)
         return success

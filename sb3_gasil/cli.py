@@ -96,78 +96,33 @@ def cmd_demos(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     import torch as th
-    from stable_baselines3.common.logger import configure
 
-    from sb3_gasil import checkpoints
-    from sb3_gasil.demos import load_demos, save_demos
-    from sb3_gasil.evaluation import evaluate_success, model_policy
-    from sb3_gasil.plotting import plot_training
+    from sb3_gasil.experiment import Interrupted, run_experiment
 
     if args.threads:
         th.set_num_threads(args.threads)
     if args.resume:
-        # Everything comes from the run directory: its resolved config, its run.json and its newest checkpoint.
         out = Path(args.resume)
         if not (out / "run.json").is_file():
             raise SystemExit(f"--resume {out}: no run.json (not a directory that sb3-gasil train wrote)")
-        run = json.loads((out / "run.json").read_text())
-        config = ExperimentConfig.from_yaml(out / "config.yml")
-        seed, total = int(run["seed"]), int(run["timesteps"])
-        ckpt = checkpoints.latest_checkpoint(out / "checkpoints")
-        if ckpt is None:
-            raise SystemExit(f"--resume {out}: no whole checkpoint in {out / 'checkpoints'}")
-        envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else config.make_train_venv(seed)
-        model = checkpoints.load_checkpoint(ckpt, env=envs)
-        print(f"resuming from {ckpt} at {model.num_timesteps} of {total} steps")
+        config, seed = ExperimentConfig.from_yaml(out / "config.yml"), 0  # both are read back from out
     else:
         config = ExperimentConfig.from_yaml(args.config)
         if args.method:
             config = config.with_method(args.method)
         seed = args.seed
         out = Path(args.out or f"runs/{config.env_id}_{config.label}_seed{seed}")
-        total = int(args.total_timesteps or config.budget)
-        config.write_run_files(out, seed=seed, timesteps=total)
-        if args.demos:
-            demos = load_demos(args.demos)
-        else:
-            print(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
-            demos = config.record_demos(seed=seed * 100_000)
-            save_demos(demos, out / "demos.h5", {"env_id": config.env_id, "env_kwargs": config.env_kwargs})
-        model = config.build_model(seed, demos)
-    env_id, method = config.env_id, config.method
-    model.set_logger(configure(str(out), ["stdout", "csv"]))
-    callbacks: list[Any] = []
-    if args.checkpoint_freq:
-        if config.algo == "bc":
-            raise SystemExit("--checkpoint-freq: BC never steps an env; its runs are short enough to restart")
-        callbacks.append(checkpoints.CheckpointCallback(args.checkpoint_freq, out / "checkpoints", keep=2))
-    stop = checkpoints.StopOnSignal()
-    callbacks.append(stop)
-    t0 = time.time()
-    with stop.installed():
-        model.learn(max(0, total - model.num_timesteps), callback=callbacks, progress_bar=args.progress_bar,
-                    log_interval=config.log_interval, reset_num_timesteps=not args.resume)
-    train_s = time.time() - t0
-    if stop.received is not None:
-        # Stopped inside a rollout: the envs are one step ahead of the model, so they are not kept.
-        path = checkpoints.save_checkpoint(model, out / "checkpoints", save_envs=False)
-        print(f"interrupted at {model.num_timesteps} steps: checkpoint {path}; "
-              f"go on with: sb3-gasil train --resume {out}", file=sys.stderr)
+    if args.checkpoint_freq and config.algo == "bc":
+        raise SystemExit("--checkpoint-freq: BC never steps an env; its runs are short enough to restart")
+    try:
+        run_experiment(config, seed, out, demos=args.demos, total_timesteps=args.total_timesteps,
+                       checkpoint_freq=args.checkpoint_freq, eval_freq=args.eval_freq, resume=bool(args.resume),
+                       progress_bar=args.progress_bar)
+    except Interrupted as stop:
+        print(f"{stop}; go on with: sb3-gasil train --resume {out}", file=sys.stderr)
         return 130
-    model.save(out / "model.zip")
-
-    episodes = int(config.eval.get("episodes_per_instance", 3))
-    results: dict[str, Any] = {"env_id": env_id, "algo": config.algo, "method": method, "seed": seed,
-                               "timesteps": total, "train_seconds": train_s}
-    for split in ("train", "heldout"):
-        ev = config.make_env(split)
-        rates = evaluate_success(model_policy(model), ev, ev.unwrapped.instance_ids(split), episodes)  # type: ignore[attr-defined]
-        results[f"success_{split}"] = float(np.mean(list(rates.values())))
-        results[f"success_{split}_per_instance"] = rates
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    plot = plot_training(out / "progress.csv", out / "training.png", title=f"{env_id} method {method} seed {seed}")
-    print(json.dumps({k: v for k, v in results.items() if not k.endswith("per_instance")}, indent=1))
-    print(f"model.zip, results.json, progress.csv{' and training.png' if plot else ''} in {out}")
+    except FileNotFoundError as err:
+        raise SystemExit(f"--resume: {err}") from err
     return 0
 
 
@@ -194,6 +149,28 @@ def cmd_tune(args: argparse.Namespace) -> int:
     if done:
         print(json.dumps({"best_value": study.best_value, "best_params": study.best_params}, indent=1))
     print(f"{len(study.trials)} trials in study '{args.study_name}' ({len(done)} complete)")
+    return 0
+
+
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from sb3_gasil.ablation import run_ablation
+
+    summary = run_ablation(args.configs, args.methods, args.seeds, args.out, workers=args.workers,
+                           total_timesteps=args.total_timesteps, threads=args.threads)
+    out = Path(args.out)
+    print((out / "ablation.md").read_text())
+    print(f"tables: {out / 'ablation.md'}, {out / 'ablation.csv'}, {out / 'ablation.json'}"
+          + (f"; plot: {summary['plot']}" if summary.get("plot") else ""))
+    return 1 if summary["failures"] else 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from sb3_gasil.plotting import plot_run_dirs
+
+    for d in args.run_dirs:
+        if not Path(d).is_dir():
+            raise SystemExit(f"plot: {d} is not a directory")
+    print(f"wrote {plot_run_dirs(args.run_dirs, args.out)}")
     return 0
 
 
@@ -234,6 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress-bar", action="store_true")
     p.add_argument("--checkpoint-freq", type=int, default=None, metavar="STEPS",
                    help="write a resume-equivalent checkpoint into OUT/checkpoints every STEPS env steps")
+    p.add_argument("--eval-freq", type=int, default=None, metavar="STEPS",
+                   help="held-out and train success every STEPS (eval/heldout_success; default: a tenth of the budget)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="go on from RUN_DIR's newest checkpoint, with its config (other options are ignored)")
     p.set_defaults(func=cmd_train)
@@ -249,6 +228,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", default=None)
     p.add_argument("--progress-bar", action="store_true")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("ablate", help="methods x tasks x seeds from zoo configs, resumable, to a Table III layout")
+    p.add_argument("--configs", nargs="+", required=True, help="zoo configs, one task each")
+    p.add_argument("--methods", nargs="+", default=["I", "II", "III", "IV", "V"], help="I-V, and BC / SACfD")
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--workers", type=int, default=1, help="local processes")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per process")
+    p.add_argument("--total-timesteps", type=int, default=None, help="budget per run (default: each config's)")
+    p.add_argument("--out", default="runs/ablation")
+    p.set_defaults(func=cmd_ablate)
+
+    p = sub.add_parser("plot", help="held-out success and expert reward over env steps, from run directories")
+    p.add_argument("run_dirs", nargs="+")
+    p.add_argument("--out", default="comparison.png")
+    p.set_defaults(func=cmd_plot)
 
     p = sub.add_parser("evaluate", help="success rate of a saved model per instance")
     p.add_argument("--model", required=True)

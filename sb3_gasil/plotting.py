@@ -43,13 +43,16 @@ def plot_training(progress_csv: PathLike, out: PathLike, title: str = "") -> Opt
         ("disc/acc_generated", "D accuracy (generated)"),
         ("disc/alpha", "alpha"),
         ("rollout/success_rate", "training success rate"),
+        ("eval/heldout_success", "held-out success (deterministic)"),
     ]
     panels = [p for p in panels if p[0] in cols and any(v == v for v in cols[p[0]])]
     if not panels:
         return None
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
     for ax, (key, label) in zip(axes[0], panels):
-        ax.plot(steps, cols[key])
+        # Evaluations land on a few rows only: draw the rows that have a value, with markers.
+        points = [(x, y) for x, y in zip(steps, cols[key]) if y == y]
+        ax.plot(*zip(*points), marker="o" if len(points) < 30 else None)
         ax.set_xlabel("env steps")
         ax.set_title(label)
     fig.suptitle(title)
@@ -87,6 +90,57 @@ def plot_bars(values: Mapping[str, Sequence[float]], out: PathLike, ylabel: str,
     ax.bar(labels, means, yerr=errs, capsize=4)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_curves_by_task(curves: Mapping[str, Mapping[str, Sequence[tuple[float, float]]]], out: PathLike,
+                        ylabel: str) -> Path:
+    """One panel per task, one line per method (e.g. held-out success over env steps, the paper's Fig. 3 layout)."""
+    tasks = list(curves)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for label, points in curves[task].items():
+            if points:
+                xs, ys = zip(*points)
+                ax.plot(xs, ys, marker="o", label=label)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(ylabel)
+        ax.set_title(task)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return Path(out)
+
+
+def plot_run_dirs(run_dirs: Sequence[PathLike], out: PathLike) -> Path:
+    """Held-out success and expert reward over env steps, one line per run directory (``sb3-gasil plot``)."""
+    import json
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    for d in map(Path, run_dirs):
+        label = d.name
+        results = d / "results.json"
+        if results.is_file():
+            curve = json.loads(results.read_text()).get("heldout_curve") or []
+            if curve:
+                xs, ys = zip(*curve)
+                axes[0].plot(xs, ys, marker="o", label=label)
+        if (d / "progress.csv").is_file():
+            cols = read_progress(d / "progress.csv")
+            points = [(x, y) for x, y in zip(cols.get("time/total_timesteps", []), cols.get("disc/expert_reward", []))
+                      if y == y and x == x]
+            if points:
+                axes[1].plot(*zip(*points), label=label)
+    axes[0].set_title("held-out success (deterministic)")
+    axes[1].set_title("expert reward (-log D on policy data)")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)

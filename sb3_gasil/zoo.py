@@ -31,7 +31,7 @@ import yaml
 ALGOS = ("gailsac", "sacfd", "bc")
 VEC_ENVS = ("dummy", "subproc")
 _DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
-_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance"}}
+_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance", "freq"}}
 
 
 class ConfigError(ValueError):

@@ -38,8 +38,21 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
     assert rc == 0
     results = json.loads((tmp_path / "run" / "results.json").read_text())
     assert results["method"] == "IV" and 0.0 <= results["success_heldout"] <= 1.0
+    assert 0.0 <= results["success_heldout_stoch"] <= 1.0 and len(results["heldout_curve"]) == 10
     assert (tmp_path / "run" / "model.zip").is_file()
     assert (tmp_path / "run" / "progress.csv").is_file()
+    # TensorBoard: the event file holds the discriminator's, CLIB's and the evaluations' scalars.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = list((tmp_path / "run").glob("events.out.tfevents.*"))
+    assert len(events) == 1
+    acc = EventAccumulator(str(events[0]))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    for tag in ("disc/loss", "disc/acc_expert", "clib/demo_share", "eval/heldout_success", "eval/train_success",
+                "eval/heldout_success/3"):
+        assert tag in tags, (tag, sorted(tags))
+    assert [e.step for e in acc.Scalars("eval/heldout_success")] == [s for s, _ in results["heldout_curve"]]
 
 
 def test_bad_config_is_refused_with_exit_status_2(tmp_path, capsys):

@@ -1,0 +1,157 @@
+"""One run of an experiment, start to finish: demos, model, training with evaluation and checkpoints, results.
+
+:func:`run_experiment` is what ``sb3-gasil train`` does and what ``sb3-gasil ablate`` does for each
+method, task and seed. A run directory holds
+
+- ``config.yml`` and ``run.json`` (the config as run; method, seed, budget, git commit);
+- ``demos.h5`` / ``.json`` when the demos were recorded on the spot;
+- ``progress.csv`` and TensorBoard event files (SB3's logger: ``disc/*``, ``clib/*``, ``eval/*``, ...);
+- ``checkpoints/step_<n>/`` with ``checkpoint_freq`` (the newest two are kept);
+- ``model.zip``, ``results.json`` (train and held-out success, per instance; deterministic and
+  stochastic policy; the held-out curve) and ``training.png``.
+
+``results.json`` is written last, so a directory that has it is a finished run.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import numpy as np
+
+from sb3_gasil.zoo import ExperimentConfig
+
+RESULTS = "results.json"
+
+
+class Interrupted(RuntimeError):
+    """Training was stopped by SIGINT / SIGTERM; a checkpoint was written (``checkpoint``)."""
+
+    def __init__(self, checkpoint: Path, num_timesteps: int) -> None:
+        super().__init__(f"interrupted at {num_timesteps} steps: checkpoint {checkpoint}")
+        self.checkpoint = checkpoint
+        self.num_timesteps = num_timesteps
+
+
+def is_finished(out: Union[str, Path]) -> bool:
+    return (Path(out) / RESULTS).is_file()
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    seed: int,
+    out: Union[str, Path],
+    demos: Any = None,
+    total_timesteps: Optional[int] = None,
+    checkpoint_freq: Optional[int] = None,
+    eval_freq: Optional[int] = None,
+    resume: bool = False,
+    progress_bar: bool = False,
+    outputs: tuple[str, ...] = ("stdout", "csv", "tensorboard"),
+    verbose: int = 1,
+) -> dict[str, Any]:
+    """Train and evaluate one model of ``config`` into ``out``; returns (and writes) its results.
+
+    :param demos: a :class:`~sb3_gasil.demos.DemoDataset` or ``.h5`` path; default: recorded on the spot
+    :param total_timesteps: the budget (default: the config's)
+    :param checkpoint_freq: env steps between checkpoints in ``out/checkpoints`` (default: none)
+    :param eval_freq: steps between held-out (and train) evaluations during training, logged as
+        ``eval/heldout_success`` and ``eval/train_success`` (default: the config's ``eval.freq``,
+        else a tenth of the budget)
+    :param resume: go on from the newest checkpoint in ``out`` (its ``config.yml`` and ``run.json`` win)
+    :param outputs: SB3 logger formats
+    :raises Interrupted: on SIGINT / SIGTERM, after writing a checkpoint
+    """
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil import checkpoints
+    from sb3_gasil.callbacks import SuccessEvalCallback
+    from sb3_gasil.demos import load_demos, save_demos
+    from sb3_gasil.evaluation import evaluate_success, model_policy
+    from sb3_gasil.plotting import plot_training
+
+    out = Path(out)
+    say = print if verbose else (lambda *a, **k: None)
+    if resume:
+        if not (out / "run.json").is_file():
+            raise FileNotFoundError(f"{out}: no run.json (not a directory that sb3-gasil train wrote)")
+        run = json.loads((out / "run.json").read_text())
+        config = ExperimentConfig.from_yaml(out / "config.yml")
+        seed, total = int(run["seed"]), int(run["timesteps"])
+        ckpt = checkpoints.latest_checkpoint(out / "checkpoints")
+        if ckpt is None:
+            raise FileNotFoundError(f"{out}: no whole checkpoint in {out / 'checkpoints'}")
+        envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else config.make_train_venv(seed)
+        model = checkpoints.load_checkpoint(ckpt, env=envs)
+        say(f"resuming from {ckpt} at {model.num_timesteps} of {total} steps")
+    else:
+        total = int(total_timesteps or config.budget)
+        config.write_run_files(out, seed=seed, timesteps=total)
+        if isinstance(demos, (str, Path)):
+            demos = load_demos(demos)
+        if demos is None:
+            say(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
+            demos = config.record_demos(seed=seed * 100_000)
+            save_demos(demos, out / "demos.h5", {"env_id": config.env_id, "env_kwargs": config.env_kwargs})
+        model = config.build_model(seed, demos, verbose=verbose)
+    formats = [f for f in outputs if verbose or f != "stdout"]
+    model.set_logger(configure(str(out), formats))
+
+    freq = int(eval_freq or config.eval.get("freq", 0) or max(1, total // 10))
+    evals = [SuccessEvalCallback(env, env.unwrapped.instance_ids(split), freq, name=split)  # type: ignore[attr-defined]
+             for split, env in (("heldout", config.make_env("heldout")), ("train", config.make_env("train")))]
+    callbacks: list[Any] = list(evals)
+    if checkpoint_freq:
+        if config.algo == "bc":
+            raise ValueError("checkpoint_freq: BC never steps an env; its runs are short enough to restart")
+        callbacks.append(checkpoints.CheckpointCallback(checkpoint_freq, out / "checkpoints", keep=2))
+    stop = checkpoints.StopOnSignal()
+    callbacks.append(stop)
+    t0 = time.time()
+    with stop.installed():
+        model.learn(max(0, total - model.num_timesteps), callback=callbacks, progress_bar=progress_bar,
+                    log_interval=500 if config.algo == "bc" else config.log_interval, reset_num_timesteps=not resume)
+    train_s = time.time() - t0 - sum(sum(e.seconds) for e in evals)
+    if stop.received is not None:
+        # Stopped inside a rollout: the envs are one step ahead of the model, so they are not kept.
+        path = checkpoints.save_checkpoint(model, out / "checkpoints", save_envs=False)
+        raise Interrupted(path, model.num_timesteps)
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    if isinstance(model, OffPolicyAlgorithm):
+        model.dump_logs()  # the last values (clib/* too), whatever log_interval left pending
+    model.save(out / "model.zip")
+
+    episodes = int(config.eval.get("episodes_per_instance", 3))
+    results: dict[str, Any] = {
+        "env_id": config.env_id, "algo": config.algo, "method": config.method, "seed": seed, "timesteps": total,
+        "train_seconds": train_s, "gradient_updates": int(getattr(model, "_n_updates", 0)),
+        "heldout_curve": evals[0].curve, "train_curve": evals[1].curve,
+    }
+    t0 = time.time()
+    for split in ("train", "heldout"):
+        env = config.make_env(split)
+        ids = env.unwrapped.instance_ids(split)  # type: ignore[attr-defined]
+        for policy in ("det", "stoch"):
+            rates = evaluate_success(model_policy(model, deterministic=policy == "det"), env, ids, episodes)
+            key = f"success_{split}" if policy == "det" else f"success_{split}_stoch"
+            results[key] = float(np.mean(list(rates.values())))
+            results[f"{key}_per_instance"] = {str(k): v for k, v in rates.items()}
+    results["eval_seconds"] = time.time() - t0
+    adversary = getattr(model, "adversary", None)
+    if adversary is not None:
+        results["disc_updates"] = adversary.disc_updates_done
+    plot = plot_training(out / "progress.csv", out / "training.png", title=f"{config.env_id} {config.label} seed {seed}")
+    results["plot"] = str(plot) if plot else None
+    tmp = out / (RESULTS + ".partial")
+    tmp.write_text(json.dumps(results, indent=1))
+    tmp.replace(out / RESULTS)
+    summary = {k: v for k, v in results.items() if not k.endswith(("per_instance", "curve"))}
+    say(json.dumps(summary, indent=1))
+    say(f"model.zip, {RESULTS}, progress.csv, TensorBoard events{' and training.png' if plot else ''} in {out}",
+        file=sys.stdout)
+    return results
