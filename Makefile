@@ -7,6 +7,7 @@ PKG := sb3_gasil
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
+	@bash scripts/install_postgres.sh
 	@$(PY) -c 'from sb3_gasil._vulkan import install_startup_hook as h; print("[vulkan] start-up hook:", h())'
 
 .venv/.installed: setup.cfg pyproject.toml

@@ -147,7 +147,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     study.optimize(objective, n_trials=args.trials, show_progress_bar=args.progress_bar)
     done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     if done:
-        print(json.dumps({"best_value": study.best_value, "best_params": study.best_params}, indent=1))
+        print(json.dumps({"best_value": study.best_value, "best_params": study.best_params,
+                          "best_hyperparams": study.best_trial.user_attrs.get("hyperparams")}, indent=1))
     print(f"{len(study.trials)} trials in study '{args.study_name}' ({len(done)} complete)")
     return 0
 

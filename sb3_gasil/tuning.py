@@ -21,6 +21,32 @@ from sb3_gasil.evaluation import evaluate_success, model_policy
 from sb3_gasil.zoo import ExperimentConfig
 
 
+def search_space(config: ExperimentConfig, budget: int) -> Callable[[optuna.Trial], dict[str, Any]]:
+    """The default sampler for a config: D's optimiser and cadence, plus what the method has.
+
+    - every method: :func:`sample_adversarial_params`;
+    - CLIB (IV, V): ``slot_capacity`` (``"auto"``, or 2k / 6k / 20k transitions per instance);
+    - a progressive D (II, V): the schedule's phases in env steps, as shares of the budget
+      (alpha = 0 for 10-40% of it, then a rise over 20-60% of it).
+    """
+    from sb3_gasil.gail import METHODS
+
+    switches = METHODS[config.method]
+
+    def sample(trial: optuna.Trial) -> dict[str, Any]:
+        params = sample_adversarial_params(trial)
+        if switches["instance_balanced"]:
+            params["slot_capacity"] = trial.suggest_categorical("slot_capacity", ["auto", 2000, 6000, 20000])
+        if switches["progressive_discriminator"]:
+            stable = trial.suggest_float("schedule_stable_share", 0.1, 0.4)
+            growth = trial.suggest_float("schedule_growth_share", 0.2, 0.6)
+            params["progressive_schedule"] = {"unit": "env_steps", "stable_steps": int(stable * budget),
+                                              "growth_steps": max(1, int(growth * budget))}
+        return params
+
+    return sample
+
+
 def sample_adversarial_params(trial: optuna.Trial) -> dict[str, Any]:
     """A search space over the discriminator side of GAILSAC."""
     return {
@@ -72,7 +98,7 @@ def make_objective(
     n_timesteps: Optional[int] = None,
     eval_freq: int = 5000,
     episodes_per_instance: int = 1,
-    sampler: Callable[[optuna.Trial], dict[str, Any]] = sample_adversarial_params,
+    sampler: Optional[Callable[[optuna.Trial], dict[str, Any]]] = None,
 ) -> Callable[[optuna.Trial], float]:
     """An objective that trains one model per trial from an experiment config and returns held-out success.
 
@@ -83,17 +109,34 @@ def make_objective(
     :param n_timesteps: budget per trial (default: the config's)
     :param eval_freq: env steps between intermediate evaluations (Optuna's pruning points)
     :param episodes_per_instance: evaluation episodes per held-out instance
-    :param sampler: maps a trial to GAILSAC keyword arguments
+    :param sampler: maps a trial to GAILSAC keyword arguments (default: :func:`search_space` of the config)
+
+    A trial whose training produces a non-finite number (:class:`~sb3_gasil.guards.NonFiniteError`)
+    is pruned, with the error as its ``diverged`` user attribute, rather than ending the study.
+    Each trial records the worker (``host:pid``) that ran it.
     """
+    import os
+    import socket
+
+    from sb3_gasil.guards import NonFiniteError
+
     budget = int(n_timesteps or config.budget)
+    sample = sampler or search_space(config, budget)
 
     def objective(trial: optuna.Trial) -> float:
-        trial_config = config.with_hyperparams(**sampler(trial))
+        trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
+        sampled = sample(trial)
+        trial.set_user_attr("hyperparams", sampled)  # what the trial gave GAILSAC: see trial_config()
+        trial_config = config.with_hyperparams(**sampled)
         model = trial_config.build_model(seed=trial.number, demos=demos, verbose=0)
         # The evaluation env is made as the training envs are (envs.make: wrappers, point-cloud source and all).
         eval_env = trial_config.make_env("heldout")
         callback = TrialEvalCallback(trial, eval_env, eval_freq, episodes_per_instance)
-        model.learn(budget, callback=callback)
+        try:
+            model.learn(budget, callback=callback)
+        except NonFiniteError as err:
+            trial.set_user_attr("diverged", str(err))
+            raise optuna.TrialPruned(f"diverged: {err}") from err
         if callback.pruned:
             raise optuna.TrialPruned()
         ids = eval_env.unwrapped.instance_ids("heldout")  # type: ignore[attr-defined]
@@ -101,3 +144,10 @@ def make_objective(
         return float(np.mean(list(rates.values())))
 
     return objective
+
+
+def trial_config(config: ExperimentConfig, trial: optuna.trial.FrozenTrial) -> ExperimentConfig:
+    """The experiment a finished trial ran (for example the study's best), ready to ``build_model``."""
+    if "hyperparams" not in trial.user_attrs:
+        raise KeyError(f"trial {trial.number} has no 'hyperparams' user attribute (not run by make_objective)")
+    return config.with_hyperparams(**trial.user_attrs["hyperparams"])

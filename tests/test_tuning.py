@@ -26,7 +26,8 @@ def test_objective_reports_and_can_be_pruned(state_demos):
     study.optimize(objective, n_trials=1)
     trial = study.trials[0]
     assert trial.state == optuna.trial.TrialState.COMPLETE and 0.0 <= trial.value <= 1.0
-    assert set(trial.params) == {"disc_learning_rate", "n_disc_updates", "disc_train_freq", "disc_reward_form"}
+    assert set(trial.params) == {"disc_learning_rate", "n_disc_updates", "disc_train_freq", "disc_reward_form",
+                                 "slot_capacity"}  # method IV: CLIB
 
 
 def test_search_space_is_valid():
@@ -52,3 +53,34 @@ def test_tune_subcommand_with_sqlite_storage(tmp_path):
     assert len(study.trials) == 1
     with pytest.raises(SystemExit):
         main(["tune", "--config", str(cfg), "--method", "VI"])
+
+
+def test_search_space_follows_the_method():
+    from sb3_gasil.tuning import search_space
+
+    fixed = {"disc_learning_rate": 1e-4, "n_disc_updates": 3, "disc_train_freq": 8, "disc_reward_form": "logit",
+             "slot_capacity": 6000, "schedule_stable_share": 0.25, "schedule_growth_share": 0.5}
+    v = search_space(CFG.with_method("V"), budget=1000)(optuna.trial.FixedTrial(fixed))
+    assert v["slot_capacity"] == 6000
+    assert v["progressive_schedule"] == {"unit": "env_steps", "stable_steps": 250, "growth_steps": 500}
+    one = search_space(CFG.with_method("I"), budget=1000)(optuna.trial.FixedTrial(fixed))
+    assert "slot_capacity" not in one and "progressive_schedule" not in one
+
+
+def test_a_diverging_trial_is_pruned_not_crashed(state_demos, monkeypatch):
+    import torch as th
+
+    from sb3_gasil.discriminator import Discriminator
+
+    real = Discriminator.reward
+
+    def nan_reward(self, obs, actions, form):
+        return real(self, obs, actions, form) * th.nan
+
+    monkeypatch.setattr(Discriminator, "reward", nan_reward)
+    objective = make_objective(CFG, state_demos, n_timesteps=120, eval_freq=1000)
+    study = optuna.create_study(direction="maximize")
+    study.optimize(objective, n_trials=1)
+    trial = study.trials[0]
+    assert trial.state == optuna.trial.TrialState.PRUNED
+    assert "relabelled reward" in trial.user_attrs["diverged"]
