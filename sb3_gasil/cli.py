@@ -175,15 +175,45 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _model_class(model_path: Path, algo: Optional[str]) -> Any:
+    """The algorithm of a saved model: ``--algo``, else the ``run.json`` beside it, else GAILSAC."""
+    from sb3_gasil.bc import BC
+    from sb3_gasil.gail_sac import GAILSAC
+    from sb3_gasil.sacfd import SACfD
+
+    classes = {"gailsac": GAILSAC, "sacfd": SACfD, "bc": BC}
+    if algo is None and (model_path.parent / "run.json").is_file():
+        algo = json.loads((model_path.parent / "run.json").read_text()).get("algo")
+    return classes[algo or "gailsac"]
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from sb3_gasil import GAILSAC
     from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
 
-    model = GAILSAC.load(args.model)
     env = make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
-    rates = evaluate_success(model_policy(model), env, env.unwrapped.instance_ids(args.split), args.episodes)  # type: ignore[attr-defined]
-    print(json.dumps({"split": args.split, "success": float(np.mean(list(rates.values()))), "per_instance": rates}, indent=1))
+    ids = env.unwrapped.instance_ids(args.split)  # type: ignore[attr-defined]
+    per_model: dict[str, Any] = {}
+    for path in map(Path, args.model):
+        if not path.is_file():
+            raise SystemExit(f"evaluate: {path}: no such model file")
+        model = _model_class(path, args.algo).load(path, device="cpu")
+        row: dict[str, Any] = {}
+        for policy in ("det", "stoch"):
+            rates = evaluate_success(model_policy(model, deterministic=policy == "det"), env, ids, args.episodes)
+            row[policy] = float(np.mean(list(rates.values())))
+            row[f"{policy}_per_instance"] = rates
+        per_model[str(path)] = row
+        print(f"{path}: {args.split} success det {row['det']:.2f}, stoch {row['stoch']:.2f}", file=sys.stderr)
+    summary = {"split": args.split, "episodes_per_instance": args.episodes, "models": len(per_model)}
+    for policy in ("det", "stoch"):
+        values = [r[policy] for r in per_model.values()]
+        summary[f"{policy}_mean"], summary[f"{policy}_std"] = float(np.mean(values)), float(np.std(values))
+    # The ablation's layout: one row, mean +/- std over the models (seeds).
+    print(f"| models | {args.split} det | {args.split} stoch |\n| --- | --- | --- |\n"
+          f"| {len(per_model)} | {summary['det_mean']:.2f} +/- {summary['det_std']:.2f} | "
+          f"{summary['stoch_mean']:.2f} +/- {summary['stoch_std']:.2f} |")
+    print(json.dumps({**summary, "per_model": per_model}, indent=1))
     return 0
 
 
@@ -245,8 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="comparison.png")
     p.set_defaults(func=cmd_plot)
 
-    p = sub.add_parser("evaluate", help="success rate of a saved model per instance")
-    p.add_argument("--model", required=True)
+    p = sub.add_parser("evaluate", help="success of saved models per instance, and mean +/- std over them")
+    p.add_argument("--model", required=True, nargs="+", help="one model.zip per seed (or any set of models)")
+    p.add_argument("--algo", default=None, choices=["gailsac", "sacfd", "bc"],
+                   help="default: the run.json beside each model, else gailsac")
     p.add_argument("--env", required=True)
     p.add_argument("--split", default="heldout", choices=["train", "heldout", "all"])
     p.add_argument("--episodes", type=int, default=5)

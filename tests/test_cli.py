@@ -161,3 +161,30 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
 def test_resume_refuses_a_directory_that_is_not_a_run(tmp_path):
     with pytest.raises(SystemExit, match="no run.json"):
         main(["train", "--resume", str(tmp_path)])
+
+
+def test_evaluate_reports_mean_and_std_over_models(tmp_path, capsys):
+    from sb3_gasil.ablation import run_ablation
+
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 100\n  policy: MlpPolicy\n  method: IV\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 50, batch_size: 16, disc_batch_size: 16, buffer_size: 1000,\n"
+        "                slot_capacity: 300, policy_kwargs: {net_arch: [16]}}\n"
+        "  bc: {n_updates: 30}\n  eval: {episodes_per_instance: 1}\n"
+    )
+    run_ablation([cfg], ["IV", "BC"], [0, 1], tmp_path / "abl")
+    capsys.readouterr()
+    runs = tmp_path / "abl" / "GASIL-FastDrawer-v0"
+    models = [str(runs / f"IV_s{s}" / "model.zip") for s in (0, 1)] + [str(runs / "BC_s0" / "model.zip")]
+    assert main(["evaluate", "--model", *models, "--env", "GASIL-FastDrawer-v0", "--episodes", "1",
+                 "--env-kwargs", "obs_mode=state", "n_train=2", "n_heldout=1"]) == 0
+    out = capsys.readouterr().out
+    assert "| 3 | " in out
+    report = json.loads(out[out.index("{"):])
+    assert report["models"] == 3 and 0.0 <= report["det_mean"] <= 1.0 and set(report["per_model"]) == set(models)
+    with pytest.raises(SystemExit, match="no such model file"):
+        main(["evaluate", "--model", str(tmp_path / "nope.zip"), "--env", "GASIL-FastDrawer-v0"])
