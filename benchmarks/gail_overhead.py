@@ -7,6 +7,7 @@ batch size; GAILSAC adds the discriminator updates and the reward relabelling.
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import gymnasium as gym
 from stable_baselines3 import SAC
@@ -15,18 +16,18 @@ from stable_baselines3.common.env_util import make_vec_env
 import sb3_gasil  # noqa: F401
 from sb3_gasil import GAILSAC
 from sb3_gasil.demos import record_expert_demos
+from sb3_gasil.zoo import ExperimentConfig
 
-PROFILES = {
-    "state": dict(
-        env_kwargs=dict(obs_mode="state"), policy="MlpPolicy", policy_kwargs=dict(net_arch=[256, 256]), disc_kwargs={}
-    ),
-    "pointcloud_quick": dict(
-        env_kwargs=dict(obs_mode="pointcloud", n_points=128),
-        policy="PointCloudPolicy",
-        policy_kwargs=dict(net_arch=[128, 128], features_extractor_kwargs=dict(width=32, pointnet_hidden=[32], state_hidden=[32], n_heads=2)),
-        disc_kwargs=dict(width=32, pointnet_hidden=[32], mlp_hidden=[64], n_heads=2),
-    ),
-}
+ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: Env, policy and network sizes come from the zoo configs that training uses.
+PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud_quick": ZOO / "fastdrawer_pointcloud.yml"}
+
+
+def _profile(name: str) -> dict:
+    config = ExperimentConfig.from_yaml(PROFILES[name])
+    return dict(env_kwargs=config.env_kwargs, policy=config.policy,
+                policy_kwargs=config.hyperparams.get("policy_kwargs", {}),
+                disc_kwargs=config.hyperparams.get("disc_kwargs", {}))
 
 
 def _rate(model, steps: int) -> float:
@@ -37,7 +38,7 @@ def _rate(model, steps: int) -> float:
 
 
 def measure(profile: str, steps: int, batch_size: int = 128, gradient_steps: int = 2, n_envs: int = 4) -> dict:
-    p = PROFILES[profile]
+    p = _profile(profile)
     demos = record_expert_demos(gym.make("GASIL-FastDrawer-v0", **p["env_kwargs"]), 1, seed=0)
     common = dict(learning_starts=500, batch_size=batch_size, gradient_steps=gradient_steps, buffer_size=50_000,
                   policy_kwargs=p["policy_kwargs"], seed=0, gamma=0.95, tau=0.005)

@@ -21,68 +21,33 @@ from typing import Any, Optional
 
 import numpy as np
 
-PROFILES: dict[str, dict[str, Any]] = {
-    # Privileged state observations: the GAIL machinery without the point-cloud network.
-    "state": dict(
-        env_kwargs=dict(obs_mode="state"),
-        policy="MlpPolicy",
-        hyper=dict(
-            learning_starts=2000, batch_size=256, disc_batch_size=256, gradient_steps=2, buffer_size=200_000,
-            prefill_replay_with_demos=True, policy_kwargs=dict(net_arch=[256, 256]),
-            disc_train_freq=8, disc_reward_form="logit",
-        ),
-    ),
-    # Small point clouds and widths, for the point-cloud networks on a CPU.
-    "quick": dict(
-        env_kwargs=dict(obs_mode="pointcloud", n_points=128),
-        policy="PointCloudPolicy",
-        hyper=dict(
-            learning_starts=2000, batch_size=128, disc_batch_size=128, gradient_steps=2, buffer_size=100_000,
-            prefill_replay_with_demos=True, disc_train_freq=8, disc_reward_form="logit",
-            policy_kwargs=dict(net_arch=[128, 128], features_extractor_kwargs=dict(width=32, pointnet_hidden=[32], state_hidden=[32], n_heads=2)),
-            disc_kwargs=dict(width=32, pointnet_hidden=[32], mlp_hidden=[64], n_heads=2),
-        ),
-    ),
+ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: The benchmark's profiles are the zoo configs (what `sb3-gasil train` runs), by short name.
+PROFILES: dict[str, Path] = {
+    "state": ZOO / "fastdrawer.yml",                    # privileged state, 4-token D (make train)
+    "quick": ZOO / "fastdrawer_pointcloud.yml",         # 128-point clouds, width-32 nets
+    "paper_regime": ZOO / "fastdrawer_paper_regime.yml",  # hard category, the authors' cadence
 }
 
 
-class _Curve:
-    """Collects (env steps, disc/expert_reward) after every discriminator phase."""
-
-    def __init__(self) -> None:
-        self.points: list[tuple[int, float]] = []
-
-
-# State observations with a token discriminator (4 MLP branches pooled by the max-pool or
-# progressive head), so that all of Methods I-V run on state observations.
-PROFILES["state_tokens"] = {
-    **PROFILES["state"],
-    "hyper": {
-        **PROFILES["state"]["hyper"],
-        "disc_kwargs": dict(flat_tokens=4, width=64, flat_hidden=[128], mlp_hidden=[128], n_heads=2),
-    },
-}
-
-
-def run_one(method: str, seed: int, steps: int, profile: str = "state", demos_per_instance: int = 5,
-            eval_episodes: int = 3, n_envs: int = 4, extra: Optional[dict[str, Any]] = None) -> dict[str, Any]:
-    import gymnasium as gym
+def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = "state",
+            demos_per_instance: Optional[int] = None, eval_episodes: int = 3, n_envs: Optional[int] = None,
+            extra: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+    """One run of a profile's zoo config; ``extra`` overrides its hyperparams (as a test's smaller sizes)."""
     import torch as th
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.env_util import make_vec_env
 
     import sb3_gasil  # noqa: F401
-    from sb3_gasil import GAILSAC, METHODS
-    from sb3_gasil.demos import record_expert_demos
     from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
+    from sb3_gasil.zoo import ExperimentConfig
 
     th.set_num_threads(1)
-    p = PROFILES[profile]
-    env_kwargs = p["env_kwargs"]
-    demos = record_expert_demos(gym.make("GASIL-FastDrawer-v0", **env_kwargs), demos_per_instance, seed=1_000_000)
-    venv = make_vec_env("GASIL-FastDrawer-v0", n_envs=n_envs, env_kwargs=env_kwargs, seed=seed)
-    hyper = {**p["hyper"], **(extra or {})}
-    model = GAILSAC(p["policy"], venv, expert_demos=demos, seed=seed, **METHODS[method], **hyper)
+    config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method(method).with_hyperparams(**(extra or {}))
+    if n_envs is not None:
+        config = config.replace(n_envs=n_envs)
+    steps = int(steps or config.budget)
+    demos = config.record_demos(seed=1_000_000, episodes_per_instance=demos_per_instance)
+    model = config.build_model(seed, demos, verbose=0)
 
     curve: list[tuple[int, float]] = []
 
@@ -101,7 +66,7 @@ def run_one(method: str, seed: int, steps: int, profile: str = "state", demos_pe
     out: dict[str, Any] = {"method": method, "seed": seed, "steps": steps, "profile": profile, "train_seconds": seconds,
                            "expert_reward_curve": curve}
     for split in ("train", "heldout"):
-        ev = gym.make("GASIL-FastDrawer-v0", **env_kwargs, split=split)
+        ev = config.make_env(split)
         ids = ev.unwrapped.instance_ids(split)
         rates = evaluate_success(model_policy(model), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
         out[f"success_{split}"] = float(np.mean(list(rates.values())))
@@ -160,7 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--methods", nargs="+", default=["I"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's)")
     parser.add_argument("--profile", default="state", choices=sorted(PROFILES))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="bench_results")
