@@ -36,6 +36,8 @@ def _time(fn, repeats: int) -> float:
 
 
 def run(quick: bool = False, batch: int = 256, n_points: int = 1200, width: int = 192, extra_dim: int = 4) -> dict:
+    if quick:  # a smoke test of the harness: small enough for the default test run
+        batch, n_points, width = 32, 300, 48
     th.manual_seed(0)
     net = PointCloudBackbone(PointCloudLayout(n_points, 2, 7), extra_dim=extra_dim, width=width)
     obs = _obs(batch, n_points)
@@ -55,7 +57,7 @@ def run(quick: bool = False, batch: int = 256, n_points: int = 1200, width: int 
         diff = float((net(obs, extra) - net.forward_naive(obs, extra)).abs().max())
     return {
         "batch": batch, "n_points": n_points, "width": width, "K": 2,
-        "gathered_s": fast, "naive_s": naive, "speedup": naive / fast, "max_abs_diff": diff, "target_speedup": 2.5,
+        "gathered_s": fast, "naive_s": naive, "speedup": naive / fast, "max_abs_diff": diff,
     }
 
 

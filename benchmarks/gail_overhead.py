@@ -37,28 +37,51 @@ def _rate(model, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def measure(profile: str, steps: int, batch_size: int = 128, gradient_steps: int = 2, n_envs: int = 4) -> dict:
+#: SB3 arguments of each training cadence. "official": the authors' 4 SAC updates per 64 env steps
+#: (8 envs x train_freq 8) and a D phase per >= 8 finished episodes; "dense": the earlier profiles'
+#: 2 updates per vec step of 4 envs and a D phase every iteration.
+CADENCES = {
+    "official": dict(n_envs=8, sac=dict(train_freq=8, gradient_steps=4), gail=dict(disc_train_freq=(8, "episode"))),
+    "dense": dict(n_envs=4, sac=dict(train_freq=1, gradient_steps=2), gail=dict(disc_train_freq=1)),
+}
+
+
+def measure(profile: str, steps: int, batch_size: int = 128, cadence: str = "official", disc_off: bool = False) -> dict:
+    """GAILSAC against SB3's SAC on the same env, nets, batch and cadence, one after the other in this process.
+
+    :param disc_off: ``n_disc_updates=0`` and the env's reward (``env_reward_coef=1``): what GAILSAC's
+        machinery costs without D's updates (the relabelling forward pass still runs)
+    """
     p = _profile(profile)
+    c = CADENCES[cadence]
     demos = record_expert_demos(gym.make("GASIL-FastDrawer-v0", **p["env_kwargs"]), 1, seed=0)
-    common = dict(learning_starts=500, batch_size=batch_size, gradient_steps=gradient_steps, buffer_size=50_000,
-                  policy_kwargs=p["policy_kwargs"], seed=0, gamma=0.95, tau=0.005)
+    common = dict(learning_starts=500, batch_size=batch_size, buffer_size=50_000, policy_kwargs=p["policy_kwargs"],
+                  seed=0, gamma=0.95, tau=0.005, **c["sac"])
+    gail_args = dict(c["gail"], n_disc_updates=0, env_reward_coef=1.0) if disc_off else dict(c["gail"])
 
     def venv():
-        return make_vec_env("GASIL-FastDrawer-v0", n_envs=n_envs, env_kwargs=p["env_kwargs"], seed=0)
+        return make_vec_env("GASIL-FastDrawer-v0", n_envs=c["n_envs"], env_kwargs=p["env_kwargs"], seed=0)
 
     sac = SAC(p["policy"], venv(), **common)
-    gail = GAILSAC(p["policy"], venv(), expert_demos=demos, disc_batch_size=batch_size, disc_kwargs=p["disc_kwargs"], **common)
+    gail = GAILSAC(p["policy"], venv(), expert_demos=demos, disc_batch_size=batch_size, disc_kwargs=p["disc_kwargs"],
+                   **gail_args, **common)
     sac_rate, gail_rate = _rate(sac, steps), _rate(gail, steps)
     return {
-        "profile": profile, "n_envs": n_envs, "batch_size": batch_size, "gradient_steps": gradient_steps,
-        "n_disc_updates": gail.n_disc_updates, "sac_steps_per_s": sac_rate, "gailsac_steps_per_s": gail_rate,
-        "gailsac_over_sac": gail_rate / sac_rate,
+        "profile": profile, "cadence": cadence, "disc_off": disc_off, "n_envs": c["n_envs"], "batch_size": batch_size,
+        **c["sac"], "n_disc_updates": gail.n_disc_updates, "sac_steps_per_s": sac_rate,
+        "gailsac_steps_per_s": gail_rate, "gailsac_over_sac": gail_rate / sac_rate,
     }
 
 
 def run(quick: bool = False) -> dict:
-    steps = 400 if quick else 4000
-    return {name: measure(name, steps if name == "state" else steps // 4) for name in PROFILES}
+    steps = 256 if quick else 6400
+    out = {}
+    for name in PROFILES:
+        n = steps if name == "state" else steps // (8 if quick else 4)
+        for cadence in CADENCES:
+            out[f"{name}_{cadence}"] = measure(name, n if cadence == "official" else n // 2, cadence=cadence)
+    out["state_official_disc_off"] = measure("state", steps, cadence="official", disc_off=True)
+    return out
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Optional, Sequence
 
 from benchmarks import (
     checkpoint_cost,
@@ -19,14 +20,16 @@ from benchmarks import (
     maniskill_tasks,
     storage_bytes,
 )
+from benchmarks.summary import write as write_summary
 
 
-def main() -> None:
+def main(argv: Optional[Sequence[str]] = None) -> dict:
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="short runs (a smoke test of the benchmarks)")
     parser.add_argument("--skip-learning", action="store_true")
     parser.add_argument("--out", default="bench_results")
-    args = parser.parse_args()
+    parser.add_argument("--only", nargs="*", default=None, help="run only these benchmarks (by name)")
+    args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     benches = (
@@ -37,15 +40,22 @@ def main() -> None:
         ("maniskill_tasks", maniskill_tasks.run),
         ("checkpoint_cost", checkpoint_cost.run),
     )
+    results = {}
     for name, fn in benches:
+        if args.only is not None and name not in args.only:
+            continue
         t0 = time.time()
         result = fn(quick=args.quick)
+        results[name] = result
         (out / f"{name}.json").write_text(json.dumps(result, indent=1))
         print(f"== {name} ({time.time() - t0:.0f} s)\n{json.dumps(result, indent=1)}", flush=True)
+    summary = write_summary(out, results, args.quick)
+    print((out / "summary.md").read_text(), flush=True)
     if not args.skip_learning:
         steps = 4000 if args.quick else 40_000
-        summary = learning.run(["I"], [0, 1, 2], steps, "state", out=out)
-        print(f"== learning (state profile, {steps} steps)\n{json.dumps(summary['table'], indent=1)}")
+        learned = learning.run(["I"], [0, 1, 2], steps, "state", out=out)
+        print(f"== learning (state profile, {steps} steps)\n{json.dumps(learned['table'], indent=1)}")
+    return summary
 
 
 if __name__ == "__main__":

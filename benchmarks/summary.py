@@ -1,0 +1,122 @@
+"""One summary of ``make bench``: every row a figure measured side by side in one run, against its goal.
+
+``summary.json`` holds the machine (CPU model, cores, GPU), the library versions, the git commit and
+the rows; ``summary.md`` is the same as a table (the README quotes it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+#: The K+2 backbone's FLOP bound for the gathered form. The naive form runs all K + 2 PointNets
+#: (K parts, the rest, all points) on all N points: (K + 2) N point-passes. Gathered, each point
+#: passes the all-points PointNet and the one of the group it belongs to (the K parts and the rest
+#: partition the cloud): N + N = 2N. Bound: (K + 2) N / 2N = 2.0 for K = 2, on the PointNet work,
+#: which is nearly all of it. (The naive form also multiplies by masks, so a measured ratio can
+#: sit slightly above the bound.)
+BACKBONE_BOUND = 2.0
+
+
+def machine() -> dict[str, Any]:
+    import numpy as np
+    import stable_baselines3
+    import torch as th
+
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    versions = {"python": platform.python_version(), "torch": th.__version__, "numpy": np.__version__,
+                "stable_baselines3": stable_baselines3.__version__}
+    for name in ("gymnasium", "mani_skill", "sapien"):
+        try:
+            versions[name] = __import__(name).__version__
+        except Exception:  # noqa: BLE001  (a package that is absent or broken is reported as such)
+            versions[name] = None
+    from sb3_gasil.zoo import git_commit
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
+            "versions": versions, "git_commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+
+
+def _row(name: str, value: Optional[float], goal: str, check: Optional[Callable[[float], bool]], detail: str) -> dict:
+    met = None if value is None or check is None else bool(check(value))
+    return {"row": name, "value": value, "goal": goal, "met": met, "detail": detail}
+
+
+def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """The summary's rows from the benchmarks' results (whichever of them ran)."""
+    out = []
+    g = results.get("gail_overhead")
+    if g:
+        d = g["state_official_disc_off"]
+        out.append(_row("GAILSAC with D off (n_disc_updates=0, env reward) / SAC, state, official cadence",
+                        d["gailsac_over_sac"], ">= 0.95", lambda v: v >= 0.95,
+                        f"{d['gailsac_steps_per_s']:.0f} / {d['sac_steps_per_s']:.0f} env steps/s"))
+        for key, label in (("state_official", "state"), ("pointcloud_quick_official", "128-point clouds, width 32")):
+            r = g[key]
+            out.append(_row(f"GAILSAC / SAC, official cadence, {label}", r["gailsac_over_sac"], ">= 0.85",
+                            lambda v: v >= 0.85, f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s"))
+        for key, label in (("state_dense", "state"), ("pointcloud_quick_dense", "128-point clouds, width 32")):
+            r = g[key]
+            out.append(_row(f"GAILSAC / SAC, dense cadence (2 updates per vec step, D every iteration), {label}",
+                            r["gailsac_over_sac"], "report", None,
+                            f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s"))
+    e = results.get("extractor_speed")
+    if e:
+        out.append(_row(f"gathered / naive backbone speed, fwd+bwd, batch {e['batch']}, {e['n_points']} points, K = {e['K']}, "
+                        "as a share of the FLOP bound", e["speedup"] / BACKBONE_BOUND, ">= 0.95 (and max diff <= 1e-5)",
+                        lambda v, e=e: v >= 0.95 and e["max_abs_diff"] <= 1e-5,
+                        f"{e['speedup']:.2f}x of a {BACKBONE_BOUND}x bound; max diff {e['max_abs_diff']:.1e}"))
+    s = results.get("storage_bytes")
+    if s:
+        r = s["random_policy"]
+        out.append(_row("compact / SB3 float32 replay bytes per transition", r["ratio"], "<= 0.15", lambda v: v <= 0.15,
+                        f"{r['bytes_per_transition_compact']:.0f} / {r['bytes_per_transition_sb3_float32']:.0f} B"))
+    v = results.get("env_speed")
+    if v:
+        out.append(_row("GASIL-FastDrawer-v0 env steps/s, 1200-point clouds, one process", v["pointcloud_1200_steps_per_s"],
+                        ">= 3000", lambda x: x >= 3000, f"128 points {v['pointcloud_128_steps_per_s']:.0f}, "
+                        f"state {v['state_steps_per_s']:.0f}"))
+    m = results.get("maniskill_tasks")
+    if m:
+        for task, r in m.items():
+            sps = r.get("steps_per_s", {})
+            out.append(_row(f"{task} env steps/s, mesh source", sps.get("mesh"), "report", None,
+                            f"no obs {sps.get('no_obs', float('nan')):.0f}, camera {sps.get('camera', float('nan')):.1f}"))
+    c = results.get("checkpoint_cost")
+    if c:
+        out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
+                        "report", None, f"load {c['load_seconds']} s, {c['total_mib']} MiB"))
+    return out
+
+
+def _fmt(value: Optional[float]) -> str:
+    if value is None:
+        return ""
+    return f"{value:.3f}" if abs(value) < 10 else f"{value:,.0f}"
+
+
+def write(out: Path, results: dict[str, Any], quick: bool) -> dict[str, Any]:
+    summary = {"quick": quick, "machine": machine(), "rows": rows(results)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    mach = summary["machine"]
+    lines = [f"# Benchmark summary{' (bench-quick: tiny sizes, figures not meaningful)' if quick else ''}", "",
+             f"{mach['cpu']}, {mach['cores']} cores, GPU: {mach['gpu'] or 'none'}; commit {mach['git_commit']}; "
+             f"{mach['date']}; " + ", ".join(f"{k} {v}" for k, v in mach["versions"].items()), "",
+             "| row | value | goal | met | detail |", "| --- | --- | --- | --- | --- |"]
+    for r in summary["rows"]:
+        met = "" if r["met"] is None else ("yes" if r["met"] else "no")
+        lines.append(f"| {r['row']} | {_fmt(r['value'])} | {r['goal']} | {met} | {r['detail']} |")
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return summary

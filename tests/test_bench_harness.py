@@ -1,0 +1,22 @@
+"""bench-quick's harness runs and writes its summary, so that `make bench` never breaks silently."""
+
+import json
+
+from benchmarks import run_all
+
+
+def test_bench_quick_harness_writes_the_summary(tmp_path):
+    summary = run_all.main(["--quick", "--skip-learning", "--out", str(tmp_path),
+                            "--only", "gail_overhead", "storage_bytes", "extractor_speed"])
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["rows"] == summary["rows"]
+    names = [r["row"] for r in summary["rows"]]
+    assert any(n.startswith("GAILSAC with D off") for n in names)
+    assert sum(n.startswith("GAILSAC / SAC, official cadence") for n in names) == 2
+    assert sum(n.startswith("GAILSAC / SAC, dense cadence") for n in names) == 2
+    assert any("backbone" in n for n in names) and any("bytes per transition" in n for n in names)
+    assert all(r["value"] is not None and r["value"] > 0 for r in summary["rows"])
+    machine = summary["machine"]
+    assert machine["cores"] >= 1 and machine["cpu"] and machine["versions"]["torch"]
+    table = (tmp_path / "summary.md").read_text()
+    assert "| row | value | goal | met | detail |" in table and "bench-quick" in table
