@@ -18,6 +18,7 @@ from benchmarks import (
     gail_overhead,
     learning,
     maniskill_tasks,
+    profile_breakdown,
     storage_bytes,
 )
 from benchmarks.summary import write as write_summary
@@ -39,6 +40,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         ("storage_bytes", storage_bytes.run),
         ("maniskill_tasks", maniskill_tasks.run),
         ("checkpoint_cost", checkpoint_cost.run),
+        ("profile_breakdown", profile_breakdown.run),
     )
     results = {}
     for name, fn in benches:

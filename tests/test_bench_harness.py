@@ -20,3 +20,14 @@ def test_bench_quick_harness_writes_the_summary(tmp_path):
     assert machine["cores"] >= 1 and machine["cpu"] and machine["versions"]["torch"]
     table = (tmp_path / "summary.md").read_text()
     assert "| row | value | goal | met | detail |" in table and "bench-quick" in table
+
+
+def test_profile_breakdown_accounts_for_the_whole_run():
+    from benchmarks import profile_breakdown as pb
+
+    r = pb.measure("state", 1280, "V", "official")  # >= 8 episodes of 8 envs: a D phase happens
+    assert set(r["seconds"]) == set(pb.PARTS)
+    assert abs(sum(r["seconds"].values()) - r["total_seconds"]) < 1e-6
+    assert min(r["seconds"][p] for p in ("env step", "policy inference", "SAC update", "D update",
+                                         "reward relabelling")) > 0
+    assert r["seconds"]["other"] >= 0 and r["sac_updates"] > 0 and r["disc_updates"] > 0
