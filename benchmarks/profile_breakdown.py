@@ -124,9 +124,10 @@ def plot(results: list[dict[str, Any]], path: Path) -> Path:
     labels = [f"{r['profile']}\n{r['cadence']}, {r['method']}" for r in results]
     fig, ax = plt.subplots(figsize=(2.2 * len(results) + 3, 4.2))
     bottom = [0.0] * len(results)
-    for part in PARTS:
+    colors = plt.get_cmap("tab20").colors  # 12 parts: no colour twice
+    for part, color in zip(PARTS, colors):
         values = [r["share"][part] for r in results]
-        ax.bar(labels, values, bottom=bottom, label=part)
+        ax.bar(labels, values, bottom=bottom, label=part, color=color)
         bottom = [b + v for b, v in zip(bottom, values)]
     ax.set_ylabel("share of training wall time")
     ax.legend(fontsize=7, bbox_to_anchor=(1.02, 1), loc="upper left")
