@@ -45,7 +45,7 @@ def machine() -> dict[str, Any]:
             versions[name] = None
     from sb3_gasil.zoo import git_commit
 
-    return {"cpu": cpu, "cores": os.cpu_count(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
+    return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
             "versions": versions, "git_commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
 

@@ -64,7 +64,10 @@ import json, sys
 import numpy as np
 import sb3_gasil
 from sb3_gasil.checkpoints import load_checkpoint
+import torch
 ckpt, total, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+# The parent's thread count: CPU reductions split by thread, so another count changes float rounding.
+torch.set_num_threads(int(sys.argv[4]))
 model = load_checkpoint(ckpt, device="cpu")
 model.learn(total - model.num_timesteps, reset_num_timesteps=False)
 sys.path.insert(0, {root!r})
@@ -85,7 +88,10 @@ def test_resumed_run_equals_one_that_never_stopped(tmp_path, state_demos, method
     assert manifest["envs_saved"] and manifest["algo"] == "GAILSAC"
     # Load in a fresh process (nothing shared with this one but the files) and run to the same total.
     out = tmp_path / "resumed.npz"
-    res = subprocess.run([sys.executable, "-c", RESUME.format(root=str(ROOT)), str(ckpts.saved[0]), str(total), str(out)],
+    import torch as th
+
+    res = subprocess.run([sys.executable, "-c", RESUME.format(root=str(ROOT)), str(ckpts.saved[0]), str(total), str(out),
+                          str(th.get_num_threads())],
                          capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-3000:]
     resumed = dict(np.load(out))
