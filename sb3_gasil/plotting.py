@@ -56,6 +56,22 @@ def plot_training(progress_csv: PathLike, out: PathLike, title: str = "") -> Opt
         ax.set_xlabel("env steps")
         ax.set_title(label)
     fig.suptitle(title)
+    return _save(fig, out)
+
+
+def _lines(ax, curves: Mapping[str, Sequence[tuple[float, float]]], ylabel: str, title: str, marker: Optional[str]) -> None:
+    """One line per label of (x, y) points on ``ax``, labelled and titled."""
+    for label, points in curves.items():
+        if points:
+            xs, ys = zip(*points)
+            ax.plot(xs, ys, marker=marker, label=label)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend()
+
+
+def _save(fig, out: PathLike) -> Path:
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)
@@ -65,18 +81,8 @@ def plot_training(progress_csv: PathLike, out: PathLike, title: str = "") -> Opt
 def plot_curves(curves: Mapping[str, Sequence[tuple[float, float]]], out: PathLike, ylabel: str, title: str = "") -> Path:
     """One line per label of (x, y) points; for comparing methods (e.g. the paper's Fig. 3)."""
     fig, ax = plt.subplots(figsize=(6, 4))
-    for label, points in curves.items():
-        if points:
-            xs, ys = zip(*points)
-            ax.plot(xs, ys, label=label)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+    _lines(ax, curves, ylabel, title, marker=None)
+    return _save(fig, out)
 
 
 def plot_bars(values: Mapping[str, Sequence[float]], out: PathLike, ylabel: str, title: str = "") -> Path:
@@ -90,10 +96,7 @@ def plot_bars(values: Mapping[str, Sequence[float]], out: PathLike, ylabel: str,
     ax.bar(labels, means, yerr=errs, capsize=4)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+    return _save(fig, out)
 
 
 def plot_curves_by_task(curves: Mapping[str, Mapping[str, Sequence[tuple[float, float]]]], out: PathLike,
@@ -102,18 +105,8 @@ def plot_curves_by_task(curves: Mapping[str, Mapping[str, Sequence[tuple[float, 
     tasks = list(curves)
     fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], tasks):
-        for label, points in curves[task].items():
-            if points:
-                xs, ys = zip(*points)
-                ax.plot(xs, ys, marker="o", label=label)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel(ylabel)
-        ax.set_title(task)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+        _lines(ax, curves[task], ylabel, task, marker="o")
+    return _save(fig, out)
 
 
 def plot_run_dirs(run_dirs: Sequence[PathLike], out: PathLike) -> Path:
@@ -141,7 +134,4 @@ def plot_run_dirs(run_dirs: Sequence[PathLike], out: PathLike) -> Path:
         ax.set_xlabel("env steps")
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return Path(out)
+    return _save(fig, out)

@@ -166,16 +166,10 @@ def test_resume_refuses_a_directory_that_is_not_a_run(tmp_path):
 def test_evaluate_reports_mean_and_std_over_models(tmp_path, capsys):
     from sb3_gasil.ablation import run_ablation
 
+    from .test_ablation import TINY
+
     cfg = tmp_path / "tiny.yml"
-    cfg.write_text(
-        "GASIL-FastDrawer-v0:\n"
-        "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
-        "  n_envs: 2\n  n_timesteps: 100\n  policy: MlpPolicy\n  method: IV\n"
-        "  demos: {episodes_per_instance: 1}\n"
-        "  hyperparams: {learning_starts: 50, batch_size: 16, disc_batch_size: 16, buffer_size: 1000,\n"
-        "                slot_capacity: 300, policy_kwargs: {net_arch: [16]}}\n"
-        "  bc: {n_updates: 30}\n  eval: {episodes_per_instance: 1}\n"
-    )
+    cfg.write_text(TINY)
     run_ablation([cfg], ["IV", "BC"], [0, 1], tmp_path / "abl")
     capsys.readouterr()
     runs = tmp_path / "abl" / "GASIL-FastDrawer-v0"
