@@ -22,6 +22,7 @@ import numpy as np
 
 import sb3_gasil  # noqa: F401
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
+from sb3_gasil.rollout import expert_actor, run_episode
 
 
 def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -> float:
@@ -68,17 +69,10 @@ def expert_success(task: str, split: str, limit: int | None = None, random: bool
     outcome, lengths = {}, []
     t0 = time.perf_counter()
     for iid in ids:
-        env.reset(seed=iid, options={"instance_id": iid})
-        expert.reset()
-        n = 0
-        while True:
-            _, _, terminated, truncated, info = env.step(expert.act())
-            n += 1
-            if terminated or truncated:
-                break
-        outcome[iid] = bool(info["success"])
+        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
+        outcome[iid] = episode.success
         if outcome[iid]:
-            lengths.append(n)
+            lengths.append(episode.length)
     env.close()
     return {
         "success_rate": float(np.mean(list(outcome.values()))),

@@ -25,6 +25,7 @@ import h5py
 import numpy as np
 
 from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.rollout import expert_actor, run_episode
 
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
@@ -437,22 +438,10 @@ def record_expert_demos(
         got, tries = 0, 0
         while got < episodes_per_instance and tries < episodes_per_instance * max_attempts_per_episode:
             tries += 1
-            obs, _ = env.reset(seed=episode_seed, options={"instance_id": iid})
-            expert.reset()
-            frames, actions, terms, truncs, succ = [obs], [], [], [], []
-            while True:
-                action = expert.act()
-                obs, _, terminated, truncated, info = env.step(action)
-                frames.append(obs)
-                actions.append(np.asarray(action, np.float32))
-                terms.append(terminated)
-                truncs.append(truncated)
-                succ.append(bool(info.get("success", False)))
-                if terminated or truncated:
-                    break
+            ep = run_episode(env, expert_actor(expert), instance_id=iid, seed=episode_seed, on_reset=expert.reset, keep=True)
             traj = Trajectory(
-                obs=stack_obs(frames), actions=np.stack(actions), terminated=np.array(terms),
-                truncated=np.array(truncs), success=np.array(succ), instance_id=iid,
+                obs=stack_obs(ep.observations), actions=np.stack(ep.actions), terminated=np.array(ep.terminated),
+                truncated=np.array(ep.truncated), success=np.array(ep.successes), instance_id=iid,
                 episode_id=len(trajs), extra={"episode_seed": episode_seed},
             )
             episode_seed += 1

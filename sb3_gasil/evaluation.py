@@ -7,6 +7,8 @@ from typing import Any, Callable, Optional, Sequence
 import gymnasium as gym
 import numpy as np
 
+from sb3_gasil.rollout import run_episode
+
 
 def evaluate_success(
     policy: Callable[[Any], np.ndarray],
@@ -30,13 +32,8 @@ def evaluate_success(
     for iid in instance_ids:
         wins = 0
         for _ in range(episodes_per_instance):
-            obs, _ = env.reset(seed=seed + k, options={"instance_id": int(iid)})
+            wins += int(run_episode(env, policy, instance_id=int(iid), seed=seed + k).success)
             k += 1
-            while True:
-                obs, _, terminated, truncated, info = env.step(policy(obs))
-                if terminated or truncated:
-                    wins += int(bool(terminated and info.get("success", False)))
-                    break
         rates[int(iid)] = wins / episodes_per_instance
     return rates
 

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
+from sb3_gasil.rollout import expert_actor, run_episode
 
 ACTION_DIMS = {"GASIL-OpenCabinetDrawer-v0": 7, "GASIL-OpenCabinetDoor-v0": 7, "GASIL-PushChair-v0": 8, "GASIL-MoveBucket-v0": 8}
 # a training and a held-out instance per task, each solved by the expert in the runs of benchmarks/maniskill_tasks.py
@@ -43,15 +44,9 @@ def test_expert_reaches_success_on_a_train_and_a_heldout_instance(task_env):
     train_id, heldout_id = EXPERT_CASES[task]
     assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
     for iid in (train_id, heldout_id):
-        env.reset(seed=iid, options={"instance_id": iid})
-        expert.reset()
-        steps = 0
-        while True:
-            _, reward, terminated, truncated, info = env.step(expert.act())
-            steps += 1
-            if terminated or truncated:
-                break
-        assert info["success"] and terminated and not truncated, f"{task} instance {iid}: expert failed in {steps} steps"
+        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
+        terminated, truncated, info = episode.last_terminated, episode.last_truncated, episode.info
+        assert info["success"] and terminated and not truncated, f"{task} instance {iid}: expert failed in {episode.length} steps"
         assert info["instance_id"] == iid
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from sb3_gasil.envs.maniskill.pointcloud import make_env
+from sb3_gasil.rollout import expert_actor, run_episode
 
 
 def _record_wrapper(env: Any) -> Any:
@@ -62,15 +63,9 @@ def record_demos(
             got = tries = 0
             while got < episodes_per_instance and tries < episodes_per_instance * max_attempts_per_episode:
                 tries += 1
-                env.reset(seed=episode_seed, options={"instance_id": int(iid)})
+                success = run_episode(env, expert_actor(expert), instance_id=int(iid), seed=episode_seed,
+                                      on_reset=expert.reset).success
                 episode_seed += 1
-                expert.reset()
-                success = False
-                while True:
-                    _, _, terminated, truncated, info = env.step(expert.act())
-                    success = bool(info.get("success", False))
-                    if terminated or truncated:
-                        break
                 recorder.flush_trajectory(save=success)
                 got += int(success)
                 if progress is not None:
