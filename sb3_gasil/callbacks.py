@@ -244,7 +244,13 @@ class SuccessEvalCallback(BaseCallback):
         self.seed = seed
         self.curve: list[tuple[int, float]] = []
         self.seconds: list[float] = []  # wall time of each evaluation, to keep it out of training time
+        #: training wall time (this callback's evaluations left out) at each point of ``curve``
+        self.curve_seconds: list[float] = []
         self._next = self.eval_freq
+        self._started = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        self._started = time.perf_counter()
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
@@ -256,6 +262,7 @@ class SuccessEvalCallback(BaseCallback):
         from sb3_gasil.evaluation import evaluate_success, model_policy
 
         start = time.perf_counter()
+        self.curve_seconds.append(start - self._started - sum(self.seconds))
         rates = evaluate_success(model_policy(self.model, deterministic=True), self.eval_env, self.instance_ids,
                                  self.episodes_per_instance, seed=self.seed)
         success = float(np.mean(list(rates.values())))

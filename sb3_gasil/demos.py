@@ -25,10 +25,12 @@ import h5py
 import numpy as np
 
 from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.native_obs import NativeLayout, is_native
 from sb3_gasil.rollout import expert_actor, run_episode
 
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
+SUCCESS_CUTS = ("first", "whole")
 
 
 class DemoFormatError(ValueError):
@@ -267,7 +269,9 @@ def _read_obs(node: Union[h5py.Group, h5py.Dataset], source: str, episode: int, 
             )
         out[key] = child[()]
     if not out:
-        raise DemoFormatError(source, "expected observation datasets, got an empty group", episode, prefix)
+        raise DemoFormatError(source, "expected observation datasets, got an empty group (a file recorded with "
+                              "obs_mode='none' holds env states only: replay it into observations with "
+                              "`sb3-gasil convert-demos`)", episode, prefix)
     return out
 
 
@@ -285,15 +289,59 @@ def _instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[i
     )
 
 
-def load_demos(path: Union[str, Path], default_instance_id: Optional[int] = None) -> DemoDataset:
+def _cut_after_success(actions: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, success: np.ndarray,
+                       obs: ObsArray, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, ObsArray, int]:
+    """ManiSkill's end flags, raised on every step from the first success (or time limit) on, as one last step.
+
+    Returns the arrays and the number of steps cut.
+    """
+    steps = len(actions)
+    if not terminated.shape == truncated.shape == success.shape == (steps,):
+        return actions, terminated, truncated, success, obs, 0  # validate() names the key at fault
+    ends = np.flatnonzero(terminated | truncated)
+    if len(ends) == 0 or ends[0] == steps - 1 or not np.all((terminated | truncated)[ends[0]:]):
+        return actions, terminated, truncated, success, obs, 0  # not ManiSkill's flags: validate() judges it
+    end = steps
+    if how == "first":
+        hits = np.flatnonzero(terminated)
+        end = int(hits[0] if len(hits) else ends[0]) + 1
+        obs = index_obs(obs, slice(0, end + 1))
+        actions, success = actions[:end], success[:end]
+    last_terminated = bool(terminated[end - 1])
+    terminated, truncated_out = np.zeros(end, bool), np.zeros(end, bool)
+    terminated[-1], truncated_out[-1] = last_terminated, bool(truncated[end - 1]) and not last_terminated
+    return actions, terminated, truncated_out, success, obs, steps - end
+
+
+def load_demos(
+    path: Union[str, Path],
+    default_instance_id: Optional[int] = None,
+    native: Optional[NativeLayout] = None,
+    success_cut: str = "first",
+) -> DemoDataset:
     """Read a ManiSkill-format demo file pair, with its observations, into a :class:`DemoDataset`.
+
+    Observations may be in the project's layout or in ManiSkill's own nested one
+    (``obs/agent``, ``obs/extra``, ``obs/pointcloud/{xyzw,rgb,segmentation}``, as
+    ``replay_trajectory -o pointcloud`` writes), which ``native`` maps.
+
+    ManiSkill's envs keep running after success, so its files flag ``terminated`` on
+    every step from the first success on. ``success_cut="first"`` ends each such
+    episode at its first terminated step (the success the project's envs end on);
+    ``"whole"`` keeps every step and counts only the last one as terminal. Episodes
+    that terminate on their last step only (the project's files) are the same either way.
 
     :param path: the ``.h5`` file; its ``.json`` must lie beside it
     :param default_instance_id: instance id for episodes that name none (ManiSkill's own demos)
+    :param native: how ManiSkill's nested observations become the project's (default:
+        ``NativeLayout()``: 1200 points, no task masks)
+    :param success_cut: ``"first"`` or ``"whole"`` (above)
     :return: every episode of the file, validated
     :raises DemoFormatError: for any fault, naming the file, episode and key; nothing is returned then
     :raises FileNotFoundError: if either file is missing
     """
+    if success_cut not in SUCCESS_CUTS:
+        raise ValueError(f"success_cut: expected one of {SUCCESS_CUTS}, got {success_cut!r}")
     h5_path = Path(path)
     json_path = _json_path(h5_path)
     for p in (h5_path, json_path):
@@ -329,7 +377,10 @@ def load_demos(path: Union[str, Path], default_instance_id: Optional[int] = None
             terminated = _read_array(group, "terminated", src, eid).astype(bool)
             truncated = _read_array(group, "truncated", src, eid).astype(bool)
             success = _read_array(group, "success", src, eid).astype(bool) if "success" in group else terminated.copy()
-            obs = _read_obs(group["obs"], src, eid)
+            obs = (native or NativeLayout()).read(group["obs"], src, eid) if is_native(group["obs"]) else \
+                _read_obs(group["obs"], src, eid)
+            actions, terminated, truncated, success, obs, cut = _cut_after_success(
+                actions, terminated, truncated, success, obs, success_cut)
             traj = Trajectory(
                 obs=obs,
                 actions=np.asarray(actions, dtype=np.float32),
@@ -342,7 +393,7 @@ def load_demos(path: Union[str, Path], default_instance_id: Optional[int] = None
             )
             traj.validate(src)
             steps = episode.get("elapsed_steps")
-            if steps is not None and int(steps) != len(traj):
+            if steps is not None and int(steps) != len(traj) + cut:
                 raise DemoFormatError(
                     str(json_path), f"expected elapsed_steps to equal the {len(traj)} actions in the .h5, got {steps}",
                     eid, "elapsed_steps",

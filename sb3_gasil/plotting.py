@@ -59,13 +59,14 @@ def plot_training(progress_csv: PathLike, out: PathLike, title: str = "") -> Opt
     return _save(fig, out)
 
 
-def _lines(ax, curves: Mapping[str, Sequence[tuple[float, float]]], ylabel: str, title: str, marker: Optional[str]) -> None:
+def _lines(ax, curves: Mapping[str, Sequence[tuple[float, float]]], ylabel: str, title: str, marker: Optional[str],
+           xlabel: str = "env steps") -> None:
     """One line per label of (x, y) points on ``ax``, labelled and titled."""
     for label, points in curves.items():
         if points:
             xs, ys = zip(*points)
             ax.plot(xs, ys, marker=marker, label=label)
-    ax.set_xlabel("env steps")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend()
@@ -78,10 +79,11 @@ def _save(fig, out: PathLike) -> Path:
     return Path(out)
 
 
-def plot_curves(curves: Mapping[str, Sequence[tuple[float, float]]], out: PathLike, ylabel: str, title: str = "") -> Path:
+def plot_curves(curves: Mapping[str, Sequence[tuple[float, float]]], out: PathLike, ylabel: str, title: str = "",
+                xlabel: str = "env steps") -> Path:
     """One line per label of (x, y) points; for comparing methods (e.g. the paper's Fig. 3)."""
     fig, ax = plt.subplots(figsize=(6, 4))
-    _lines(ax, curves, ylabel, title, marker=None)
+    _lines(ax, curves, ylabel, title, marker=None, xlabel=xlabel)
     return _save(fig, out)
 
 

@@ -168,3 +168,32 @@ def test_a_full_disk_while_saving_demos_leaves_no_file(tmp_path, state_demos, mo
     with pytest.raises(OSError):
         save(state_demos, tmp_path / "new.h5")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(before)
+
+
+def _flag_from(group, name, start):
+    flags = group[name][()]
+    flags[start:] = True
+    _replace(group, name, lambda a: flags)
+
+
+def test_maniskill_end_flags_cut_at_the_first_success_or_kept_whole(state_demo_file, state_demos):
+    """ManiSkill flags terminated (and truncated past the time limit) on every step from the first success on."""
+    t1 = list(state_demos)[1]
+    first = len(t1) - 4
+    _corrupt(state_demo_file, lambda f: (_flag_from(f["traj_1"], "terminated", first), _flag_from(f["traj_1"], "success", first),
+                                         _flag_from(f["traj_1"], "truncated", first - 2)))
+    cut = list(load_demos(state_demo_file))[1]
+    assert len(cut) == first + 1 and cut.is_success and not cut.truncated.any()
+    np.testing.assert_array_equal(cut.actions, t1.actions[: first + 1])
+    np.testing.assert_array_equal(cut.obs, t1.obs[: first + 2])
+    whole = list(load_demos(state_demo_file, success_cut="whole"))[1]
+    assert len(whole) == len(t1) and whole.is_success and whole.terminated.sum() == 1 and not whole.truncated.any()
+    with pytest.raises(ValueError, match="success_cut"):
+        load_demos(state_demo_file, success_cut="last")
+
+
+def test_an_end_flag_that_does_not_hold_to_the_end_is_still_refused(state_demo_file):
+    _corrupt(state_demo_file, lambda f: _replace(f["traj_1"], "terminated", lambda a: np.where(np.arange(len(a)) == 2, True, a)))
+    with pytest.raises(DemoFormatError, match="ends before its last step") as err:
+        load_demos(state_demo_file)
+    assert err.value.episode == 1 and err.value.key == "terminated"

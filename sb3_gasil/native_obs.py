@@ -1,0 +1,114 @@
+"""ManiSkill's own observation layout in demo files, read into the project's layout.
+
+ManiSkill's ``replay_trajectory -o pointcloud`` (and ``RecordEpisode`` on a
+``pointcloud`` env) writes nested groups per episode::
+
+    obs/agent/{qpos, qvel, ...}                    robot state
+    obs/extra/{tcp_pose, goal_pos, ...}            task extras
+    obs/pointcloud/xyzw   (T+1, N, 4) float32      w = 1 for a valid point
+    obs/pointcloud/rgb    (T+1, N, 3) uint8
+    obs/pointcloud/segmentation (T+1, N, 1) int    per-actor / per-link ids
+    obs/sensor_param/...                           camera matrices (not used)
+
+:class:`NativeLayout` says how to turn that into ``xyz`` / ``rgb`` / ``mask`` /
+``state`` (:mod:`sb3_gasil.spaces`): a fixed number of valid points per frame
+(drawn without replacement, with it only when a frame has fewer), the K task
+masks as sets of segmentation ids, and the state as every ``agent`` then
+``extra`` dataset flattened, each group's keys in sorted order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import h5py
+import numpy as np
+
+from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY
+
+NATIVE_GROUPS = ("agent", "extra", "pointcloud")
+STATE_GROUPS = ("agent", "extra")
+
+
+def is_native(obs: h5py.Group | h5py.Dataset) -> bool:
+    """Whether an episode's ``obs`` node is in ManiSkill's nested layout."""
+    return isinstance(obs, h5py.Group) and any(isinstance(obs.get(k), h5py.Group) for k in NATIVE_GROUPS)
+
+
+@dataclass(frozen=True)
+class NativeLayout:
+    """How ManiSkill's nested observations become the project's.
+
+    :param n_points: points per frame in the result
+    :param part_ids: for each task mask, the segmentation ids of its points (``()``: no masks)
+    :param exclude_ids: segmentation ids to drop before drawing (the ground, say)
+    :param seed: seeds the point draw; frame ``t`` of episode ``e`` draws with ``(seed, e, t)``
+    """
+
+    n_points: int = 1200
+    part_ids: tuple[tuple[int, ...], ...] = ()
+    exclude_ids: tuple[int, ...] = ()
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.n_points < 1:
+            raise ValueError(f"n_points: expected >= 1, got {self.n_points}")
+        object.__setattr__(self, "part_ids", tuple(tuple(int(i) for i in ids) for ids in self.part_ids))
+        object.__setattr__(self, "exclude_ids", tuple(int(i) for i in self.exclude_ids))
+
+    def read(self, obs: h5py.Group, source: str, episode: int) -> dict[str, np.ndarray]:
+        """The project's observation arrays of one episode (leading axis: frames)."""
+        from sb3_gasil.demos import DemoFormatError
+
+        state = self._state(obs, source, episode)
+        cloud = obs.get("pointcloud")
+        if not isinstance(cloud, h5py.Group):
+            raise DemoFormatError(source, "expected a 'pointcloud' group (ManiSkill's obs_mode='pointcloud'); for "
+                                  "state-only files use sb3-gasil convert-demos", episode, "obs/pointcloud")
+        for key in ("xyzw", "rgb", "segmentation"):
+            if not isinstance(cloud.get(key), h5py.Dataset):
+                raise DemoFormatError(source, f"expected dataset '{key}', found {sorted(cloud.keys())}", episode,
+                                      f"obs/pointcloud/{key}")
+        xyzw, rgb, seg = cloud["xyzw"][()], cloud["rgb"][()], cloud["segmentation"][()]
+        if xyzw.ndim != 3 or xyzw.shape[-1] != 4:
+            raise DemoFormatError(source, f"expected shape (T, N, 4), got {xyzw.shape}", episode, "obs/pointcloud/xyzw")
+        seg = seg.reshape(seg.shape[0], seg.shape[1])
+        frames = len(xyzw)
+        if len(rgb) != frames or len(seg) != frames or len(state) != frames:
+            raise DemoFormatError(source, f"expected {frames} frames in every observation key, got rgb {len(rgb)}, "
+                                  f"segmentation {len(seg)}, state {len(state)}", episode, "obs")
+        n, k = self.n_points, len(self.part_ids)
+        out = {XYZ_KEY: np.zeros((frames, n, 3), np.float32), RGB_KEY: np.zeros((frames, n, 3), np.uint8),
+               MASK_KEY: np.zeros((frames, n, k), bool), STATE_KEY: state}
+        for t in range(frames):
+            keep = np.flatnonzero((xyzw[t, :, 3] > 0) & ~np.isin(seg[t], self.exclude_ids))
+            if len(keep) == 0:
+                raise DemoFormatError(source, f"expected valid points in every frame, frame {t} has none", episode,
+                                      "obs/pointcloud/xyzw")
+            rng = np.random.default_rng([self.seed, episode, t])
+            idx = rng.choice(keep, n, replace=len(keep) < n)
+            out[XYZ_KEY][t] = xyzw[t, idx, :3]
+            out[RGB_KEY][t] = rgb[t, idx]
+            for j, ids in enumerate(self.part_ids):
+                out[MASK_KEY][t, :, j] = np.isin(seg[t, idx], ids)
+        return out
+
+    @staticmethod
+    def _state(obs: h5py.Group, source: str, episode: int) -> np.ndarray:
+        from sb3_gasil.demos import DemoFormatError
+
+        parts = []
+        for group_name in STATE_GROUPS:
+            group = obs.get(group_name)
+            if group is None:
+                continue
+            for key in sorted(group.keys()):
+                node = group[key]
+                if not isinstance(node, h5py.Dataset):
+                    raise DemoFormatError(source, "expected a dataset, got a group", episode, f"obs/{group_name}/{key}")
+                value = node[()]
+                parts.append(value.reshape(len(value), -1).astype(np.float32))
+        if not parts:
+            raise DemoFormatError(source, f"expected robot state under obs/agent or obs/extra, found {sorted(obs.keys())}",
+                                  episode, "obs/agent")
+        return np.concatenate(parts, axis=1)
+
