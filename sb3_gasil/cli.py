@@ -217,6 +217,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_convert_demos(args: argparse.Namespace) -> int:
+    from sb3_gasil.demos import load_demos
+    from sb3_gasil.envs.maniskill.conversion import convert_demos
+
+    bar = _progress_bar(0, "episodes")
+
+    def progress(n: int, total: int) -> None:
+        bar.total = total
+        bar.update(n - bar.n)
+
+    t0 = time.time()
+    out = convert_demos(args.traj, args.out, env_id=args.env, source=args.source, n_points=args.n_points,
+                        default_instance_id=args.default_instance_id, success_cut=args.success_cut, progress=progress,
+                        **_parse_env_kwargs(args.env_kwargs))
+    bar.close()
+    back = load_demos(out)
+    print(f"wrote {len(back)} episodes ({back.n_transitions} transitions) of {args.traj} to {out} "
+          f"in the project's layout in {time.time() - t0:.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-gasil", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -230,6 +251,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--instances", type=int, nargs="*", default=None, help="ManiSkill tasks: only these instance ids")
     p.set_defaults(func=cmd_demos)
+
+    p = sub.add_parser("convert-demos", help="replay a ManiSkill trajectory file's env states into the project's layout")
+    p.add_argument("traj", help="a ManiSkill .h5 with env_states (its .json beside it)")
+    p.add_argument("--out", required=True, help="the project's .h5 to write")
+    p.add_argument("--env", default=None, help="default: the file's env_info.env_id")
+    p.add_argument("--source", default="mesh", choices=["mesh", "camera"])
+    p.add_argument("--n-points", type=int, default=1200)
+    p.add_argument("--default-instance-id", type=int, default=None, help="for episodes that name none")
+    p.add_argument("--success-cut", default="first", choices=["first", "whole"],
+                   help="first: end each episode at its first success (ManiSkill flags every step after it)")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.set_defaults(func=cmd_convert_demos)
 
     p = sub.add_parser("train", help="train GAILSAC from a zoo config (demos recorded on the spot if none given)")
     p.add_argument("--config", default="zoo_configs/fastdrawer.yml")

@@ -31,6 +31,8 @@ from sb3_gasil.rollout import expert_actor, run_episode
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
 SUCCESS_CUTS = ("first", "whole")
+NO_OBS_HINT = (" (a file recorded with obs_mode='none' holds env states only: replay it into observations with "
+               "`sb3-gasil convert-demos`)")
 
 
 class DemoFormatError(ValueError):
@@ -269,13 +271,11 @@ def _read_obs(node: Union[h5py.Group, h5py.Dataset], source: str, episode: int, 
             )
         out[key] = child[()]
     if not out:
-        raise DemoFormatError(source, "expected observation datasets, got an empty group (a file recorded with "
-                              "obs_mode='none' holds env states only: replay it into observations with "
-                              "`sb3-gasil convert-demos`)", episode, prefix)
+        raise DemoFormatError(source, "expected observation datasets, got an empty group" + NO_OBS_HINT, episode, prefix)
     return out
 
 
-def _instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[int]) -> int:
+def instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[int]) -> int:
     if "instance_id" in episode:
         return int(episode["instance_id"])
     options = (episode.get("reset_kwargs") or {}).get("options") or {}
@@ -289,7 +289,12 @@ def _instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[i
     )
 
 
-def _cut_after_success(actions: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, success: np.ndarray,
+def check_success_cut(how: str) -> None:
+    if how not in SUCCESS_CUTS:
+        raise ValueError(f"success_cut: expected one of {SUCCESS_CUTS}, got {how!r}")
+
+
+def cut_after_success(actions: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, success: np.ndarray,
                        obs: ObsArray, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, ObsArray, int]:
     """ManiSkill's end flags, raised on every step from the first success (or time limit) on, as one last step.
 
@@ -340,8 +345,7 @@ def load_demos(
     :raises DemoFormatError: for any fault, naming the file, episode and key; nothing is returned then
     :raises FileNotFoundError: if either file is missing
     """
-    if success_cut not in SUCCESS_CUTS:
-        raise ValueError(f"success_cut: expected one of {SUCCESS_CUTS}, got {success_cut!r}")
+    check_success_cut(success_cut)
     h5_path = Path(path)
     json_path = _json_path(h5_path)
     for p in (h5_path, json_path):
@@ -372,14 +376,15 @@ def load_demos(
             group = f[name]
             for key in REQUIRED_KEYS:
                 if key not in group:
-                    raise DemoFormatError(src, f"expected key '{key}', found {sorted(group.keys())}", eid, key)
+                    hint = NO_OBS_HINT if key == "obs" and "env_states" in group else ""
+                    raise DemoFormatError(src, f"expected key '{key}', found {sorted(group.keys())}{hint}", eid, key)
             actions = _read_array(group, "actions", src, eid)
             terminated = _read_array(group, "terminated", src, eid).astype(bool)
             truncated = _read_array(group, "truncated", src, eid).astype(bool)
             success = _read_array(group, "success", src, eid).astype(bool) if "success" in group else terminated.copy()
             obs = (native or NativeLayout()).read(group["obs"], src, eid) if is_native(group["obs"]) else \
                 _read_obs(group["obs"], src, eid)
-            actions, terminated, truncated, success, obs, cut = _cut_after_success(
+            actions, terminated, truncated, success, obs, cut = cut_after_success(
                 actions, terminated, truncated, success, obs, success_cut)
             traj = Trajectory(
                 obs=obs,
@@ -387,7 +392,7 @@ def load_demos(
                 terminated=terminated,
                 truncated=truncated,
                 success=success,
-                instance_id=_instance_id_of(episode, src, default_instance_id),
+                instance_id=instance_id_of(episode, src, default_instance_id),
                 episode_id=eid,
                 extra={"episode_seed": episode.get("episode_seed")},
             )

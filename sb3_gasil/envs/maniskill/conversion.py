@@ -1,0 +1,112 @@
+"""ManiSkill trajectory files without observations, replayed into the project's demo layout.
+
+ManiSkill's motion planners, its RL baselines' recordings and any env run with
+``obs_mode="none"`` under ``RecordEpisode`` keep ``env_states`` and actions only.
+:func:`convert_demos` restores each recorded state in an env made by
+:func:`~sb3_gasil.envs.maniskill.make_env` (the same task and control mode, the
+project's point-cloud wrapper on top), takes the observation there, and writes the
+project's ``.h5`` + ``.json`` pair (:func:`sb3_gasil.demos.save_demos`). This is
+how demos of ManiSkill's own asset-based tasks come in.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import h5py
+import numpy as np
+
+from sb3_gasil.demos import (DemoDataset, DemoFormatError, Trajectory, check_success_cut, cut_after_success, instance_id_of,
+                             save_demos)
+from sb3_gasil.envs.maniskill import make_env
+from sb3_gasil.storage import stack_obs
+
+
+def _observation_wrapper(env: Any) -> Any:
+    from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
+
+    cur = env
+    while cur is not None and not isinstance(cur, PointCloudObservationWrapper):
+        cur = getattr(cur, "env", None)
+    return cur
+
+
+def convert_demos(
+    traj_path: Union[str, Path],
+    out: Union[str, Path],
+    env_id: Optional[str] = None,
+    source: str = "mesh",
+    n_points: int = 1200,
+    default_instance_id: Optional[int] = None,
+    success_cut: str = "first",
+    progress: Optional[Callable[[int, int], None]] = None,
+    **env_kwargs: Any,
+) -> Path:
+    """Replay ``traj_path`` (with ``env_states``) through the project's observation wrapper into ``out``.
+
+    :param traj_path: a ManiSkill ``.h5`` trajectory file; its ``.json`` must lie beside it
+    :param out: the project's ``.h5`` to write (``.json`` beside it)
+    :param env_id: the task (default: the file's ``env_info.env_id``)
+    :param source: point source, ``"mesh"`` or ``"camera"``
+    :param n_points: points per observation
+    :param default_instance_id: instance id for episodes that name none
+    :param success_cut: as :func:`sb3_gasil.demos.load_demos`
+    :param env_kwargs: extra ``gym.make`` arguments; the file's ``control_mode`` is used unless given
+    :return: the written ``.h5`` path
+    :raises DemoFormatError: naming the file, episode and key, before anything is written
+    """
+    from mani_skill.trajectory.utils import dict_to_list_of_dicts
+
+    from sb3_gasil.envs.maniskill.pointcloud import SB3Adapter
+
+    check_success_cut(success_cut)
+    traj_path = Path(traj_path)
+    meta_path = traj_path.with_suffix(".json")
+    for p in (traj_path, meta_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"trajectory file not found: {p}")
+    meta = json.loads(meta_path.read_text())
+    info = meta.get("env_info") or {}
+    env_id = env_id or info.get("env_id")
+    if not env_id:
+        raise DemoFormatError(str(meta_path), "expected env_info.env_id (or pass env_id=)", key="env_info")
+    control_mode = (info.get("env_kwargs") or {}).get("control_mode")
+    if control_mode is not None:
+        env_kwargs.setdefault("control_mode", control_mode)
+    env = make_env(env_id, source=source, n_points=n_points, **env_kwargs)
+    wrapper, base = _observation_wrapper(env), env.unwrapped
+    episodes = meta.get("episodes") or []
+    trajs: list[Trajectory] = []
+    try:
+        with h5py.File(traj_path, "r") as f:
+            for k, episode in enumerate(episodes):
+                eid = int(episode["episode_id"])
+                group = f.get(f"traj_{eid}")
+                if group is None or "env_states" not in group:
+                    raise DemoFormatError(str(traj_path), "expected env states to replay (record with "
+                                          "RecordEpisode(save_trajectory=True))", eid, f"traj_{eid}/env_states")
+                reset = episode.get("reset_kwargs") or {}
+                env.reset(seed=reset.get("seed", episode.get("episode_seed")), options=reset.get("options"))
+                frames = []
+                for state in dict_to_list_of_dicts(group["env_states"]):
+                    base.set_state_dict(state)
+                    frames.append(SB3Adapter._unbatch(wrapper.observation(base.get_obs()) if wrapper else base.get_obs()))
+                actions = np.asarray(group["actions"][()], np.float32)
+                terminated, truncated = group["terminated"][()].astype(bool), group["truncated"][()].astype(bool)
+                success = group["success"][()].astype(bool) if "success" in group else terminated.copy()
+                actions, terminated, truncated, success, obs, _ = cut_after_success(
+                    actions, terminated, truncated, success, stack_obs(frames), success_cut)
+                traj = Trajectory(obs=obs, actions=actions, terminated=terminated, truncated=truncated, success=success,
+                                  instance_id=instance_id_of(episode, str(meta_path), default_instance_id),
+                                  episode_id=eid, extra={"episode_seed": episode.get("episode_seed")})
+                traj.validate(str(traj_path))
+                trajs.append(traj)
+                if progress is not None:
+                    progress(k + 1, len(episodes))
+    finally:
+        env.close()
+    env_info = {"env_id": env_id, "env_kwargs": {"source": source, "n_points": n_points, **env_kwargs},
+                "converted_from": str(traj_path)}
+    return save_demos(DemoDataset(trajs, source=str(traj_path)), out, env_info)
