@@ -244,6 +244,36 @@ def plot_tsne(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
     return True
 
 
+def plot_seed_dynamics(runs: list[dict[str, Any]], runs_dir: Path, path: Path, method: str = "I") -> bool:
+    """Per seed of one method (logit form): rollout success, critic and actor loss, D's accuracies.
+
+    The evidence for a method that rises and falls within a run: success in the rollouts against
+    the critic's loss (the relabelled targets it chases) and the actor's loss (alpha log pi - Q, so
+    a rising line is a falling Q).
+    """
+    chosen = [r for r in runs if r["method"] == method and r["reward_form"] == "logit"]
+    series = [(r, _progress(runs_dir, r)) for r in sorted(chosen, key=lambda r: r["seed"])]
+    series = [(r, c) for r, c in series if c is not None and "rollout/ep_rew_mean" in c]
+    if not series:
+        return False
+    panels = (("rollout/ep_rew_mean", "rollout success (stochastic)"), ("train/critic_loss", "critic loss"),
+              ("train/actor_loss", "actor loss (alpha log pi - Q)"), ("disc/acc_generated", "D accuracy on policy data"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.4))
+    for ax, (key, title) in zip(axes, panels):
+        for r, cols in series:
+            x, y = np.asarray(cols["time/total_timesteps"], float), np.asarray(cols.get(key, []), float)
+            ok = np.isfinite(x[: len(y)]) & np.isfinite(y)
+            ax.plot(x[: len(y)][ok], y[ok], label=f"s{r['seed']} (held-out {r['heldout_det']:.2f} / {r['heldout_stoch']:.2f})")
+        ax.set_title(title)
+        ax.set_xlabel("env steps")
+        if key == "train/critic_loss":
+            ax.set_yscale("log")
+    axes[0].legend(fontsize=7, title="final det / stoch", title_fontsize=7)
+    fig.suptitle(f"Method {method}, logit reward, per seed", fontsize=10)
+    _save(fig, path)
+    return True
+
+
 def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -> list[Path]:
     """Every figure the runs allow; returns the files written."""
     steps = max(r.get("env_steps", r["steps"]) for r in runs)
@@ -255,7 +285,8 @@ def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -
     for name, fn in (("heldout_curves", lambda p: plot_heldout_curves(runs, p)),
                      ("instance_share", lambda p: plot_instance_share(runs, runs_dir, p)),
                      ("per_instance", lambda p: plot_per_instance(runs, p)),
-                     ("tsne", lambda p: plot_tsne(runs, runs_dir, p))):
+                     ("tsne", lambda p: plot_tsne(runs, runs_dir, p)),
+                     ("method_I_dynamics", lambda p: plot_seed_dynamics(runs, runs_dir, p))):
         p = out / f"{stem}_{name}.png"
         if fn(p):
             written.append(p)
