@@ -12,22 +12,10 @@ from gymnasium.envs.registration import register, registry
 
 from sb3_gasil.envs.category import CategoryEnv, ScriptedExpert
 from sb3_gasil.envs.fast_drawer import DrawerCategory, DrawerInstance, FastDrawerEnv, FastDrawerExpert
-
-FAST_DRAWER_ID = "GASIL-FastDrawer-v0"
+from sb3_gasil.envs.ids import FAST_DRAWER_ID, MANISKILL_TASK_IDS
 
 if FAST_DRAWER_ID not in registry:
-    register(
-        id=FAST_DRAWER_ID,
-        entry_point="sb3_gasil.envs.fast_drawer:FastDrawerEnv",
-        max_episode_steps=100,
-    )
-
-MANISKILL_TASK_IDS = (
-    "GASIL-OpenCabinetDrawer-v0",
-    "GASIL-OpenCabinetDoor-v0",
-    "GASIL-PushChair-v0",
-    "GASIL-MoveBucket-v0",
-)
+    register(id=FAST_DRAWER_ID, entry_point="sb3_gasil.envs.fast_drawer:FastDrawerEnv", max_episode_steps=100)
 
 
 def is_maniskill_id(env_id: str) -> bool:
@@ -48,21 +36,11 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
     choose the point clouds; every other keyword goes to the env.
     """
     if is_maniskill_id(env_id):
-        from sb3_gasil.envs.maniskill import make_env
+        from sb3_gasil.envs.maniskill.factory import make_env  # here: it loads SAPIEN and ManiSkill
 
         return make_env(env_id, **kwargs)
     return gym.make(env_id, **kwargs)
 
 
-__all__ = [
-    "FAST_DRAWER_ID",
-    "MANISKILL_TASK_IDS",
-    "is_maniskill_id",
-    "make",
-    "CategoryEnv",
-    "DrawerCategory",
-    "DrawerInstance",
-    "FastDrawerEnv",
-    "FastDrawerExpert",
-    "ScriptedExpert",
-]
+__all__ = ["FAST_DRAWER_ID", "MANISKILL_TASK_IDS", "is_maniskill_id", "make", "CategoryEnv", "DrawerCategory",
+           "DrawerInstance", "FastDrawerEnv", "FastDrawerExpert", "ScriptedExpert"]

@@ -29,10 +29,11 @@ import sapien
 import torch
 from mani_skill.utils.building import actors
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs import Articulation, Pose
+from mani_skill.utils.structs import Actor, Articulation, Pose
 
 from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltBucket, BuiltChair, build_bucket, build_chair
+from sb3_gasil.envs.maniskill.experts import BucketExpert, ChairExpert
 from sb3_gasil.envs.maniskill.instances import BucketInstance, ChairInstance
 
 ARM_Y = 0.35
@@ -82,11 +83,6 @@ class _TwoArmEnv(CategoryTaskEnv):
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / 5.0
 
-    def make_expert(self) -> Any:
-        from sb3_gasil.envs.maniskill import experts
-
-        return experts.ChairExpert(self) if isinstance(self, PushChairEnv) else experts.BucketExpert(self)
-
 
 @register_env("GASIL-PushChair-v0", max_episode_steps=150)
 class PushChairEnv(_TwoArmEnv):
@@ -99,6 +95,9 @@ class PushChairEnv(_TwoArmEnv):
     @classmethod
     def make_instance(cls, instance_id: int, category_seed: int) -> ChairInstance:
         return ChairInstance.generate(instance_id, category_seed)
+
+    def make_expert(self) -> ChairExpert:
+        return ChairExpert(self)
 
     def _build_objects(self, options: dict) -> None:
         self.chairs: list[BuiltChair] = [build_chair(self.scene, inst, f"chair_{i}", i) for i, inst in enumerate(self.instances)]
@@ -153,20 +152,21 @@ class PushChairEnv(_TwoArmEnv):
         return torch.where(info["success"], torch.full_like(reward, 5.0), reward)
 
 
-PLATFORM_HALF = (0.12, 0.22, 0.03)
-PLATFORM_X = 0.67
-
-
 @register_env("GASIL-MoveBucket-v0", max_episode_steps=150)
 class MoveBucketEnv(_TwoArmEnv):
     """Lift a procedurally generated bucket, a ball inside, onto a platform (29 train / 10 held-out instances)."""
 
     N_TRAIN = 29
     N_HELDOUT = 10
+    PLATFORM_HALF = (0.12, 0.22, 0.03)  # half extents of the platform's box
+    PLATFORM_X = 0.67  # the platform's centre, ahead of the robots
 
     @classmethod
     def make_instance(cls, instance_id: int, category_seed: int) -> BucketInstance:
         return BucketInstance.generate(instance_id, category_seed)
+
+    def make_expert(self) -> BucketExpert:
+        return BucketExpert(self)
 
     def _build_objects(self, options: dict) -> None:
         self.buckets: list[BuiltBucket] = [build_bucket(self.scene, inst, f"bucket_{i}", i) for i, inst in enumerate(self.instances)]
@@ -177,11 +177,9 @@ class MoveBucketEnv(_TwoArmEnv):
                                 initial_pose=sapien.Pose(p=[0.45, 0, 0.1]))
             for i, inst in enumerate(self.instances)
         ]
-        from mani_skill.utils.structs import Actor
-
         self.ball = Actor.merge(balls, name="ball")
-        self.platform = actors.build_box(self.scene, list(PLATFORM_HALF), color=[0.5, 0.5, 0.55, 1], name="platform",
-                                         body_type="static", initial_pose=sapien.Pose(p=[PLATFORM_X, 0, PLATFORM_HALF[2]]))
+        self.platform = actors.build_box(self.scene, list(self.PLATFORM_HALF), color=[0.5, 0.5, 0.55, 1], name="platform",
+                                         body_type="static", initial_pose=sapien.Pose(p=[self.PLATFORM_X, 0, self.PLATFORM_HALF[2]]))
         self._radius = torch.tensor([inst.radius for inst in self.instances], device=self.device)
         self._height = torch.tensor([inst.height for inst in self.instances], device=self.device)
 
@@ -204,8 +202,8 @@ class MoveBucketEnv(_TwoArmEnv):
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         p = self.bucket.pose.p
-        top = 2 * PLATFORM_HALF[2]
-        on_xy = (torch.abs(p[:, 0] - PLATFORM_X) < PLATFORM_HALF[0]) & (torch.abs(p[:, 1]) < PLATFORM_HALF[1])
+        half, top = self.PLATFORM_HALF, 2 * self.PLATFORM_HALF[2]
+        on_xy = (torch.abs(p[:, 0] - self.PLATFORM_X) < half[0]) & (torch.abs(p[:, 1]) < half[1])
         on_z = torch.abs(p[:, 2] - top) < 0.02
         rel = self.ball.pose.p - p
         ball_in = (torch.linalg.norm(rel[:, :2], dim=1) < self._radius) & (rel[:, 2] > 0) & (rel[:, 2] < self._height + 0.02)
@@ -228,7 +226,7 @@ class MoveBucketEnv(_TwoArmEnv):
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         p = self.bucket.pose.p
-        target = torch.tensor([PLATFORM_X, 0.0, 2 * PLATFORM_HALF[2]], device=self.device)
+        target = torch.tensor([self.PLATFORM_X, 0.0, 2 * self.PLATFORM_HALF[2]], device=self.device)
         reach = 1 - torch.tanh(4 * torch.linalg.norm(self.tcp_positions() - p[:, None] - torch.tensor([0, 0, 0.1]), dim=2).mean(dim=1))
         carry = 2 * (1 - torch.tanh(4 * torch.linalg.norm(p - target, dim=1)))
         reward = reach + carry + info["ball_inside"].float() - info["tilt"].clamp(max=1.0)

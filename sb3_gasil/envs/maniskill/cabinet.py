@@ -13,12 +13,14 @@ from __future__ import annotations
 from typing import Any, Optional
 
 import numpy as np
+import sapien
 import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Articulation, Link, Pose
 
 from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltCabinet, build_cabinet
+from sb3_gasil.envs.maniskill.experts import CabinetExpert
 from sb3_gasil.envs.maniskill.instances import CabinetInstance
 
 OPEN_FRACTION = 0.9
@@ -43,14 +45,10 @@ class _CabinetEnv(CategoryTaskEnv):
     def make_instance(cls, instance_id: int, category_seed: int) -> CabinetInstance:
         return CabinetInstance.generate(instance_id, category_seed, cls.KIND)
 
-    def make_expert(self) -> Any:
-        from sb3_gasil.envs.maniskill.experts import CabinetExpert
-
+    def make_expert(self) -> CabinetExpert:
         return CabinetExpert(self)
 
     def _load_agent(self, options: dict) -> None:
-        import sapien
-
         super()._load_agent(options, sapien.Pose(p=[0, 0, 0]))
 
     def _build_objects(self, options: dict) -> None:

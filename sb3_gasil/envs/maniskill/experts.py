@@ -63,23 +63,29 @@ def _quat_matrix(q: Any) -> np.ndarray:
 class _Waypoints:
     """A phase machine: ``phase`` names the current step, ``t`` counts steps spent in it."""
 
-    def __init__(self) -> None:
-        self.phase = "align"
+    def __init__(self, phase: str = "align") -> None:
+        self.phase = phase
         self.t = 0
 
     def goto(self, phase: str) -> None:
         self.phase, self.t = phase, 0
 
 
-class CabinetExpert:
-    """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`."""
+class _Expert:
+    """An expert of ``env``: a :class:`_Waypoints` machine, at ``FIRST_PHASE`` after each reset."""
+
+    FIRST_PHASE = "align"
 
     def __init__(self, env: Any) -> None:
         self.env = env
         self.reset()
 
     def reset(self) -> None:
-        self.state = _Waypoints()
+        self.state = _Waypoints(self.FIRST_PHASE)
+
+
+class CabinetExpert(_Expert):
+    """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`."""
 
     def _inst(self) -> CabinetInstance:
         return self.env.instances[0]
@@ -156,18 +162,11 @@ class CabinetExpert:
         return m[:3, :3] @ self._inst().hinge_point() + m[:3, 3]
 
 
-class ChairExpert:
+class ChairExpert(_Expert):
     """Pushes the chair's back with both fists towards the goal (see the module docstring)."""
 
+    FIRST_PHASE = "behind"
     PUSH_Y = 0.12  # contact points either side of the back's centre line
-
-    def __init__(self, env: Any) -> None:
-        self.env = env
-        self.reset()
-
-    def reset(self) -> None:
-        self.state = _Waypoints()
-        self.state.phase = "behind"
 
     def _contacts(self) -> np.ndarray:
         """``(2, 3)``: points just behind the back's rear face, for arm 0 (-y) then arm 1 (+y)."""
@@ -206,16 +205,13 @@ class ChairExpert:
         return np.asarray(out, np.float32)
 
 
-class BucketExpert:
-    """Pinches the bucket's rim with both hands, lifts, carries and sets it on the platform."""
+class BucketExpert(_Expert):
+    """Pinches the bucket's rim with both hands, lifts, carries and sets it on the env's platform (``PLATFORM_X``, ``PLATFORM_HALF``)."""
 
-    def __init__(self, env: Any) -> None:
-        self.env = env
-        self.reset()
+    FIRST_PHASE = "above"
 
     def reset(self) -> None:
-        self.state = _Waypoints()
-        self.state.phase = "above"
+        super().reset()
         self._hold: np.ndarray | None = None
 
     def _rim(self) -> np.ndarray:
@@ -235,8 +231,6 @@ class BucketExpert:
         return np.array(points)
 
     def act(self) -> np.ndarray:
-        from sb3_gasil.envs.maniskill.bimanual import PLATFORM_HALF, PLATFORM_X
-
         s = self.state
         s.t += 1
         tcps = _np(self.env.tcp_positions()[0])
@@ -259,8 +253,8 @@ class BucketExpert:
         else:
             assert self._hold is not None
             grip = CLOSED
-            lift = 2 * PLATFORM_HALF[2] + 0.06
-            dx = PLATFORM_X - self._start_x
+            lift = 2 * self.env.PLATFORM_HALF[2] + 0.06
+            dx = self.env.PLATFORM_X - self._start_x
             if s.phase == "lift":
                 targets = self._hold + np.array([0, 0, lift])
                 if np.all(np.abs(targets[:, 2] - tcps[:, 2]) < 0.015) or s.t > 25:
@@ -270,7 +264,7 @@ class BucketExpert:
                 if np.all(np.linalg.norm(targets - tcps, axis=1) < 0.015) or s.t > 30:
                     s.goto("lower")
             elif s.phase == "lower":
-                targets = self._hold + np.array([dx, 0, 2 * PLATFORM_HALF[2] + 0.005])
+                targets = self._hold + np.array([dx, 0, 2 * self.env.PLATFORM_HALF[2] + 0.005])
                 if np.all(np.abs(targets[:, 2] - tcps[:, 2]) < 0.01) or s.t > 25:
                     s.goto("release")
             elif s.phase == "release":

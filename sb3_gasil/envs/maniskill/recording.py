@@ -1,7 +1,7 @@
 """Scripted-expert demonstrations of a SAPIEN task, written by ManiSkill's ``RecordEpisode``.
 
 The files are ManiSkill's ``.h5`` + ``.json`` pair with the point-cloud
-observations of :func:`~sb3_gasil.envs.maniskill.pointcloud.make_env` under
+observations of :func:`~sb3_gasil.envs.maniskill.factory.make_env` under
 ``obs/``, the env states, and each episode's ``reset_kwargs`` (seed and
 ``options.instance_id``), so :func:`sb3_gasil.demos.load_demos` reads them back
 and ManiSkill's replay tools can replay them. Only successful episodes are kept.
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from sb3_gasil.envs.maniskill.pointcloud import make_env
+from sb3_gasil.envs.maniskill.factory import make_env
 
 
 def _record_wrapper(env: Any) -> Any:

@@ -22,6 +22,8 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from sb3_gasil.envs.maniskill.factory import make_batched_env
+
 
 def _to_numpy(x: Any) -> Any:
     if isinstance(x, dict):
@@ -155,15 +157,5 @@ def make_vec_env(env_id: str, num_envs: int, source: str = "mesh", n_points: int
     Each scene holds its own instance (drawn at build, kept for the run: ``reconfiguration_freq=0``).
     Needs ManiSkill's GPU backend for ``num_envs > 1``.
     """
-    from mani_skill.utils.wrappers.flatten import FlattenActionSpaceWrapper
-
-    import sb3_gasil.envs.maniskill  # noqa: F401  (registers the GASIL tasks)
-    from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
-
-    sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
-    env = gym.make(env_id, obs_mode=sim_obs_mode, num_envs=num_envs, sim_backend=sim_backend, **env_kwargs)
-    if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):  # type: ignore[attr-defined]
-        env = FlattenActionSpaceWrapper(env)
-    if obs_mode == "pointcloud":
-        env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed)
+    env = make_batched_env(env_id, num_envs, source, n_points, obs_mode, pointcloud_seed, sim_backend=sim_backend, **env_kwargs)
     return ManiSkillVecEnv(env)
