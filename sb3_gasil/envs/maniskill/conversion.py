@@ -20,7 +20,7 @@ import numpy as np
 
 from sb3_gasil.demos import (DemoDataset, DemoFormatError, Trajectory, check_success_cut, cut_after_success, instance_id_of,
                              save_demos)
-from sb3_gasil.envs.maniskill import make_env
+from sb3_gasil.envs.maniskill.factory import SB3Adapter, make_env
 from sb3_gasil.storage import stack_obs
 
 
@@ -58,8 +58,6 @@ def convert_demos(
     :raises DemoFormatError: naming the file, episode and key, before anything is written
     """
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
-
-    from sb3_gasil.envs.maniskill.pointcloud import SB3Adapter
 
     check_success_cut(success_cut)
     traj_path = Path(traj_path)
