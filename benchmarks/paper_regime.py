@@ -128,7 +128,8 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
     """D's global feature on demo and pushed samples of B_E at the end of a run (the paper's Fig. 4 input)."""
     import torch as th
 
-    from sb3_gasil.buffers import DEMO_SOURCE, SELF_SOURCE, InstanceBalancedExpertBuffer, to_torch_obs
+    from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
+    from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, to_torch_obs
 
     buffer = model.expert_buffer
     storages = (list(buffer.slots.items()) if isinstance(buffer, InstanceBalancedExpertBuffer)

@@ -12,16 +12,11 @@ _vulkan.configure()
 
 from sb3_gasil import envs  # noqa: E402  (registers the envs)
 from sb3_gasil.adversarial import DiscriminatorTrainer  # noqa: E402
-from sb3_gasil.buffers import (  # noqa: E402
-    ExpertBuffer,
-    GAILDictReplayBuffer,
-    GAILReplayBuffer,
-    GeneratedBuffer,
-    InstanceBalancedExpertBuffer,
-)
+from sb3_gasil.buffers import GAILDictReplayBuffer, GAILReplayBuffer  # noqa: E402
 from sb3_gasil.callbacks import SelfImitationCallback  # noqa: E402
 from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos  # noqa: E402
 from sb3_gasil.discriminator import Discriminator  # noqa: E402
+from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer  # noqa: E402
 from sb3_gasil.gail import METHODS, AdversarialImitationMixin  # noqa: E402
 from sb3_gasil.gail_sac import GAILSAC  # noqa: E402
 from sb3_gasil.gail_tqc import GAILTQC  # noqa: E402

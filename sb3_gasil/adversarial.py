@@ -16,10 +16,12 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.logger import Logger
 
-from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, GeneratedBuffer, NpObs, TensorObs
 from sb3_gasil.discriminator import REWARD_FORMS, Discriminator
+from sb3_gasil.expert_buffers import AnyExpertBuffer, GeneratedBuffer
 from sb3_gasil.guards import NonFiniteError, check_nan_policy, first_nonfinite_parameter
 from sb3_gasil.schedules import ProgressiveSchedule
+from sb3_gasil.storage import SELF_SOURCE
+from sb3_gasil.type_aliases import NpObs, TensorObs
 
 
 class DiscriminatorTrainer:

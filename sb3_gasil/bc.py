@@ -27,9 +27,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_gasil.atomic import AtomicSaveMixin
-from sb3_gasil.buffers import to_torch_obs
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import PointCloudPolicy
+from sb3_gasil.storage import to_torch_obs
 
 SelfBC = TypeVar("SelfBC", bound="BC")
 

@@ -1,41 +1,33 @@
-"""Buffers: SAC's replay buffer with rewards from the current discriminator, and the (s, a) buffers of GAIL.
+"""SAC's replay buffers: rewards from the current discriminator, or a share of demonstrations in every batch.
 
 - :class:`GAILReplayBuffer` / :class:`GAILDictReplayBuffer`: SB3's replay buffers
   (same constructor, same samples) whose ``sample`` replaces the stored env reward
   by ``-log D(s, a) + env_reward_coef * r_env`` from the discriminator *at sampling
   time*, so every SAC update sees the current D.
-- :class:`GeneratedBuffer`: B_G, the policy's most recent transitions, emptied every iteration.
-- :class:`ExpertBuffer`: B_E as one FIFO (Method III).
-- :class:`InstanceBalancedExpertBuffer`: B_E as one FIFO slot per training instance (CLIB, Methods IV, V).
+- :class:`GAILCompactDictReplayBuffer`: the same for point clouds, kept compact.
+- :class:`DemoMixReplayBuffer` / :class:`DemoMixDictReplayBuffer`: SACfD's, ``demo_ratio`` of every batch from the demos.
 
-The (s, a) buffers keep observations in a :class:`TransitionStorage`, the one
-place that decides how they are laid out in memory.
+GAIL's (s, a) buffers live in :mod:`sb3_gasil.expert_buffers`, their ring in :mod:`sb3_gasil.storage`;
+both are still importable from here (as pickles written before they moved name them).
 """
 
 from __future__ import annotations
 
-import pickle
-from pathlib import Path
-from typing import Any, Callable, NamedTuple, Optional, Sequence, Union
+from typing import Any, Callable, Optional, Union
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, DictReplayBuffer, ReplayBuffer
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_gasil.atomic import atomic_write
-from sb3_gasil.demos import DemoDataset, Trajectory
+from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer  # noqa: F401
 from sb3_gasil.guards import NonFiniteError
-from sb3_gasil.storage import PointCloudCodec, assign_obs, index_obs, make_codec, obs_nbytes
+from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, PointCloudCodec, TransitionStorage, obs_nbytes, to_torch_obs  # noqa: F401
+from sb3_gasil.type_aliases import NpObs, TensorObs
 
-NpObs = Union[np.ndarray, dict[str, np.ndarray]]
-TensorObs = Union[th.Tensor, dict[str, th.Tensor]]
 RewardFn = Callable[[TensorObs, th.Tensor, th.Tensor], th.Tensor]
-
-DEMO_SOURCE = 0
-SELF_SOURCE = 1
 
 
 # --- SAC replay with relabelled rewards -------------------------------------------------
@@ -71,6 +63,9 @@ class _RelabelMixin:
                 self.nonfinite_batches += 1
         raise AssertionError("unreachable")
 
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> Any:
+        return self._sample_relabelled(lambda: super(_RelabelMixin, self).sample(batch_size, env))  # type: ignore[misc]
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()  # type: ignore[attr-defined]
         state["reward_fn"] = None
@@ -80,15 +75,9 @@ class _RelabelMixin:
 class GAILReplayBuffer(_RelabelMixin, ReplayBuffer):
     """SB3's :class:`ReplayBuffer` with discriminator rewards at sampling time."""
 
-    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> ReplayBufferSamples:
-        return self._sample_relabelled(lambda: super(_RelabelMixin, self).sample(batch_size, env))
-
 
 class GAILDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
     """SB3's :class:`DictReplayBuffer` with discriminator rewards at sampling time."""
-
-    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        return self._sample_relabelled(lambda: super(_RelabelMixin, self).sample(batch_size, env))
 
 
 class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
@@ -103,16 +92,9 @@ class GAILCompactDictReplayBuffer(_RelabelMixin, DictReplayBuffer):
     ``optimize_memory_usage`` is implied; the slot at ``pos`` is never sampled.
     """
 
-    def __init__(
-        self,
-        buffer_size: int,
-        observation_space: spaces.Dict,
-        action_space: spaces.Box,
-        device: Union[th.device, str] = "auto",
-        n_envs: int = 1,
-        optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True,
-    ) -> None:
+    def __init__(self, buffer_size: int, observation_space: spaces.Dict, action_space: spaces.Box,
+                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True) -> None:
         # DictReplayBuffer.__init__ would allocate full-size float arrays: set up BaseBuffer only.
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
@@ -217,7 +199,11 @@ class _DemoMixMixin:
     demo_buffer: Optional[ReplayBuffer] = None
     demo_ratio: float = 0.5
 
-    def _init_demo_mix(self, demo_ratio: float) -> None:
+    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
+                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
+                 handle_timeout_termination: bool = True, demo_ratio: float = 0.5) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,  # type: ignore[call-arg]
+                         handle_timeout_termination)
         if not 0.0 <= demo_ratio <= 1.0:
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
         self.demo_ratio = float(demo_ratio)
@@ -254,14 +240,14 @@ class _DemoMixMixin:
         held = self.demo_buffer.size()
         return int(np.random.binomial(batch_size, held / (held + online)))
 
-    def _mixed(self, batch_size: int, env: Optional[VecNormalize], online_sample: Callable[[int], Any]) -> Any:
+    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> Any:
         n_demo = self._demo_count(batch_size, self.size())  # type: ignore[attr-defined]
         if n_demo == 0:
-            return online_sample(batch_size)
+            return super().sample(batch_size, env)  # type: ignore[misc]
         demo = self.demo_buffer.sample(n_demo, env)  # type: ignore[union-attr]
         if n_demo == batch_size:
             return demo
-        online = online_sample(batch_size - n_demo)
+        online = super().sample(batch_size - n_demo, env)  # type: ignore[misc]
 
         def cat(a: Any, b: Any) -> Any:
             if a is None or b is None:
@@ -276,367 +262,6 @@ class _DemoMixMixin:
 class DemoMixReplayBuffer(_DemoMixMixin, ReplayBuffer):
     """SB3's :class:`ReplayBuffer` whose batches hold ``demo_ratio`` demonstrations (see :meth:`set_demos`)."""
 
-    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
-                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True, demo_ratio: float = 0.5) -> None:
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
-                         handle_timeout_termination)
-        self._init_demo_mix(demo_ratio)
-
-    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> ReplayBufferSamples:
-        return self._mixed(batch_size, env, lambda n: ReplayBuffer.sample(self, n, env))
-
 
 class DemoMixDictReplayBuffer(_DemoMixMixin, DictReplayBuffer):
     """SB3's :class:`DictReplayBuffer` whose batches hold ``demo_ratio`` demonstrations (see :meth:`set_demos`)."""
-
-    def __init__(self, buffer_size: int, observation_space: spaces.Dict, action_space: spaces.Space,
-                 device: Union[th.device, str] = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True, demo_ratio: float = 0.5) -> None:
-        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
-                         handle_timeout_termination)
-        self._init_demo_mix(demo_ratio)
-
-    def sample(self, batch_size: int, env: Optional[VecNormalize] = None) -> DictReplayBufferSamples:  # type: ignore[override]
-        return self._mixed(batch_size, env, lambda n: DictReplayBuffer.sample(self, n, env))
-
-
-# --- (s, a) storage -----------------------------------------------------------------
-class TransitionStorage:
-    """A fixed-capacity FIFO ring of (observation, action) pairs with per-item tags.
-
-    :param observation_space: the env's observation space (arrays take its shapes and dtypes)
-    :param action_space: the env's action space
-    :param capacity: transitions kept; the oldest are overwritten first
-    """
-
-    def __init__(
-        self, observation_space: spaces.Space, action_space: spaces.Box, capacity: int, compact: bool = True
-    ) -> None:
-        if capacity < 1:
-            raise ValueError(f"capacity: expected >= 1, got {capacity}")
-        self.observation_space = observation_space
-        self.action_space = action_space
-        self.capacity = int(capacity)
-        self.codec = make_codec(observation_space, compact)
-        self.obs: NpObs = self.codec.empty(self.capacity)
-        self.actions = np.zeros((self.capacity, *action_space.shape), dtype=np.float32)
-        self.source = np.zeros(self.capacity, dtype=np.int8)
-        self.pos = 0
-        self.size = 0
-        self.added_total = 0
-
-    def __len__(self) -> int:
-        return self.size
-
-    def add(self, obs: NpObs, actions: np.ndarray, source: int = DEMO_SOURCE) -> None:
-        """Append a batch ``(n, ...)`` of transitions, overwriting the oldest when full."""
-        n = int(actions.shape[0])
-        if n == 0:
-            return
-        self.added_total += n
-        if n > self.capacity:  # only the newest capacity items survive anyway
-            obs = index_obs(obs, slice(n - self.capacity, n))
-            actions = actions[n - self.capacity :]
-            n = self.capacity
-        idx = (self.pos + np.arange(n)) % self.capacity
-        assign_obs(self.obs, idx, self.codec.encode(obs))  # type: ignore[arg-type]
-        self.actions[idx] = actions
-        self.source[idx] = source
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = int(min(self.size + n, self.capacity))
-
-    def order(self) -> np.ndarray:
-        """Storage indices from oldest to newest."""
-        start = self.pos if self.size == self.capacity else 0
-        return (start + np.arange(self.size)) % self.capacity
-
-    def get(self, idx: np.ndarray) -> tuple[NpObs, np.ndarray]:
-        """Decoded observations and actions at storage indices ``idx``."""
-        return self.codec.decode(index_obs(self.obs, idx)), self.actions[idx]  # type: ignore[arg-type]
-
-    def clear(self) -> None:
-        self.pos = 0
-        self.size = 0
-
-    def source_counts(self) -> tuple[int, int]:
-        """(demonstration, self-generated) transitions held now."""
-        held = self.source[self.order()]
-        n_self = int(np.sum(held == SELF_SOURCE))
-        return self.size - n_self, n_self
-
-    @property
-    def nbytes(self) -> int:
-        return obs_nbytes(self.obs) + int(self.actions.nbytes + self.source.nbytes)
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Pickle only the rows in use: until the ring wraps they are ``[0, size)``, after it all of them.
-
-        Rows past ``size`` are never read before they are written again, so the buffer unpickles to
-        one that samples and grows exactly as the original (a B_G of 100k capacity holding a few
-        hundred transitions pickles to a few hundred rows).
-        """
-        state = self.__dict__.copy()
-        used = self.capacity if self.size == self.capacity else self.size
-        state["obs"] = index_obs(self.obs, slice(0, used))
-        state["actions"], state["source"] = self.actions[:used], self.source[:used]
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        used = len(self.actions)
-        if used < self.capacity:
-            obs, self.obs = self.obs, self.codec.empty(self.capacity)
-            assign_obs(self.obs, np.arange(used), obs)  # type: ignore[arg-type]
-            actions, source = self.actions, self.source
-            self.actions = np.zeros((self.capacity, *actions.shape[1:]), dtype=actions.dtype)
-            self.source = np.zeros(self.capacity, dtype=source.dtype)
-            self.actions[:used], self.source[:used] = actions, source
-
-
-class SASamples(NamedTuple):
-    """A batch of (observation, action) pairs as tensors."""
-
-    observations: TensorObs
-    actions: th.Tensor
-    #: per sample, :data:`DEMO_SOURCE` or :data:`SELF_SOURCE` (expert buffers only)
-    sources: Optional[np.ndarray] = None
-
-
-def to_torch_obs(obs: NpObs, device: Union[str, th.device]) -> TensorObs:
-    if isinstance(obs, dict):
-        return {k: th.as_tensor(v, device=device) for k, v in obs.items()}
-    return th.as_tensor(obs, device=device)
-
-
-class _SABuffer:
-    """Shared sampling and persistence of the (s, a) buffers."""
-
-    rng: np.random.Generator
-    device: th.device
-
-    def _draw(self, storage: TransitionStorage, n: int) -> tuple[NpObs, np.ndarray, np.ndarray]:
-        """``n`` (observation, action, source) triples drawn uniformly with replacement."""
-        if len(storage) == 0:
-            raise RuntimeError("cannot sample from an empty buffer")
-        idx = storage.order()[self.rng.integers(len(storage), size=n)]
-        obs, actions = storage.get(idx)
-        return obs, actions, storage.source[idx]
-
-    def save(self, path: Union[str, Path]) -> None:
-        """Pickle the buffer (it holds no env handles or tensors on a device); written atomically."""
-        with atomic_write(path) as f:
-            pickle.dump(self, f, protocol=pickle.HIGHEST_PROTOCOL)
-
-    @classmethod
-    def load(cls, path: Union[str, Path], device: Union[str, th.device] = "cpu") -> Any:
-        with open(path, "rb") as f:
-            buffer = pickle.load(f)
-        if not isinstance(buffer, cls):
-            raise TypeError(f"expected a pickled {cls.__name__} in {path}, got {type(buffer).__name__}")
-        buffer.device = th.device(device)
-        return buffer
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["device"] = str(state["device"])
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        state["device"] = th.device(state["device"])
-        self.__dict__.update(state)
-
-
-class GeneratedBuffer(_SABuffer):
-    """B_G: the policy's transitions since the last discriminator update.
-
-    :param capacity: most transitions kept between two clears (the oldest go first)
-    :param seed: seeds the sampling generator
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        capacity: int = 100_000,
-        device: Union[str, th.device] = "cpu",
-        seed: Optional[int] = None,
-    ) -> None:
-        self.storage = TransitionStorage(observation_space, action_space, capacity)
-        self.device = th.device(device)
-        self.rng = np.random.default_rng(seed)
-
-    def __len__(self) -> int:
-        return len(self.storage)
-
-    def add(self, obs: NpObs, actions: np.ndarray) -> None:
-        self.storage.add(obs, actions)
-
-    def sample(self, batch_size: int) -> SASamples:
-        """``batch_size`` pairs drawn with replacement (B_G may hold fewer)."""
-        obs, actions, _ = self._draw(self.storage, batch_size)
-        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device))
-
-    def clear(self) -> None:
-        self.storage.clear()
-
-
-class ExpertBuffer(_SABuffer):
-    """B_E as one FIFO over all instances (Method III; also Methods I, II with demos only).
-
-    :param capacity: transitions kept (paper: 6e5)
-    :param demos: demonstrations to start from
-    :param seed: seeds the sampling generator
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        capacity: int = 600_000,
-        demos: Optional[DemoDataset] = None,
-        device: Union[str, th.device] = "cpu",
-        seed: Optional[int] = None,
-    ) -> None:
-        self.storage = TransitionStorage(observation_space, action_space, capacity)
-        self.instance = np.zeros(self.storage.capacity, dtype=np.int64)
-        self.device = th.device(device)
-        self.rng = np.random.default_rng(seed)
-        if demos is not None:
-            demos.check_spaces(observation_space, action_space)
-            for traj in demos:
-                self.add_trajectory(traj, source=DEMO_SOURCE)
-
-    def __len__(self) -> int:
-        return len(self.storage)
-
-    def add_trajectory(self, traj: Trajectory, source: int = SELF_SOURCE) -> None:
-        """Append a whole episode's (s_t, a_t) pairs."""
-        self.add(index_obs(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
-
-    def add(self, obs: NpObs, actions: np.ndarray, instance_id: int, source: int = SELF_SOURCE) -> None:
-        n = min(int(actions.shape[0]), self.storage.capacity)
-        idx = (self.storage.pos + np.arange(n)) % self.storage.capacity
-        self.storage.add(obs, actions, source)
-        self.instance[idx] = instance_id
-
-    def sample(self, batch_size: int) -> SASamples:
-        obs, actions, sources = self._draw(self.storage, batch_size)
-        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device), sources)
-
-    def instance_shares(self) -> dict[int, float]:
-        """Fraction of the held transitions that belong to each instance."""
-        held = self.instance[self.storage.order()]
-        ids, counts = np.unique(held, return_counts=True)
-        return {int(i): float(c) / max(1, len(held)) for i, c in zip(ids, counts)}
-
-    def sampling_shares(self) -> dict[int, float]:
-        """Expected fraction of a batch drawn from each instance (uniform over transitions: the storage share)."""
-        return self.instance_shares()
-
-    def has_slot(self, instance_id: int) -> bool:
-        return True
-
-
-class InstanceBalancedExpertBuffer(_SABuffer):
-    """B_E as one FIFO slot per training instance (CLIB).
-
-    Every slot starts with its instance's demonstrations and is refreshed, oldest
-    first, by that instance's own successes. A batch takes ``batch_size // n``
-    samples from every slot, and the remainder from slots drawn at random without
-    repetition, so each instance is seen equally often whatever it holds.
-
-    :param instance_ids: one slot per id
-    :param slot_capacity: transitions per slot (paper: 6e3; public code: 3e4)
-    :param demos: demonstrations; every id needs at least one episode
-    :param seed: seeds the sampling generator
-    """
-
-    def __init__(
-        self,
-        observation_space: spaces.Space,
-        action_space: spaces.Box,
-        instance_ids: Optional[Sequence[int]] = None,
-        slot_capacity: int = 6_000,
-        demos: Optional[DemoDataset] = None,
-        device: Union[str, th.device] = "cpu",
-        seed: Optional[int] = None,
-    ) -> None:
-        if instance_ids is None:
-            if demos is None:
-                raise ValueError("InstanceBalancedExpertBuffer needs instance_ids or demos to know its slots")
-            instance_ids = demos.instance_ids
-        ids = sorted({int(i) for i in instance_ids})
-        if not ids:
-            raise ValueError("InstanceBalancedExpertBuffer: expected at least one instance id, got none")
-        self.device = th.device(device)
-        self.rng = np.random.default_rng(seed)
-        self.slot_capacity = int(slot_capacity)
-        self.slots = {i: TransitionStorage(observation_space, action_space, slot_capacity) for i in ids}
-        if demos is not None:
-            demos.check_spaces(observation_space, action_space)
-            groups = demos.by_instance()
-            empty = [i for i in ids if i not in groups]
-            if empty:
-                raise ValueError(
-                    f"InstanceBalancedExpertBuffer: instances {empty} have no demonstrations in {demos.source}; "
-                    "every slot must start with data (drop them from instance_ids or record demos for them)"
-                )
-            extra = sorted(set(groups) - set(ids))
-            if extra:
-                raise ValueError(f"demonstrations in {demos.source} name instances {extra} that have no slot")
-            for _iid, trajs in groups.items():
-                for traj in trajs:
-                    self.add_trajectory(traj, source=DEMO_SOURCE)
-
-    def __len__(self) -> int:
-        return sum(len(s) for s in self.slots.values())
-
-    @property
-    def instance_ids(self) -> list[int]:
-        return list(self.slots)
-
-    def has_slot(self, instance_id: int) -> bool:
-        return int(instance_id) in self.slots
-
-    def add_trajectory(self, traj: Trajectory, source: int = SELF_SOURCE) -> None:
-        self.add(index_obs(traj.obs, slice(0, len(traj))), traj.actions, traj.instance_id, source)
-
-    def add(self, obs: NpObs, actions: np.ndarray, instance_id: int, source: int = SELF_SOURCE) -> None:
-        if int(instance_id) not in self.slots:
-            raise KeyError(f"instance {instance_id} has no slot; slots: {self.instance_ids}")
-        self.slots[int(instance_id)].add(obs, actions, source)
-
-    def slot_counts(self, batch_size: int) -> dict[int, int]:
-        """How many samples each slot gives to a batch of ``batch_size``."""
-        filled = [i for i, s in self.slots.items() if len(s) > 0]
-        if not filled:
-            raise RuntimeError("cannot sample: every slot is empty")
-        share, remainder = divmod(batch_size, len(filled))
-        counts = {i: share for i in filled}
-        for i in self.rng.choice(filled, size=remainder, replace=False):
-            counts[int(i)] += 1
-        return counts
-
-    def sample(self, batch_size: int) -> SASamples:
-        parts = [self._draw(self.slots[i], n) for i, n in self.slot_counts(batch_size).items() if n > 0]
-        if isinstance(parts[0][0], dict):
-            obs: NpObs = {k: np.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}  # type: ignore[index]
-        else:
-            obs = np.concatenate([p[0] for p in parts])  # type: ignore[arg-type]
-        actions = np.concatenate([p[1] for p in parts])
-        sources = np.concatenate([p[2] for p in parts])
-        return SASamples(to_torch_obs(obs, self.device), th.as_tensor(actions, device=self.device), sources)
-
-    def instance_shares(self) -> dict[int, float]:
-        """Fraction of the held transitions in each slot."""
-        total = max(1, len(self))
-        return {i: len(s) / total for i, s in self.slots.items()}
-
-    def sampling_shares(self) -> dict[int, float]:
-        """Expected fraction of a batch drawn from each slot: equal over the non-empty slots."""
-        filled = [i for i, s in self.slots.items() if len(s) > 0]
-        return {i: (1.0 / len(filled) if i in filled else 0.0) for i in self.slots}
-
-
-AnyExpertBuffer = Union[ExpertBuffer, InstanceBalancedExpertBuffer]

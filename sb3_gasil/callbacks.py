@@ -23,8 +23,9 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_gasil.buffers import SELF_SOURCE, AnyExpertBuffer, NpObs
-from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.expert_buffers import AnyExpertBuffer
+from sb3_gasil.storage import SELF_SOURCE, index_obs, stack_obs
+from sb3_gasil.type_aliases import NpObs
 
 
 def _env_copy(obs: NpObs, i: int) -> NpObs:

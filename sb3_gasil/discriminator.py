@@ -18,7 +18,7 @@ the expert) and ``"log_one_minus_d"`` (``log(1 - D)``, never positive).
 
 from __future__ import annotations
 
-from typing import Optional, Sequence, Union
+from typing import Optional, Sequence
 
 import torch as th
 from gymnasium import spaces
@@ -28,8 +28,8 @@ from torch.nn import functional as F
 
 from sb3_gasil.spaces import PointCloudLayout, is_pointcloud_space
 from sb3_gasil.torch_layers import FlatTokenBackbone, MaxPoolHead, PointCloudBackbone, ProgressiveHead
+from sb3_gasil.type_aliases import TensorObs
 
-TensorObs = Union[th.Tensor, dict[str, th.Tensor]]
 REWARD_FORMS = ("neg_log_d", "logit", "log_one_minus_d")
 
 

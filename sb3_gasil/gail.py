@@ -34,21 +34,11 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.atomic import AtomicSaveMixin
-from sb3_gasil.buffers import (
-    DEMO_SOURCE,
-    SELF_SOURCE,
-    AnyExpertBuffer,
-    ExpertBuffer,
-    GAILCompactDictReplayBuffer,
-    GAILDictReplayBuffer,
-    GAILReplayBuffer,
-    GeneratedBuffer,
-    InstanceBalancedExpertBuffer,
-    is_relabelling_buffer,
-)
+from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILDictReplayBuffer, GAILReplayBuffer, is_relabelling_buffer
 from sb3_gasil.callbacks import SelfImitationCallback
 from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.expert_buffers import AnyExpertBuffer, ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
 from sb3_gasil.guards import (
     NonFiniteError,
     check_buffer_memory,
@@ -59,7 +49,7 @@ from sb3_gasil.guards import (
 )
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
-from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs
 from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -233,11 +223,9 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def _check_memory(self) -> None:
         """The buffers are allocated lazily: refuse them before a page is touched if they cannot fit."""
-        buffer = self.adversary.expert_buffer
-        storages = list(buffer.slots.values()) if isinstance(buffer, InstanceBalancedExpertBuffer) else [buffer.storage]
         check_buffer_memory({
             "replay buffer": replay_nbytes(self.replay_buffer),
-            "expert buffer": sum(s.nbytes for s in storages),
+            "expert buffer": sum(s.nbytes for s in self.adversary.expert_buffer.storages),
             "generated buffer": self.adversary.generated_buffer.storage.nbytes,
         })
 
@@ -266,19 +254,13 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             if ids is None:
                 raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
             self._slot_instance_ids = sorted(int(i) for i in ids)
-            expert_buffer = InstanceBalancedExpertBuffer(
-                self.observation_space, self.action_space, ids, int(slot_capacity), demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
+            expert_buffer = InstanceBalancedExpertBuffer(self.observation_space, self.action_space, ids, int(slot_capacity),  # type: ignore[arg-type]
+                                                         demos, self.device, seed=self._buffer_seed(1))
         else:
-            expert_buffer = ExpertBuffer(
-                self.observation_space, self.action_space, int(fifo_size), demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
-        generated = GeneratedBuffer(
-            self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
-            seed=self._buffer_seed(2),
-        )
+            expert_buffer = ExpertBuffer(self.observation_space, self.action_space, int(fifo_size), demos, self.device,  # type: ignore[arg-type]
+                                         seed=self._buffer_seed(1))
+        generated = GeneratedBuffer(self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
+                                    seed=self._buffer_seed(2))
         schedule = ProgressiveSchedule(**self.progressive_schedule) if self.progressive_discriminator else None
         self.adversary = DiscriminatorTrainer(
             discriminator,

@@ -1,7 +1,8 @@
-"""Compact storage of point-cloud observations, for every buffer of the project.
+"""Storage: the one place where the project lays observations out in memory (SB3's own arrays aside).
 
-:class:`PointCloudCodec` keeps one observation of the project's layout in about
-a seventh of its float32 size:
+:class:`TransitionStorage` is the ring of (observation, action) pairs that GAIL's
+(s, a) buffers (:mod:`sb3_gasil.expert_buffers`) are made of. :class:`PointCloudCodec`
+keeps one observation of the project's layout in about a seventh of its float32 size:
 
 - ``xyz``: int16 multiples of ``XYZ_QUANTUM_M`` (2^-12 m, about 0.24 mm), so the
   round-trip error is at most half of that, 0.122 mm, for ``|xyz| < 8 m``
@@ -11,6 +12,8 @@ a seventh of its float32 size:
 - ``state``: float32, unchanged.
 
 :class:`IdentityCodec` stores observations as their space's dtype (flat spaces).
+SAC's point-cloud replay buffer (:class:`~sb3_gasil.buffers.GAILCompactDictReplayBuffer`)
+keeps its observations with :class:`PointCloudCodec` too; the flat ones stay in SB3's arrays.
 """
 
 from __future__ import annotations
@@ -18,15 +21,18 @@ from __future__ import annotations
 from typing import Any, Union
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout, is_pointcloud_space
+from sb3_gasil.type_aliases import NpObs, TensorObs
 
 XYZ_QUANTUM_M = 2.0**-12
 XYZ_MAX_ERROR_M = XYZ_QUANTUM_M / 2
 XYZ_LIMIT_M = 32767 * XYZ_QUANTUM_M
 
-NpObs = Union[np.ndarray, dict[str, np.ndarray]]
+DEMO_SOURCE = 0
+SELF_SOURCE = 1
 
 
 class IdentityCodec:
@@ -121,6 +127,15 @@ def stack_obs(frames: list[NpObs]) -> NpObs:
     return np.stack(frames)  # type: ignore[arg-type]
 
 
+def concat_obs(batches: list[NpObs]) -> NpObs:
+    """Concatenate batches of observations (arrays or dicts of arrays) along the first axis (one: itself)."""
+    if len(batches) == 1:
+        return batches[0]
+    if isinstance(batches[0], dict):
+        return {k: np.concatenate([b[k] for b in batches]) for k in batches[0]}  # type: ignore[index]
+    return np.concatenate(batches)  # type: ignore[arg-type]
+
+
 def assign_obs(target: NpObs, idx: Any, value: NpObs) -> None:
     if isinstance(target, dict):
         for k, arr in target.items():
@@ -133,3 +148,100 @@ def obs_nbytes(obs: NpObs) -> int:
     if isinstance(obs, dict):
         return int(sum(v.nbytes for v in obs.values()))
     return int(obs.nbytes)
+
+
+def to_torch_obs(obs: NpObs, device: Union[str, th.device]) -> TensorObs:
+    if isinstance(obs, dict):
+        return {k: th.as_tensor(v, device=device) for k, v in obs.items()}
+    return th.as_tensor(obs, device=device)
+
+
+class TransitionStorage:
+    """A fixed-capacity FIFO ring of (observation, action) pairs, each tagged :data:`DEMO_SOURCE` or :data:`SELF_SOURCE`.
+
+    :param observation_space: the env's observation space (arrays take its shapes and dtypes)
+    :param action_space: the env's action space
+    :param capacity: transitions kept; the oldest are overwritten first
+    :param compact: point clouds in :class:`PointCloudCodec`'s form (else as the space's dtypes)
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Box, capacity: int, compact: bool = True) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity: expected >= 1, got {capacity}")
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.capacity = int(capacity)
+        self.codec = make_codec(observation_space, compact)
+        self.obs: NpObs = self.codec.empty(self.capacity)
+        self.actions = np.zeros((self.capacity, *action_space.shape), dtype=np.float32)
+        self.source = np.zeros(self.capacity, dtype=np.int8)
+        self.pos = 0
+        self.size = 0
+        self.added_total = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs: NpObs, actions: np.ndarray, source: int = DEMO_SOURCE) -> None:
+        """Append a batch ``(n, ...)`` of transitions, overwriting the oldest when full."""
+        n = int(actions.shape[0])
+        if n == 0:
+            return
+        self.added_total += n
+        if n > self.capacity:  # only the newest capacity items survive anyway
+            obs = index_obs(obs, slice(n - self.capacity, n))
+            actions = actions[n - self.capacity :]
+            n = self.capacity
+        idx = (self.pos + np.arange(n)) % self.capacity
+        assign_obs(self.obs, idx, self.codec.encode(obs))  # type: ignore[arg-type]
+        self.actions[idx] = actions
+        self.source[idx] = source
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = int(min(self.size + n, self.capacity))
+
+    def order(self) -> np.ndarray:
+        """Storage indices from oldest to newest."""
+        start = self.pos if self.size == self.capacity else 0
+        return (start + np.arange(self.size)) % self.capacity
+
+    def get(self, idx: np.ndarray) -> tuple[NpObs, np.ndarray]:
+        """Decoded observations and actions at storage indices ``idx``."""
+        return self.codec.decode(index_obs(self.obs, idx)), self.actions[idx]  # type: ignore[arg-type]
+
+    def clear(self) -> None:
+        self.pos = 0
+        self.size = 0
+
+    def source_counts(self) -> tuple[int, int]:
+        """(demonstration, self-generated) transitions held now."""
+        held = self.source[self.order()]
+        n_self = int(np.sum(held == SELF_SOURCE))
+        return self.size - n_self, n_self
+
+    @property
+    def nbytes(self) -> int:
+        return obs_nbytes(self.obs) + int(self.actions.nbytes + self.source.nbytes)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle only the rows in use: until the ring wraps they are ``[0, size)``, after it all of them.
+
+        Rows past ``size`` are never read before they are written again, so the buffer unpickles to
+        one that samples and grows exactly as the original (a B_G of 100k capacity holding a few
+        hundred transitions pickles to a few hundred rows).
+        """
+        state = self.__dict__.copy()
+        used = self.capacity if self.size == self.capacity else self.size
+        state["obs"] = index_obs(self.obs, slice(0, used))
+        state["actions"], state["source"] = self.actions[:used], self.source[:used]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        used = len(self.actions)
+        if used < self.capacity:
+            obs, self.obs = self.obs, self.codec.empty(self.capacity)
+            assign_obs(self.obs, np.arange(used), obs)  # type: ignore[arg-type]
+            actions, source = self.actions, self.source
+            self.actions = np.zeros((self.capacity, *actions.shape[1:]), dtype=actions.dtype)
+            self.source = np.zeros(self.capacity, dtype=source.dtype)
+            self.actions[:used], self.source[:used] = actions, source

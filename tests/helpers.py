@@ -1,10 +1,25 @@
-"""A tiny deterministic category env for testing episode bookkeeping."""
+"""Test helpers: a tiny deterministic category env for episode bookkeeping, small spaces and point clouds."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+from sb3_gasil.spaces import PointCloudLayout
+
+OBS = spaces.Box(-np.inf, np.inf, (2,), np.float32)
+ACT = spaces.Box(-1, 1, (1,), np.float32)
+LAYOUT = PointCloudLayout(50, 2, 5)
+
+
+def cloud_obs(rng, n, scale=2.0):
+    return {
+        "xyz": rng.uniform(-scale, scale, (n, 50, 3)).astype(np.float32),
+        "rgb": rng.integers(0, 256, (n, 50, 3)).astype(np.uint8),
+        "mask": rng.integers(0, 2, (n, 50, 2)).astype(np.uint8),
+        "state": rng.normal(size=(n, 5)).astype(np.float32),
+    }
 
 
 class CountdownEnv(gym.Env):

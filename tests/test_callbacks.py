@@ -5,8 +5,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.buffers import SELF_SOURCE, InstanceBalancedExpertBuffer
 from sb3_gasil.demos import DemoDataset, Trajectory
+from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
+from sb3_gasil.storage import SELF_SOURCE
 
 from .helpers import CountdownEnv
 

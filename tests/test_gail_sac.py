@@ -301,7 +301,7 @@ def test_disc_train_freq_spellings():
 
 
 def test_auto_buffer_sizes_follow_the_demos():
-    from sb3_gasil.buffers import InstanceBalancedExpertBuffer
+    from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
 
     demos = _countdown_demos()  # instance 0: 2 transitions, instance 1: 4
     venv = DummyVecEnv([lambda: CountdownEnv()])

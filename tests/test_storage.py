@@ -1,28 +1,17 @@
+import pickle
+
 import numpy as np
 import pytest
-import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictReplayBuffer
 
-from sb3_gasil.buffers import GAILCompactDictReplayBuffer, TransitionStorage
-from sb3_gasil.spaces import PointCloudLayout
-from sb3_gasil.storage import XYZ_MAX_ERROR_M, PointCloudCodec
+from sb3_gasil.storage import XYZ_MAX_ERROR_M, PointCloudCodec, TransitionStorage
 
-LAYOUT = PointCloudLayout(50, 2, 5)
-
-
-def _obs(rng, n, scale=2.0):
-    return {
-        "xyz": rng.uniform(-scale, scale, (n, 50, 3)).astype(np.float32),
-        "rgb": rng.integers(0, 256, (n, 50, 3)).astype(np.uint8),
-        "mask": rng.integers(0, 2, (n, 50, 2)).astype(np.uint8),
-        "state": rng.normal(size=(n, 5)).astype(np.float32),
-    }
+from .helpers import ACT, LAYOUT, OBS, cloud_obs
 
 
 def test_codec_round_trip_bounds(rng):
     codec = PointCloudCodec(LAYOUT.space())
-    obs = _obs(rng, 64, scale=7.9)
+    obs = cloud_obs(rng, 64, scale=7.9)
     back = codec.decode(codec.encode(obs))
     err = np.abs(back["xyz"] - obs["xyz"]).max()
     assert err <= XYZ_MAX_ERROR_M + 1e-7 and XYZ_MAX_ERROR_M <= 0.5e-3
@@ -35,7 +24,7 @@ def test_codec_round_trip_bounds(rng):
 
 def test_codec_refuses_far_points(rng):
     codec = PointCloudCodec(LAYOUT.space())
-    obs = _obs(rng, 2)
+    obs = cloud_obs(rng, 2)
     obs["xyz"][1, 3, 0] = 9.0
     with pytest.raises(ValueError, match="'xyz'"):
         codec.encode(obs)
@@ -44,59 +33,36 @@ def test_codec_refuses_far_points(rng):
 def test_transition_storage_is_compact_for_pointclouds(rng):
     s = TransitionStorage(LAYOUT.space(), spaces.Box(-1, 1, (4,), np.float32), 10)
     assert s.obs["xyz"].dtype == np.int16
-    obs = _obs(rng, 3)
+    obs = cloud_obs(rng, 3)
     s.add(obs, np.zeros((3, 4), np.float32))
     back, _ = s.get(s.order())
     assert np.abs(back["xyz"] - obs["xyz"]).max() <= XYZ_MAX_ERROR_M + 1e-7
 
 
-def _fill(buffers, rng, steps, n_envs, constant_rgb=False):
-    obs = _obs(rng, n_envs)
-    t = np.zeros(n_envs, int)
-    for _ in range(steps):
-        nxt = _obs(rng, n_envs)
-        if constant_rgb:  # unchanged keys of terminal observations are not kept twice
-            nxt["rgb"], nxt["mask"] = obs["rgb"].copy(), obs["mask"].copy()
-        t += 1
-        done = rng.random(n_envs) < 0.15
-        timeout = done & (rng.random(n_envs) < 0.5)
-        infos = [{"TimeLimit.truncated": bool(x)} for x in timeout]
-        action = rng.uniform(-1, 1, (n_envs, 4)).astype(np.float32)
-        reward = rng.normal(size=n_envs).astype(np.float32)
-        for b in buffers:
-            b.add(obs, nxt, action, reward, done, infos)
-        # After a done, the env resets: the next obs is a fresh one (not nxt).
-        reset = _obs(rng, n_envs)
-        obs = {k: np.where(done.reshape(-1, *[1] * (v.ndim - 1)), reset[k], nxt[k]) for k, v in nxt.items()}
+def test_storage_fifo_replacement_order():
+    s = TransitionStorage(OBS, ACT, capacity=5)
+    for i in range(7):
+        s.add(np.array([[i, 0]], np.float32), np.array([[i]], np.float32), source=i % 2)
+    obs, acts = s.get(s.order())
+    assert acts[:, 0].tolist() == [2, 3, 4, 5, 6]
+    s.add(np.arange(24, dtype=np.float32).reshape(12, 2), np.arange(12, dtype=np.float32)[:, None])
+    assert s.get(s.order())[1][:, 0].tolist() == [7, 8, 9, 10, 11]
+    assert len(s) == 5 and s.added_total == 19
 
 
-@pytest.mark.parametrize("n_envs, steps, constant_rgb", [(1, 30, False), (3, 30, False), (3, 100, False), (2, 80, True)])
-def test_compact_replay_matches_sb3_dict_buffer(rng, n_envs, steps, constant_rgb):
-    space, act = LAYOUT.space(), spaces.Box(-1, 1, (4,), np.float32)
-    ours = GAILCompactDictReplayBuffer(60 * n_envs, space, act, device="cpu", n_envs=n_envs)
-    ours.reward_fn = lambda o, a, r: r
-    ref = DictReplayBuffer(60 * n_envs, space, act, device="cpu", n_envs=n_envs)
-    _fill([ours, ref], rng, steps, n_envs, constant_rgb)
-    assert ours.size() == ref.size() and ours.pos == ref.pos and ours.full == ref.full
-    valid = np.array([i for i in range(ref.buffer_size if ref.full else ref.pos) if i != ours.pos or not ours.full])
-    np.random.seed(3)
-    a = ours._get_samples(valid)
-    np.random.seed(3)
-    b = ref._get_samples(valid)
-    for k in ("xyz", "rgb", "mask", "state"):
-        tol = XYZ_MAX_ERROR_M + 1e-6 if k == "xyz" else 0
-        assert th.allclose(a.observations[k].float(), b.observations[k].float(), atol=tol), k
-        assert th.allclose(a.next_observations[k].float(), b.next_observations[k].float(), atol=tol), k
-    for field in ("actions", "dones", "rewards"):
-        assert th.equal(getattr(a, field), getattr(b, field)), field
-    assert a.dones.sum() > 0
-
-
-def test_compact_replay_bytes_per_transition(rng):
-    space, act = LAYOUT.space(), spaces.Box(-1, 1, (4,), np.float32)
-    ours = GAILCompactDictReplayBuffer(200, space, act, device="cpu", n_envs=2)
-    _fill([ours], rng, 100, 2)
-    float_space = spaces.Dict({k: spaces.Box(-np.inf, np.inf, s.shape, np.float32) for k, s in space.spaces.items()})
-    ref = DictReplayBuffer(200, float_space, act, device="cpu", n_envs=2)
-    ref_bytes = sum(v.nbytes for v in ref.observations.values()) * 2 + ref.actions.nbytes + 3 * ref.rewards.nbytes
-    assert ours.nbytes < 0.3 * ref_bytes
+def test_storage_pickles_only_the_rows_in_use_and_grows_as_before():
+    big = TransitionStorage(OBS, ACT, capacity=100_000)
+    big.add(np.ones((10, 2), np.float32), np.ones((10, 1), np.float32), source=1)
+    blob = pickle.dumps(big)
+    assert len(blob) < 2_000, "10 rows, not 100k"
+    back = pickle.loads(blob)
+    assert back.capacity == 100_000 and len(back.actions) == 100_000 and len(back) == 10
+    np.testing.assert_array_equal(back.get(back.order())[0], big.get(big.order())[0])
+    for s in (big, back):
+        s.add(np.full((3, 2), 7, np.float32), np.full((3, 1), 7, np.float32))
+    np.testing.assert_array_equal(back.get(back.order())[1], big.get(big.order())[1])
+    assert back.source_counts() == big.source_counts() == (3, 10)
+    full = TransitionStorage(OBS, ACT, capacity=4)
+    full.add(np.arange(12, dtype=np.float32).reshape(6, 2), np.arange(6, dtype=np.float32)[:, None])
+    again = pickle.loads(pickle.dumps(full))
+    assert again.pos == full.pos and again.get(again.order())[1][:, 0].tolist() == [2, 3, 4, 5]
