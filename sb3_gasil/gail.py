@@ -23,6 +23,7 @@ V   all                True                          True              True
 
 from __future__ import annotations
 
+import inspect
 import pathlib
 from typing import TYPE_CHECKING, Any, Optional, Union
 
@@ -485,3 +486,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         """Restore B_E saved by :meth:`save_expert_buffer`."""
         cls = type(self.adversary.expert_buffer)
         self.adversary.expert_buffer = cls.load(path, device=self.device)
+
+
+#: the GAIL arguments, those of :meth:`AdversarialImitationMixin._init_adversarial` (GAILSAC and GAILTQC take them)
+GAIL_ARGS = tuple(name for name in inspect.signature(AdversarialImitationMixin._init_adversarial).parameters if name != "self")

@@ -15,6 +15,7 @@ the method switches are listed in :data:`~sb3_gasil.gail.METHODS`.
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, ClassVar, Optional, Union
 
 import torch as th
@@ -24,7 +25,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
-from sb3_gasil.gail import METHODS, AdversarialImitationMixin, DemoSource, DiscTrainFreq
+from sb3_gasil.gail import GAIL_ARGS, METHODS, AdversarialImitationMixin, DemoSource, DiscTrainFreq
 from sb3_gasil.policies import PointCloudPolicy
 
 __all__ = ["GAILSAC", "METHODS"]
@@ -37,7 +38,8 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     Arguments shared with :class:`stable_baselines3.SAC` mean the same; their
     defaults are the paper's (public code where the paper is silent). With 8
     parallel envs, ``train_freq=1`` and ``gradient_steps=4`` give the paper's
-    4 SAC updates per 8 env steps.
+    4 SAC updates per 8 env steps. SAC's ``n_steps`` is not taken: an n-step return
+    sums stored env rewards, while GAIL's reward is D's at each (s, a) when sampled.
 
     :param expert_demos: demonstrations: a :class:`~sb3_gasil.demos.DemoDataset` or the path
         of a ManiSkill-format ``.h5`` (``.json`` beside it). Never saved in the model zip;
@@ -133,60 +135,13 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         nan_policy: str = "raise",
         _init_setup_model: bool = True,
     ) -> None:
-        self._init_adversarial(
-            expert_demos=expert_demos,
-            n_disc_updates=n_disc_updates,
-            disc_train_freq=disc_train_freq,
-            disc_batch_size=disc_batch_size,
-            disc_learning_rate=disc_learning_rate,
-            disc_weight_decay=disc_weight_decay,
-            disc_kwargs=disc_kwargs,
-            disc_reward_form=disc_reward_form,
-            env_reward_coef=env_reward_coef,
-            prefill_replay_with_demos=prefill_replay_with_demos,
-            generated_buffer_size=generated_buffer_size,
-            progressive_discriminator=progressive_discriminator,
-            progressive_schedule=progressive_schedule,
-            self_imitation=self_imitation,
-            instance_balanced=instance_balanced,
-            expert_buffer_size=expert_buffer_size,
-            slot_capacity=slot_capacity,
-            expert_instance_ids=expert_instance_ids,
-            compact_storage=compact_storage,
-            grow_generator=grow_generator,
-            self_imitation_actions=self_imitation_actions,
-            self_imitation_start=self_imitation_start,
-            nan_policy=nan_policy,
-        )
-        SAC.__init__(
-            self,
-            policy,  # type: ignore[arg-type]
-            env,
-            learning_rate=learning_rate,
-            buffer_size=buffer_size,
-            learning_starts=learning_starts,
-            batch_size=batch_size,
-            tau=tau,
-            gamma=gamma,
-            train_freq=train_freq,
-            gradient_steps=gradient_steps,
-            action_noise=action_noise,
-            replay_buffer_class=replay_buffer_class,
-            replay_buffer_kwargs=replay_buffer_kwargs,
-            optimize_memory_usage=optimize_memory_usage,
-            ent_coef=ent_coef,
-            target_update_interval=target_update_interval,
-            target_entropy=target_entropy,
-            use_sde=use_sde,
-            sde_sample_freq=sde_sample_freq,
-            use_sde_at_warmup=use_sde_at_warmup,
-            stats_window_size=stats_window_size,
-            tensorboard_log=tensorboard_log,
-            policy_kwargs=policy_kwargs,
-            verbose=verbose,
-            seed=seed,
-            device=device,
-            _init_setup_model=False,
-        )
+        passed = locals()  # the arguments (no other local exists yet)
+        self._init_adversarial(**{name: passed[name] for name in GAIL_ARGS})
+        SAC.__init__(self, policy, env, **{name: passed[name] for name in _SAC_ARGS}, _init_setup_model=False)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()
+
+
+#: the arguments GAILSAC hands to SAC: all but the GAIL ones
+_SAC_ARGS = [name for name in inspect.signature(GAILSAC).parameters
+             if name not in {"policy", "env", "_init_setup_model", *GAIL_ARGS}]

@@ -6,16 +6,13 @@ argument is TQC's own, with TQC's defaults.
 
 from __future__ import annotations
 
-import inspect
 from typing import Any, Union
 
 from sb3_contrib import TQC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_gasil.gail import AdversarialImitationMixin, DemoSource
-
-_GAIL_ARGS = [p for p in inspect.signature(AdversarialImitationMixin._init_adversarial).parameters if p != "self"]
+from sb3_gasil.gail import GAIL_ARGS, AdversarialImitationMixin, DemoSource
 
 
 class GAILTQC(AdversarialImitationMixin, TQC):
@@ -35,7 +32,7 @@ class GAILTQC(AdversarialImitationMixin, TQC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        gail_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in _GAIL_ARGS}
+        gail_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in GAIL_ARGS}
         self._init_adversarial(expert_demos=expert_demos, **gail_kwargs)
         TQC.__init__(self, policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:

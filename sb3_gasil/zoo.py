@@ -221,9 +221,9 @@ class ExperimentConfig:
             return GAILSAC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose,
                            **_methods()[self.method], **hyper)
         # The baselines share the env, demos and SAC settings; the discriminator's have no meaning there.
-        from sb3_gasil.gail_tqc import _GAIL_ARGS
+        from sb3_gasil.gail import GAIL_ARGS
 
-        shared = {k: v for k, v in hyper.items() if k not in _GAIL_ARGS}
+        shared = {k: v for k, v in hyper.items() if k not in GAIL_ARGS}
         if self.algo == "sacfd":
             from sb3_gasil.sacfd import SACfD
 

@@ -1,15 +1,18 @@
 import copy
+import inspect
 import zipfile
 
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_gasil import GAILSAC, METHODS
 from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILReplayBuffer
 from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory
+from sb3_gasil.gail import AdversarialImitationMixin
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
 from .helpers import CountdownEnv
@@ -336,3 +339,18 @@ def test_clib_model_loaded_without_demos_keeps_its_slots_and_predicts(tmp_path, 
         loaded.learn(10)
     loaded.set_expert_demos(state_demos)
     loaded.learn(10, reset_num_timesteps=False)
+
+
+#: SAC arguments that GAILSAC does not take, and why
+EXCLUDED_SAC_ARGS = {"n_steps": "an n-step return sums the stored env rewards, while GAIL's reward is D's at each (s, a) "
+                                "when sampled; SB3 also ignores n_steps once replay_buffer_class is set, as GAILSAC does"}
+
+
+def test_gailsac_takes_every_sac_argument_but_the_listed_exclusions():
+    assert set(inspect.signature(SAC).parameters) - set(inspect.signature(GAILSAC).parameters) == set(EXCLUDED_SAC_ARGS)
+
+
+def test_gailsac_gail_defaults_are_those_of_init_adversarial():
+    gail = {n: p for n, p in inspect.signature(AdversarialImitationMixin._init_adversarial).parameters.items() if n != "self"}
+    ours = inspect.signature(GAILSAC).parameters
+    assert {name: p.default for name, p in gail.items()} == {name: ours[name].default for name in gail}
