@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PIP := .venv/bin/pip
 PKG := sb3_gasil
 
-.PHONY: install test test-slow lint format type bench bench-quick bench-paper train clean
+.PHONY: install test test-slow test-maniskill lint format type bench bench-quick bench-paper train clean
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
@@ -22,6 +22,10 @@ test:
 
 test-slow:
 	$(PY) -m pytest -q -m slow tests
+
+# The SAPIEN tests (marked maniskill), the slow ones too: this -m replaces setup.cfg's "not slow".
+test-maniskill:
+	$(PY) -m pytest -q -m maniskill tests
 
 lint:
 	$(PY) -m ruff check $(PKG) tests benchmarks

@@ -308,8 +308,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         """
         scaled = self._scaled_demos()
         assert scaled is not None
-        k = self.n_envs
-        dealt = [scaled.trajectories[i::k] for i in range(min(k, len(scaled)))]
+        n_envs = self.n_envs
+        dealt = [scaled.trajectories[i::n_envs] for i in range(min(n_envs, len(scaled)))]
         streams = [trajectories_to_transitions(trajs) for trajs in dealt]
         lengths = [len(s["actions"]) for s in streams]
         last = []  # where each stream's episodes end
@@ -321,22 +321,22 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         rng = np.random.default_rng(self._buffer_seed(3))
 
         for t in range(max(lengths)):
-            obs, nxt, act, done, infos = [], [], [], [], []
-            for e in range(k):
-                if e < len(streams) and t < lengths[e]:
-                    src, i, end = streams[e], t, bool(last[e][t])
-                    terminated = bool(src["dones"][i])
+            obs, next_obs, act, done, infos = [], [], [], [], []
+            for env_idx in range(n_envs):
+                if env_idx < len(streams) and t < lengths[env_idx]:
+                    transitions, i, end = streams[env_idx], t, bool(last[env_idx][t])
+                    terminated = bool(transitions["dones"][i])
                     truncated = end and not terminated
                 else:
-                    src, i = everything, int(rng.integers(len(everything["actions"])))
+                    transitions, i = everything, int(rng.integers(len(everything["actions"])))
                     terminated, truncated = False, True
-                obs.append(index_obs(src["obs"], i))
-                nxt.append(index_obs(src["next_obs"], i))
-                act.append(src["actions"][i])
+                obs.append(index_obs(transitions["obs"], i))
+                next_obs.append(index_obs(transitions["next_obs"], i))
+                act.append(transitions["actions"][i])
                 done.append(terminated or truncated)
                 infos.append({"TimeLimit.truncated": truncated})
             self.replay_buffer.add(  # type: ignore[union-attr]
-                stack_obs(obs), stack_obs(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos,  # type: ignore[arg-type]
+                stack_obs(obs), stack_obs(next_obs), np.stack(act), np.zeros(n_envs, np.float32), np.array(done), infos,  # type: ignore[arg-type]
             )
 
     def set_expert_demos(self, demos: DemoSource) -> None:

@@ -91,12 +91,6 @@ def test_env_reward_coefficient_adds_env_reward(state_demos):
     assert th.allclose(batch.rewards, expected, atol=1e-6)
 
 
-def _countdown_demos():
-    obs = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], np.float32)
-    t = Trajectory(obs, np.zeros((2, 1), np.float32), np.array([False, True]), np.zeros(2, bool), np.array([False, True]), 0)
-    return DemoDataset([t])
-
-
 def test_terminal_success_vs_timeout_bootstrapping():
     venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2}, max_steps=4, seed_offset=i) for i in range(2)])
     model = GAILSAC("MlpPolicy", venv, expert_demos=_countdown_demos(), learning_starts=10_000, buffer_size=1000, seed=0)

@@ -11,6 +11,8 @@ from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
 
 from .conftest import TINY_DISC, TINY_EXTRACTOR
 
+pytestmark = pytest.mark.maniskill
+
 
 def _model(task: str, n_points: int, n_envs: int, demos_per_instance: int, instances: list[int], **kw) -> GAILSAC:
     demo_env = make_env(task, source="mesh", n_points=n_points, instance_ids=instances)

@@ -11,6 +11,7 @@ from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
 from sb3_gasil.spaces import PointCloudLayout
 
+pytestmark = pytest.mark.maniskill
 UNCONVENTIONAL = "ignore:Your observation .* has an unconventional shape"  # a custom extractor reads them
 
 

@@ -10,6 +10,8 @@ from sb3_gasil.cli import main
 from sb3_gasil.demos import load_demos
 from sb3_gasil.envs.maniskill.recording import record_demos
 
+pytestmark = pytest.mark.maniskill
+
 
 def test_demos_subcommand_records_point_clouds_with_record_episode(tmp_path, capsys):
     out = tmp_path / "drawer.h5"

@@ -5,6 +5,7 @@ import pytest
 
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 
+pytestmark = pytest.mark.maniskill
 ACTION_DIMS = {"GASIL-OpenCabinetDrawer-v0": 7, "GASIL-OpenCabinetDoor-v0": 7, "GASIL-PushChair-v0": 8, "GASIL-MoveBucket-v0": 8}
 # a training and a held-out instance per task, each solved by the expert in the runs of benchmarks/maniskill_tasks.py
 EXPERT_CASES = {
