@@ -23,6 +23,7 @@ V   all                True                          True              True
 
 from __future__ import annotations
 
+import inspect
 import pathlib
 from typing import TYPE_CHECKING, Any, Optional, Union
 
@@ -34,21 +35,11 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.atomic import AtomicSaveMixin
-from sb3_gasil.buffers import (
-    DEMO_SOURCE,
-    SELF_SOURCE,
-    AnyExpertBuffer,
-    ExpertBuffer,
-    GAILCompactDictReplayBuffer,
-    GAILDictReplayBuffer,
-    GAILReplayBuffer,
-    GeneratedBuffer,
-    InstanceBalancedExpertBuffer,
-    is_relabelling_buffer,
-)
+from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILDictReplayBuffer, GAILReplayBuffer, is_relabelling_buffer
 from sb3_gasil.callbacks import SelfImitationCallback
 from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.expert_buffers import AnyExpertBuffer, ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
 from sb3_gasil.guards import (
     NonFiniteError,
     check_buffer_memory,
@@ -59,7 +50,7 @@ from sb3_gasil.guards import (
 )
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
-from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs
 from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -233,11 +224,9 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def _check_memory(self) -> None:
         """The buffers are allocated lazily: refuse them before a page is touched if they cannot fit."""
-        buffer = self.adversary.expert_buffer
-        storages = list(buffer.slots.values()) if isinstance(buffer, InstanceBalancedExpertBuffer) else [buffer.storage]
         check_buffer_memory({
             "replay buffer": replay_nbytes(self.replay_buffer),
-            "expert buffer": sum(s.nbytes for s in storages),
+            "expert buffer": sum(s.nbytes for s in self.adversary.expert_buffer.storages),
             "generated buffer": self.adversary.generated_buffer.storage.nbytes,
         })
 
@@ -266,19 +255,13 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             if ids is None:
                 raise ValueError("instance_balanced=True needs expert_demos (or expert_instance_ids) to know its slots")
             self._slot_instance_ids = sorted(int(i) for i in ids)
-            expert_buffer = InstanceBalancedExpertBuffer(
-                self.observation_space, self.action_space, ids, int(slot_capacity), demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
+            expert_buffer = InstanceBalancedExpertBuffer(self.observation_space, self.action_space, ids, int(slot_capacity),  # type: ignore[arg-type]
+                                                         demos, self.device, seed=self._buffer_seed(1))
         else:
-            expert_buffer = ExpertBuffer(
-                self.observation_space, self.action_space, int(fifo_size), demos, self.device,  # type: ignore[arg-type]
-                seed=self._buffer_seed(1),
-            )
-        generated = GeneratedBuffer(
-            self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
-            seed=self._buffer_seed(2),
-        )
+            expert_buffer = ExpertBuffer(self.observation_space, self.action_space, int(fifo_size), demos, self.device,  # type: ignore[arg-type]
+                                         seed=self._buffer_seed(1))
+        generated = GeneratedBuffer(self.observation_space, self.action_space, self.generated_buffer_size, self.device,  # type: ignore[arg-type]
+                                    seed=self._buffer_seed(2))
         schedule = ProgressiveSchedule(**self.progressive_schedule) if self.progressive_discriminator else None
         self.adversary = DiscriminatorTrainer(
             discriminator,
@@ -325,8 +308,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         """
         scaled = self._scaled_demos()
         assert scaled is not None
-        k = self.n_envs
-        dealt = [scaled.trajectories[i::k] for i in range(min(k, len(scaled)))]
+        n_envs = self.n_envs
+        dealt = [scaled.trajectories[i::n_envs] for i in range(min(n_envs, len(scaled)))]
         streams = [trajectories_to_transitions(trajs) for trajs in dealt]
         lengths = [len(s["actions"]) for s in streams]
         last = []  # where each stream's episodes end
@@ -338,22 +321,22 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         rng = np.random.default_rng(self._buffer_seed(3))
 
         for t in range(max(lengths)):
-            obs, nxt, act, done, infos = [], [], [], [], []
-            for e in range(k):
-                if e < len(streams) and t < lengths[e]:
-                    src, i, end = streams[e], t, bool(last[e][t])
-                    terminated = bool(src["dones"][i])
+            obs, next_obs, act, done, infos = [], [], [], [], []
+            for env_idx in range(n_envs):
+                if env_idx < len(streams) and t < lengths[env_idx]:
+                    transitions, i, end = streams[env_idx], t, bool(last[env_idx][t])
+                    terminated = bool(transitions["dones"][i])
                     truncated = end and not terminated
                 else:
-                    src, i = everything, int(rng.integers(len(everything["actions"])))
+                    transitions, i = everything, int(rng.integers(len(everything["actions"])))
                     terminated, truncated = False, True
-                obs.append(index_obs(src["obs"], i))
-                nxt.append(index_obs(src["next_obs"], i))
-                act.append(src["actions"][i])
+                obs.append(index_obs(transitions["obs"], i))
+                next_obs.append(index_obs(transitions["next_obs"], i))
+                act.append(transitions["actions"][i])
                 done.append(terminated or truncated)
                 infos.append({"TimeLimit.truncated": truncated})
             self.replay_buffer.add(  # type: ignore[union-attr]
-                stack_obs(obs), stack_obs(nxt), np.stack(act), np.zeros(k, np.float32), np.array(done), infos,  # type: ignore[arg-type]
+                stack_obs(obs), stack_obs(next_obs), np.stack(act), np.zeros(n_envs, np.float32), np.array(done), infos,  # type: ignore[arg-type]
             )
 
     def set_expert_demos(self, demos: DemoSource) -> None:
@@ -503,3 +486,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         """Restore B_E saved by :meth:`save_expert_buffer`."""
         cls = type(self.adversary.expert_buffer)
         self.adversary.expert_buffer = cls.load(path, device=self.device)
+
+
+#: the GAIL arguments, those of :meth:`AdversarialImitationMixin._init_adversarial` (GAILSAC and GAILTQC take them)
+GAIL_ARGS = tuple(name for name in inspect.signature(AdversarialImitationMixin._init_adversarial).parameters if name != "self")
