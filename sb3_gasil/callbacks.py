@@ -23,8 +23,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_gasil.expert_buffers import AnyExpertBuffer
-from sb3_gasil.storage import SELF_SOURCE, index_obs, stack_obs
+from sb3_gasil.expert_buffers import AnyExpertBuffer, InstanceBalancedExpertBuffer
+from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs
 from sb3_gasil.type_aliases import NpObs
 
 
@@ -169,6 +169,33 @@ class SelfImitationCallback(BaseCallback):
         with th.no_grad():
             actions = policy._predict(obs_tensor, deterministic=True)  # squashed: already in [-1, 1]
         return actions.cpu().numpy().astype(np.float32).reshape(len(actions), -1)
+
+    def record_buffer_stats(self, logger: Any) -> None:
+        """The ``clib/*`` values: what B_E holds, how batches draw from it, and the pushes so far.
+
+        Called by the model when it dumps its logs. Per-instance values go to csv and
+        TensorBoard only (42 rows would drown the stdout table).
+        """
+        buffer = self.expert_buffer
+        logger.record("clib/pushed_episodes", self.pushed_episodes)
+        logger.record("clib/demo_share", buffer.demo_share())
+        if isinstance(buffer, InstanceBalancedExpertBuffer):
+            for iid, fill in buffer.slot_fills().items():
+                logger.record(f"clib/slot_fill/{iid}", fill, exclude="stdout")
+            for iid, share in buffer.slot_demo_shares().items():
+                logger.record(f"clib/demo_share/{iid}", share, exclude="stdout")
+        for iid, share in buffer.instance_shares().items():
+            logger.record(f"clib/slot_share/{iid}", share, exclude="stdout")
+        for iid, share in buffer.sampling_shares().items():
+            logger.record(f"clib/sample_share/{iid}", share, exclude="stdout")
+        # How noisy the pushed actions are next to the demos' (the evidence for self_imitation_actions).
+        for name, source in (("demo", DEMO_SOURCE), ("self", SELF_SOURCE)):
+            held = buffer.actions_of(source)
+            if len(held) > 1:
+                logger.record(f"clib/action_std_{name}", float(held.std(axis=0).mean()))
+                logger.record(f"clib/action_abs_{name}", float(np.abs(held).mean()))
+        for iid, rate in self.success_rates().items():
+            logger.record(f"clib/success_rate/{iid}", rate, exclude="stdout")
 
     def success_rates(self) -> dict[int, float]:
         """Per-instance success rate of the policy's training episodes so far."""

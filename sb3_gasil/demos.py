@@ -24,36 +24,16 @@ import gymnasium as gym
 import h5py
 import numpy as np
 
-from sb3_gasil.storage import index_obs, stack_obs
+from sb3_gasil.errors import DemoFormatError
 from sb3_gasil.native_obs import NativeLayout, is_native
 from sb3_gasil.rollout import expert_actor, run_episode
+from sb3_gasil.storage import index_obs, stack_obs
 
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
 SUCCESS_CUTS = ("first", "whole")
 NO_OBS_HINT = (" (a file recorded with obs_mode='none' holds env states only: replay it into observations with "
                "`sb3-gasil convert-demos`)")
-
-
-class DemoFormatError(ValueError):
-    """A demonstration file, or an in-memory trajectory, that cannot be used.
-
-    :param source: the file (or ``"<memory>"``)
-    :param episode: the episode id, if the fault belongs to one
-    :param key: the key at fault, if any
-    :param message: what was expected and what was found
-    """
-
-    def __init__(self, source: str, message: str, episode: Optional[int] = None, key: Optional[str] = None) -> None:
-        self.source = source
-        self.episode = episode
-        self.key = key
-        where = source
-        if episode is not None:
-            where += f", episode {episode}"
-        if key is not None:
-            where += f", key '{key}'"
-        super().__init__(f"{message} (in {where})")
 
 
 def _obs_len(obs: ObsArray) -> int:

@@ -48,6 +48,15 @@ class _SABuffer:
     def __len__(self) -> int:
         return sum(len(s) for s in self.storages)
 
+    def demo_share(self) -> float:
+        """Fraction of the held pairs that are demonstrations (the rest: pushed successes)."""
+        return sum(s.source_counts()[0] for s in self.storages) / max(1, len(self))
+
+    def actions_of(self, source: int) -> np.ndarray:
+        """Every held action of one source (``DEMO_SOURCE`` or ``SELF_SOURCE``), oldest first."""
+        held = [s.actions[s.order()][s.source[s.order()] == source] for s in self.storages]
+        return np.concatenate(held) if held else np.zeros((0, 1), np.float32)
+
     def add(self, obs: NpObs, actions: np.ndarray, instance_id: int, source: int = SELF_SOURCE) -> None:
         raise NotImplementedError
 
@@ -233,6 +242,14 @@ class InstanceBalancedExpertBuffer(_SABuffer):
     def _batch_counts(self, batch_size: int) -> list[tuple[TransitionStorage, int]]:
         return [(self.slots[i], n) for i, n in self.slot_counts(batch_size).items() if n > 0]
 
+    def slot_fills(self) -> dict[int, float]:
+        """How full each slot is (held / capacity)."""
+        return {i: len(s) / s.capacity for i, s in self.slots.items()}
+
+    def slot_demo_shares(self) -> dict[int, float]:
+        """Per slot, the fraction of its pairs that are demonstrations."""
+        return {i: s.source_counts()[0] / max(1, len(s)) for i, s in self.slots.items()}
+
     def instance_shares(self) -> dict[int, float]:
         """Fraction of the held transitions in each slot."""
         total = max(1, len(self))
@@ -254,6 +271,9 @@ class AnyExpertBuffer(Protocol):
     def sample(self, batch_size: int) -> SASamples: ...
     def has_slot(self, instance_id: int) -> bool: ...
     def sampling_shares(self) -> dict[int, float]: ...
+    def instance_shares(self) -> dict[int, float]: ...
+    def demo_share(self) -> float: ...
+    def actions_of(self, source: int) -> np.ndarray: ...
     def save(self, path: Union[str, Path]) -> None: ...
     @classmethod
     def load(cls, path: Union[str, Path], device: Union[str, th.device] = "cpu") -> Any: ...

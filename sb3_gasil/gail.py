@@ -50,7 +50,7 @@ from sb3_gasil.guards import (
 )
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
-from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs
+from sb3_gasil.storage import index_obs, stack_obs
 from sb3_gasil.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -435,33 +435,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def dump_logs(self) -> None:
         if self.self_imitation_callback is not None:
-            self._record_expert_buffer_stats()
+            self.self_imitation_callback.record_buffer_stats(self.logger)
         super().dump_logs()
-
-    def _record_expert_buffer_stats(self) -> None:
-        buffer = self.adversary.expert_buffer
-        cb = self.self_imitation_callback
-        assert cb is not None
-        self.logger.record("clib/pushed_episodes", cb.pushed_episodes)
-        storages = list(buffer.slots.values()) if isinstance(buffer, InstanceBalancedExpertBuffer) else [buffer.storage]
-        n_demo = sum(s.source_counts()[0] for s in storages)
-        self.logger.record("clib/demo_share", n_demo / max(1, len(buffer)))
-        if isinstance(buffer, InstanceBalancedExpertBuffer):
-            for iid, slot in buffer.slots.items():
-                # Per-instance values go to csv/tensorboard only: 42 rows would drown the stdout table.
-                self.logger.record(f"clib/slot_fill/{iid}", len(slot) / slot.capacity, exclude="stdout")
-                self.logger.record(f"clib/demo_share/{iid}", slot.source_counts()[0] / max(1, len(slot)), exclude="stdout")
-        for iid, share in buffer.sampling_shares().items():
-            self.logger.record(f"clib/sample_share/{iid}", share, exclude="stdout")
-        # How noisy the pushed actions are next to the demos' (the evidence for self_imitation_actions).
-        for name, source in (("demo", DEMO_SOURCE), ("self", SELF_SOURCE)):
-            actions = [s.actions[s.order()][s.source[s.order()] == source] for s in storages]
-            held = np.concatenate(actions) if actions else np.zeros((0, 1))
-            if len(held) > 1:
-                self.logger.record(f"clib/action_std_{name}", float(held.std(axis=0).mean()))
-                self.logger.record(f"clib/action_abs_{name}", float(np.abs(held).mean()))
-        for iid, rate in cb.success_rates().items():
-            self.logger.record(f"clib/success_rate/{iid}", rate, exclude="stdout")
 
     # --- persistence --------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:

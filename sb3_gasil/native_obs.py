@@ -20,9 +20,11 @@ masks as sets of segmentation ids, and the state as every ``agent`` then
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import h5py
 import numpy as np
 
+from sb3_gasil.errors import DemoFormatError
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY
 
 NATIVE_GROUPS = ("agent", "extra", "pointcloud")
@@ -57,8 +59,6 @@ class NativeLayout:
 
     def read(self, obs: h5py.Group, source: str, episode: int) -> dict[str, np.ndarray]:
         """The project's observation arrays of one episode (leading axis: frames)."""
-        from sb3_gasil.demos import DemoFormatError
-
         state = self._state(obs, source, episode)
         cloud = obs.get("pointcloud")
         if not isinstance(cloud, h5py.Group):
@@ -94,8 +94,6 @@ class NativeLayout:
 
     @staticmethod
     def _state(obs: h5py.Group, source: str, episode: int) -> np.ndarray:
-        from sb3_gasil.demos import DemoFormatError
-
         parts = []
         for group_name in STATE_GROUPS:
             group = obs.get(group_name)

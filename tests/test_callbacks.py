@@ -117,6 +117,8 @@ def test_per_instance_buffer_statistics_are_logged(tmp_path):
     share = share[np.isfinite(share)]
     assert share[0] > share[-1] and np.all(np.diff(share) <= 1e-12)
     assert np.allclose(np.asarray(cols["clib/sample_share/0"])[np.isfinite(cols["clib/sample_share/0"])], 0.5)
+    held = np.asarray(cols["clib/slot_share/0"]) + np.asarray(cols["clib/slot_share/1"])  # what B_E holds, per slot
+    assert np.allclose(held[np.isfinite(held)], 1.0)
 
 
 def test_mean_actions_are_the_policys_deterministic_actions_at_the_pushed_states():

@@ -23,7 +23,10 @@ def test_expert_episode_on_a_named_instance_is_kept_whole_and_succeeds(env):
 
 
 def test_seeded_episodes_repeat_and_unkept_ones_hold_no_frames(env):
-    rng_actions = lambda seed: (lambda r: (lambda obs: r.uniform(-1, 1, 4).astype(np.float32)))(np.random.default_rng(seed))
+    def rng_actions(seed):
+        rng = np.random.default_rng(seed)
+        return lambda obs: rng.uniform(-1, 1, 4).astype(np.float32)
+
     a = run_episode(env, rng_actions(0), seed=9, keep=True)
     b = run_episode(env, rng_actions(0), seed=9, keep=True)
     assert a.instance_id == b.instance_id and a.length == b.length

@@ -18,8 +18,15 @@ from typing import Any, Callable, Optional, Union
 import h5py
 import numpy as np
 
-from sb3_gasil.demos import (DemoDataset, DemoFormatError, Trajectory, check_success_cut, cut_after_success, instance_id_of,
-                             save_demos)
+from sb3_gasil.demos import (
+    DemoDataset,
+    DemoFormatError,
+    Trajectory,
+    check_success_cut,
+    cut_after_success,
+    instance_id_of,
+    save_demos,
+)
 from sb3_gasil.envs.maniskill.factory import SB3Adapter, make_env
 from sb3_gasil.storage import stack_obs
 
