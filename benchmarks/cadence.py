@@ -148,7 +148,6 @@ def main() -> None:
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args()
     from benchmarks.summary import machine
-
     from sb3_gasil.zoo import ExperimentConfig
 
     jobs = [(c, s, args.profile, args.steps, args.eval_freq, args.eval_episodes) for c in args.cadences for s in args.seeds]
