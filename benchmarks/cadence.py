@@ -20,7 +20,7 @@ import json
 import multiprocessing as mp
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -136,6 +136,37 @@ def plot(summary: dict[str, Any], path: Path) -> Optional[Path]:
     return first
 
 
+def run(quick: bool = False, profile: str = "state", cadences: Sequence[str] = CADENCES,
+        seeds: Sequence[int] = (0, 1, 2), steps: Optional[int] = None, eval_freq: int = 4000, eval_episodes: int = 3,
+        workers: int = 2, out: Optional[Path] = None, tag: str = "") -> dict[str, Any]:
+    """Every (cadence, seed) run in ``workers`` processes; writes ``cadence_<profile>[_<tag>].{json,md,png}`` to ``out``."""
+    from benchmarks.summary import machine
+
+    from sb3_gasil.zoo import ExperimentConfig
+
+    if quick:
+        seeds, steps, eval_freq, eval_episodes = seeds[:1], 2000, 1000, 1
+    jobs = [(c, s, profile, steps, eval_freq, eval_episodes) for c in cadences for s in seeds]
+    t0 = time.time()
+    with mp.get_context("spawn").Pool(workers) as pool:
+        runs = pool.map(_job, jobs, chunksize=1)
+    info = machine()
+    summary = {
+        "profile": profile, "config": PROFILES[profile].name, "seeds": list(seeds),
+        "steps": int(steps or ExperimentConfig.from_yaml(PROFILES[profile]).budget), "eval_freq": eval_freq,
+        "eval_episodes": eval_episodes, "workers": workers, "quick": quick,
+        "machine": f"{info.get('cpu', 'cpu')} ({info.get('cores', '?')} cores)", "wall_seconds": time.time() - t0,
+        "runs": runs,
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"cadence_{profile}" + (f"_{tag}" if tag else "")
+        (out / f"{stem}.json").write_text(json.dumps(summary, indent=1))
+        (out / f"{stem}.md").write_text(markdown(summary))
+        plot(summary, out / f"{stem}.png")
+    return summary
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--profile", default="state", choices=sorted(PROFILES))
@@ -145,28 +176,11 @@ def main() -> None:
     parser.add_argument("--eval-freq", type=int, default=4000)
     parser.add_argument("--eval-episodes", type=int, default=3)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--tag", default="", help="a name for a variant, in the output files' names")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args()
-    from benchmarks.summary import machine
-    from sb3_gasil.zoo import ExperimentConfig
-
-    jobs = [(c, s, args.profile, args.steps, args.eval_freq, args.eval_episodes) for c in args.cadences for s in args.seeds]
-    t0 = time.time()
-    with mp.get_context("spawn").Pool(args.workers) as pool:
-        runs = pool.map(_job, jobs, chunksize=1)
-    info = machine()
-    summary = {
-        "profile": args.profile, "config": PROFILES[args.profile].name, "seeds": args.seeds,
-        "steps": int(args.steps or ExperimentConfig.from_yaml(PROFILES[args.profile]).budget),
-        "eval_freq": args.eval_freq, "eval_episodes": args.eval_episodes, "workers": args.workers,
-        "machine": f"{info.get('cpu', 'cpu')} ({info.get('cores', '?')} cores)", "wall_seconds": time.time() - t0,
-        "runs": runs,
-    }
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / f"cadence_{args.profile}.json").write_text(json.dumps(summary, indent=1))
-    (out / f"cadence_{args.profile}.md").write_text(markdown(summary))
-    plot(summary, out / f"cadence_{args.profile}.png")
+    summary = run(False, args.profile, args.cadences, args.seeds, args.steps, args.eval_freq, args.eval_episodes,
+                  args.workers, Path(args.out), args.tag)
     print(markdown(summary))
 
 

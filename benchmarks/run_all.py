@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from benchmarks import (
+    cadence,
     checkpoint_cost,
     env_speed,
     extractor_speed,
@@ -41,6 +42,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         ("maniskill_tasks", maniskill_tasks.run),
         ("checkpoint_cost", checkpoint_cost.run),
         ("profile_breakdown", profile_breakdown.run),
+        ("cadence", cadence.run),
     )
     results = {}
     for name, fn in benches:

@@ -94,6 +94,19 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             sps = r.get("steps_per_s", {})
             out.append(_row(f"{task} env steps/s, mesh source", sps.get("mesh"), "report", None,
                             f"no obs {sps.get('no_obs', float('nan')):.0f}, camera {sps.get('camera', float('nan')):.1f}"))
+    k = results.get("cadence")
+    if k:
+        for cad in ("profile", "official"):
+            rs = [r for r in k["runs"] if r["cadence"] == cad]
+            if not rs:
+                continue
+            reached = [r for r in rs if r["steps_to_threshold"] is not None]
+            steps = float(sum(r["steps_to_threshold"] for r in reached) / len(reached)) if reached else None
+            secs = f"{sum(r['seconds_to_threshold'] for r in reached) / len(reached):.0f} s" if reached else "not reached"
+            out.append(_row(f"env steps to 0.5 held-out success, Method I, {k['config']}, {cad} cadence "
+                            f"(1/{1 / rs[0]['updates_per_env_step']:.0f} SAC updates per env step)", steps, "report", None,
+                            f"{len(reached)}/{len(rs)} seeds within {k['steps']} steps; training time to it: {secs}; "
+                            f"final held-out det {sum(r['heldout_det'] for r in rs) / len(rs):.2f}"))
     c = results.get("checkpoint_cost")
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],

@@ -31,3 +31,19 @@ def test_profile_breakdown_accounts_for_the_whole_run():
     assert min(r["seconds"][p] for p in ("env step", "policy inference", "SAC update", "D update",
                                          "reward relabelling")) > 0
     assert r["seconds"]["other"] >= 0 and r["sac_updates"] > 0 and r["disc_updates"] > 0
+
+
+def test_cadence_benchmark_runs_both_cadences_and_gives_summary_rows(tmp_path):
+    from benchmarks import cadence
+    from benchmarks.summary import rows
+
+    result = cadence.run(quick=True, workers=2, out=tmp_path)
+    by_cadence = {r["cadence"]: r for r in result["runs"]}
+    assert set(by_cadence) == {"profile", "official"}
+    official = by_cadence["official"]
+    assert official["n_envs"] == 8 and official["updates_per_env_step"] == 4 / 64
+    assert by_cadence["profile"]["updates_per_env_step"] > official["updates_per_env_step"]
+    assert [s for s, _, _ in official["curve"]] == [1000, 2000] and all(t >= 0 for _, _, t in official["curve"])
+    names = [r["row"] for r in rows({"cadence": result})]
+    assert sum(n.startswith("env steps to 0.5 held-out success") for n in names) == 2
+    assert (tmp_path / "cadence_state.md").read_text().count("| official |") == 1
