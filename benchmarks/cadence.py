@@ -141,7 +141,6 @@ def run(quick: bool = False, profile: str = "state", cadences: Sequence[str] = C
         workers: int = 2, out: Optional[Path] = None, tag: str = "") -> dict[str, Any]:
     """Every (cadence, seed) run in ``workers`` processes; writes ``cadence_<profile>[_<tag>].{json,md,png}`` to ``out``."""
     from benchmarks.summary import machine
-
     from sb3_gasil.zoo import ExperimentConfig
 
     if quick:
