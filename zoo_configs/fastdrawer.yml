@@ -2,6 +2,14 @@
 # generated instances (42 train / 10 held-out) and scripted-expert demos recorded
 # on the spot. State observations keep it within CPU minutes; see
 # fastdrawer_pointcloud.yml for the point-cloud network.
+#
+# Cadence: this profile keeps the dense cadence (1 SAC update per 2 env steps, a D phase every
+# 8 iterations) and not the authors' ratios (1 per 16, a phase per >= 8 episodes), because at
+# this budget the authors' ratios do not learn the task: Method I, 40k env steps, 3 seeds,
+# held-out det 0.92 +/- 0.06 dense against 0.00 +/- 0.00 official (stoch 0.96 against 0.10);
+# dense reached 0.5 held-out at 20k steps (320 s of training) in every seed
+# (python -m benchmarks.cadence --profile state; benchmarks/results/cadence_state.md).
+# zoo_configs/fastdrawer_paper_regime.yml is the authors' cadence.
 GASIL-FastDrawer-v0:
   env_kwargs:
     obs_mode: state
