@@ -159,3 +159,24 @@ def test_bad_arguments_are_refused():
 def test_gym_make_registered():
     env = gym.make("GASIL-FastDrawer-v0")
     assert env.spec.max_episode_steps == 100
+
+
+def test_expert_noise_scale_scales_the_per_instance_noise():
+    def actions(scale):
+        env = make_env(obs_mode="state", expert_style="per_instance", expert_noise_scale=scale)
+        return _expert_episode(env, env.unwrapped.make_expert(), 3, seed=0)
+
+    quiet, quiet_won = actions(0.0)
+    again, _ = actions(0.0)
+    noisy, _ = actions(1.0)
+    np.testing.assert_array_equal(quiet, again)
+    assert quiet_won, "without noise the strategy still opens the drawer"
+    # without noise the motion action holds still between phases; with it, it changes on almost every step
+    def still(a):
+        return float((np.abs(np.diff(a[:, :3], axis=0)) < 1e-6).mean())
+
+    assert still(quiet) > 0.5 and still(noisy) < 0.05
+    half, _ = actions(0.5)
+    assert np.abs(np.diff(half[:, :3], axis=0)).mean() < np.abs(np.diff(noisy[:, :3], axis=0)).mean()
+    with pytest.raises(ValueError, match="expert_noise_scale"):
+        make_env(obs_mode="state", expert_style="per_instance", expert_noise_scale=-1)

@@ -45,6 +45,8 @@ class FastDrawerEnv(gym.Env):
         every instance, or ``"per_instance"``, the hard variant: a strategy fixed by the instance
         (approach side and detour, grasp point, speeds, pull path, action noise) that the
         observation does not reveal, as demonstrations from separate per-instance experts are
+    :param expert_noise_scale: the hard variant's action noise, as a multiple of each strategy's
+        own (0: none; the strategies still differ by instance)
     """
 
     metadata = {"render_modes": ["rgb_array"]}
@@ -53,11 +55,14 @@ class FastDrawerEnv(gym.Env):
 
     def __init__(self, obs_mode: str = "pointcloud", split: str = "train", n_points: int = 1200, category_seed: int = 0,
                  n_train: int = 42, n_heldout: int = 10, reward_mode: str = "sparse", instance_ids: Optional[list[int]] = None,
-                 render_mode: Optional[str] = None, expert_style: str = "uniform") -> None:
+                 render_mode: Optional[str] = None, expert_style: str = "uniform", expert_noise_scale: float = 1.0) -> None:
         self.render_mode = render_mode
         if expert_style not in EXPERT_STYLES:
             raise ValueError(f"expert_style: expected one of {EXPERT_STYLES}, got {expert_style!r}")
+        if not expert_noise_scale >= 0:
+            raise ValueError(f"expert_noise_scale: expected a number >= 0, got {expert_noise_scale!r}")
         self.expert_style = expert_style
+        self.expert_noise_scale = float(expert_noise_scale)
         if obs_mode not in ("pointcloud", "state"):
             raise ValueError(f"obs_mode: expected 'pointcloud' or 'state', got {obs_mode!r}")
         if reward_mode not in ("sparse", "dense"):

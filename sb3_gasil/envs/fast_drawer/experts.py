@@ -117,6 +117,6 @@ class PerInstanceDrawerExpert(FastDrawerExpert):
         return self._with_noise(delta, close=False, strategy=strategy, damp=self.phase == "insert")
 
     def _with_noise(self, motion: np.ndarray, close: bool, strategy: DrawerStrategy, damp: bool = False) -> np.ndarray:
-        sigma = strategy.noise * (0.3 if damp else 1.0)
+        sigma = strategy.noise * (0.3 if damp else 1.0) * self.env.expert_noise_scale
         noisy = motion + self.env.np_random.normal(0.0, sigma, size=3)
         return np.concatenate([np.clip(noisy, -1.0, 1.0), [1.0 if close else -1.0]]).astype(np.float32)
