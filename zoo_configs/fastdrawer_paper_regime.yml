@@ -16,6 +16,11 @@ GASIL-FastDrawer-v0:
   env_kwargs:
     obs_mode: state
     expert_style: per_instance
+    # Half of each strategy's own action noise: the go/no-go setting. At the full noise Method I
+    # ended at 0.21 +/- 0.19 held-out (det, 5 seeds) and at 0.17 with 100 demos per instance;
+    # at half it ends at 0.38 +/- 0.17 (stoch 0.35), inside the 0.3-0.6 band
+    # (benchmarks/results/paper_regime_{main,demos100,noise05}.md).
+    expert_noise_scale: 0.5
   n_envs: 8
   n_timesteps: 100000
   method: V                   # the full method; --method (or the study) picks another, and the schedule only applies to II and V
