@@ -28,6 +28,7 @@ import pathlib
 from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
+import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -57,6 +58,7 @@ DemoSource = Union[DemoDataset, str, pathlib.Path, None]
 DiscTrainFreq = Union[int, tuple[int, str]]
 DISC_FREQ_UNITS = ("step", "episode")
 SELF_IMITATION_ACTIONS = ("sampled", "mean")
+AMP_MODES = (None, "bf16")
 AUTO = "auto"
 # "auto" buffer sizes, in about the proportions of the authors' public code (about 10k demo frames
 # per instance against 30k-frame slots; a single FIFO of 600-700k for about 235 x 42 demos).
@@ -154,9 +156,13 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self_imitation_actions: str = "sampled",
         self_imitation_start: int = 0,
         nan_policy: str = "raise",
+        amp: Optional[str] = None,
     ) -> None:
         self.expert_demos = expert_demos
         self.nan_policy = check_nan_policy(nan_policy)
+        if amp not in AMP_MODES:
+            raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")
+        self.amp = amp
         parse_disc_train_freq(disc_train_freq)
         for name, size in (("expert_buffer_size", expert_buffer_size), ("slot_capacity", slot_capacity)):
             if size != AUTO and (isinstance(size, str) or int(size) < 1):
@@ -397,14 +403,20 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self._episodes_since_disc_phase += int(np.sum(dones))
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
 
+    def _autocast(self) -> Any:
+        """bfloat16 autocast for the updates when ``amp="bf16"`` (a no-op context otherwise)."""
+        return th.autocast(device_type=self.device.type, dtype=th.bfloat16, enabled=self.amp == "bf16")
+
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        super().train(gradient_steps, batch_size)
+        with self._autocast():
+            super().train(gradient_steps, batch_size)
         self._check_sac_losses()
         self._iterations_since_disc_phase += 1
         n, unit = self._disc_phase_every
         done = self._episodes_since_disc_phase if unit == "episode" else self._iterations_since_disc_phase
         if done >= n:
-            self.adversary.train(self.num_timesteps, self.logger)
+            with self._autocast():
+                self.adversary.train(self.num_timesteps, self.logger)
             self._iterations_since_disc_phase = 0
             self._episodes_since_disc_phase = 0
             if self.grow_generator:

@@ -75,6 +75,9 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         ``"sampled"`` (those the rollout took; the paper's) or ``"mean"`` (the policy's mean action
         at each state, computed when the episode is pushed)
     :param self_imitation_start: env steps before which successes are counted but not pushed
+    :param nan_policy: ``"raise"`` or ``"skip"`` on a non-finite relabelled reward or D loss (see :mod:`sb3_gasil.guards`)
+    :param amp: ``"bf16"`` runs the SAC and discriminator updates' forward and backward passes under
+        ``torch.autocast`` in bfloat16 (parameters, optimiser state and rollouts stay float32); ``None``: float32
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -133,6 +136,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         self_imitation_actions: str = "sampled",
         self_imitation_start: int = 0,
         nan_policy: str = "raise",
+        amp: Optional[str] = None,
         _init_setup_model: bool = True,
     ) -> None:
         passed = locals()  # the arguments (no other local exists yet)

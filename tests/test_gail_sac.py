@@ -348,3 +348,29 @@ def test_gailsac_gail_defaults_are_those_of_init_adversarial():
     gail = {n: p for n, p in inspect.signature(AdversarialImitationMixin._init_adversarial).parameters.items() if n != "self"}
     ours = inspect.signature(GAILSAC).parameters
     assert {name: p.default for name, p in gail.items()} == {name: ours[name].default for name in gail}
+
+
+def test_bf16_autocast_runs_the_updates_in_bfloat16_and_keeps_float32_parameters(state_demos):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from .conftest import SMALL_STATE, make_env
+
+    model = GAILSAC("MlpPolicy", DummyVecEnv([lambda: make_env(**SMALL_STATE)] * 2), expert_demos=state_demos, amp="bf16",
+                    learning_starts=20, batch_size=16, disc_batch_size=16, buffer_size=1000, expert_buffer_size=1000,
+                    policy_kwargs=dict(net_arch=[16]), seed=0)
+    seen: dict[str, set] = {"critic": set(), "disc": set()}
+    critic_linear = next(m for m in model.critic.modules() if isinstance(m, th.nn.Linear))
+    disc_linear = next(m for m in model.adversary.discriminator.modules() if isinstance(m, th.nn.Linear))
+    critic_linear.register_forward_hook(lambda m, i, o: seen["critic"].add(o.dtype))
+    disc_linear.register_forward_hook(lambda m, i, o: seen["disc"].add(o.dtype))
+    model.learn(60)
+    assert th.bfloat16 in seen["critic"] and th.bfloat16 in seen["disc"]
+    assert model._n_updates > 0 and model.adversary.disc_updates_done > 0
+    assert all(p.dtype == th.float32 and th.isfinite(p).all() for p in model.policy.parameters())
+    # rollouts are not autocast: the action the policy predicts is float32 from float32 nets
+    obs = model.env.reset()
+    seen["critic"].clear()
+    model.critic(th.as_tensor(obs, dtype=th.float32), th.zeros((2, 4)))
+    assert seen["critic"] == {th.float32}
+    with pytest.raises(ValueError, match="amp"):
+        GAILSAC("MlpPolicy", make_env(**SMALL_STATE), expert_demos=state_demos, amp="fp16")
