@@ -47,3 +47,15 @@ def test_cadence_benchmark_runs_both_cadences_and_gives_summary_rows(tmp_path):
     names = [r["row"] for r in rows({"cadence": result})]
     assert sum(n.startswith("env steps to 0.5 held-out success") for n in names) == 2
     assert (tmp_path / "cadence_state.md").read_text().count("| official |") == 1
+
+
+def test_gpu_check_runs_its_cpu_part_and_reports_the_gpu_parts_skipped():
+    from benchmarks import gpu_check
+
+    result = gpu_check.run(device="cpu", quick=True)
+    speed = result["update_speed"]
+    assert speed["device"] == "cpu" and speed["bf16_over_fp32_sac"] > 0
+    assert all(speed[p]["sac_updates_per_s"] > 0 and speed[p]["disc_updates_per_s"] > 0 for p in ("fp32", "bf16"))
+    assert result["physx_cuda"] == result["gailsac_run"] == "skipped: no CUDA device"
+    table = gpu_check.markdown(result)
+    assert "bf16 / fp32" in table and "skipped" in table
