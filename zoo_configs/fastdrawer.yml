@@ -9,6 +9,9 @@
 # held-out det 0.92 +/- 0.06 dense against 0.00 +/- 0.00 official (stoch 0.96 against 0.10);
 # dense reached 0.5 held-out at 20k steps (320 s of training) in every seed
 # (python -m benchmarks.cadence --profile state; benchmarks/results/cadence_state.md).
+# Given 200k steps the authors' ratios get there: 0.5 held-out at 127k steps, after 146 s of
+# training (fewer seconds than dense's 320, at 6x the env steps); 0.59 +/- 0.18 at the end
+# (cadence_state_official_200k.md; a separate run, so its seconds compare only roughly).
 # zoo_configs/fastdrawer_paper_regime.yml is the authors' cadence.
 GASIL-FastDrawer-v0:
   env_kwargs:
