@@ -8,6 +8,7 @@ success, and the paper's ``-log D`` (never negative) pays the policy to put
 success off; ``-logit`` does not (see :mod:`sb3_gasil.discriminator`).
 
     python -m benchmarks.learning --methods I V --seeds 0 1 2 --steps 40000
+    python -m benchmarks.learning --methods BC SACfD I --seeds 0 1 2      # the baselines beside Method I
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ from typing import Any, Optional
 import numpy as np
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: baseline rows, and the zoo ``algo`` each runs (the GAILSAC methods I-V are ``gailsac``)
+BASELINES = {"BC": "bc", "SACfD": "sacfd"}
 #: The benchmark's profiles are the zoo configs (what `sb3-gasil train` runs), by short name.
 PROFILES: dict[str, Path] = {
     "state": ZOO / "fastdrawer.yml",                    # privileged state, 4-token D (make train)
@@ -32,8 +35,9 @@ PROFILES: dict[str, Path] = {
 
 def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = "state",
             demos_per_instance: Optional[int] = None, eval_episodes: int = 3, n_envs: Optional[int] = None,
-            extra: Optional[dict[str, Any]] = None) -> dict[str, Any]:
-    """One run of a profile's zoo config; ``extra`` overrides its hyperparams (as a test's smaller sizes)."""
+            extra: Optional[dict[str, Any]] = None, bc_updates: Optional[int] = None) -> dict[str, Any]:
+    """One run of a profile's zoo config; ``extra`` overrides its hyperparams (as a test's smaller sizes),
+    ``bc_updates`` BC's budget (``bc.n_updates``)."""
     import torch as th
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -42,10 +46,16 @@ def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = 
     from sb3_gasil.zoo import ExperimentConfig
 
     th.set_num_threads(1)
-    config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method(method).with_hyperparams(**(extra or {}))
+    config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method("I" if method in BASELINES else method)
+    if method in BASELINES:  # the baselines share the env, demos, SAC settings and evaluation
+        config = config.replace(algo=BASELINES[method])
+    if bc_updates is not None:
+        config = config.replace(bc={**config.bc, "n_updates": int(bc_updates)})
+    config = config.with_hyperparams(**(extra or {}))
     if n_envs is not None:
         config = config.replace(n_envs=n_envs)
-    steps = int(steps or config.budget)
+    # BC's budget is gradient updates (bc.n_updates; it never steps the env); the others' env steps.
+    steps = int(config.budget if method == "BC" else (steps or config.budget))
     demos = config.record_demos(seed=1_000_000, episodes_per_instance=demos_per_instance)
     model = config.build_model(seed, demos, verbose=0)
 
@@ -63,7 +73,8 @@ def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = 
     t0 = time.time()
     model.learn(steps, callback=Record())
     seconds = time.time() - t0
-    out: dict[str, Any] = {"method": method, "seed": seed, "steps": steps, "profile": profile, "train_seconds": seconds,
+    out: dict[str, Any] = {"method": method, "seed": seed, "steps": 0 if method == "BC" else steps, "profile": profile,
+                           "train_seconds": seconds, "gradient_updates": int(getattr(model, "_n_updates", 0)),
                            "expert_reward_curve": curve}
     for split in ("train", "heldout"):
         ev = config.make_env(split)
@@ -74,7 +85,7 @@ def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = 
         if method == "I":
             rnd = evaluate_success(random_policy(ev.action_space, seed), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
             out[f"random_{split}"] = float(np.mean(list(rnd.values())))
-    cb = model.self_imitation_callback
+    cb = getattr(model, "self_imitation_callback", None)
     if cb is not None:
         out["pushed_episodes"] = cb.pushed_episodes
         out["instance_shares"] = {str(k): v for k, v in model.expert_buffer.instance_shares().items()}

@@ -15,6 +15,15 @@ def test_learning_pipeline_in_miniature():
     assert len(out["per_instance_heldout"]) == 10
 
 
+@pytest.mark.parametrize("baseline", ["BC", "SACfD"])
+def test_the_baselines_rows_in_miniature(baseline):
+    out = run_one(baseline, seed=0, steps=600, profile="state", demos_per_instance=1, eval_episodes=1, n_envs=2,
+                  extra=dict(learning_starts=300, batch_size=32), bc_updates=50)
+    assert out["method"] == baseline and 0.0 <= out["success_heldout"] <= 1.0
+    assert out["gradient_updates"] > 0 and len(out["per_instance_heldout"]) == 10
+    assert out["steps"] == (0 if baseline == "BC" else 600)
+
+
 @pytest.mark.slow
 def test_gailsac_beats_random_on_heldout_instances_over_three_seeds():
     results = [run_one("I", seed=s, steps=40_000, profile="state") for s in (0, 1, 2)]
