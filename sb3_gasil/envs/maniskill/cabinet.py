@@ -1,11 +1,23 @@
 """``GASIL-OpenCabinetDrawer-v0`` and ``GASIL-OpenCabinetDoor-v0``.
 
-One Panda arm (fixed base at the origin, facing +x, ``pd_ee_delta_pos`` by
-default: 3-D TCP displacement of up to 10 cm a step plus the gripper, 4-D
-actions) in front of a procedurally generated cabinet. Each episode turns the
-cabinet by up to 0.25 rad and places its target handle 0.58-0.66 m in front
-of the robot, within 8 cm of its midline. Success: the target drawer or door
-opened to at least 90% of its range and at rest; success ends the episode.
+A procedurally generated cabinet, opened by one of two robots (the ``robot``
+env kwarg), both with ``pd_ee_delta_pose`` control by default:
+
+- ``"panda_fixed"`` (the default): a Panda arm fixed at the origin, facing +x;
+  7-D actions (TCP displacement of up to 10 cm and rotation of up to 0.1 rad a
+  step, gripper). Each episode turns the cabinet by up to 0.25 rad and places
+  its target handle 0.62-0.70 m (a door's 0.70-0.76 m) in front of the robot,
+  near its midline;
+- ``"fetch"``: ManiSkill's Fetch, a mobile base with one arm, as in ManiSkill's
+  ``OpenCabinetDrawer-v1``; 12-D actions (arm TCP displacement and rotation in
+  the torso frame, gripper, head pan/tilt and torso lift deltas, base forward
+  and turning velocity). The cabinet is placed as for the Panda; the robot
+  starts 0.8-1.5 m from the target handle, within 0.6 rad of the handle's
+  outward normal, heading for the handle to within 0.6 rad, so every episode
+  drives the base.
+
+Success: the target drawer or door opened to at least 90% of its range and at
+rest; success ends the episode.
 """
 
 from __future__ import annotations
@@ -15,22 +27,39 @@ from typing import Any, Optional
 import numpy as np
 import sapien
 import torch
+from mani_skill.agents.robots.fetch.fetch import FETCH_WHEELS_COLLISION_BIT
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Articulation, Link, Pose
 
 from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltCabinet, build_cabinet
-from sb3_gasil.envs.maniskill.experts import CabinetExpert
+from sb3_gasil.envs.maniskill.experts import CabinetExpert, MobileCabinetExpert
 from sb3_gasil.envs.maniskill.instances import CabinetInstance
 
 OPEN_FRACTION = 0.9
 HANDLE_X_RANGE = (0.62, 0.70)
 HANDLE_Y_RANGE = (-0.08, 0.08)
 YAW_RANGE = 0.25
+ROBOTS = {"panda_fixed": "panda", "fetch": "fetch"}  # the robot option -> ManiSkill's agent
+MOBILE_START_DISTANCE = (0.8, 1.5)  # from the target handle to the base's centre, metres
+MOBILE_START_BEARING = 0.6  # the base starts within this angle (rad) of the handle's outward normal
+MOBILE_START_HEADING = 0.6  # and heads for the handle to within this angle
+# Fetch's joints: base x, y, yaw, torso, head pan, shoulder pan, head tilt, shoulder lift, upper arm roll, elbow,
+# forearm roll, wrist flex, wrist roll, fingers. At rest the arm folds sideways at shoulder height, the hand level,
+# pointing ahead, 0.62 m ahead of the base's centre and 0.26 m to its right
+FETCH_REST = (0, 0, 0, 0, 0, -1.5, 0, 0, np.pi / 2, 2.2, 0, -0.7, -np.pi / 2, 0.04, 0.04)
+FETCH_ARM = [5, 7, 8, 9, 10, 11, 12]  # the arm's joints among them
 
 
 class _CabinetEnv(CategoryTaskEnv):
-    SUPPORTED_ROBOTS = ["panda"]
+    """The cabinet tasks (see the module docstring).
+
+    :param robot: ``"panda_fixed"`` (a Panda fixed at the origin) or ``"fetch"`` (ManiSkill's mobile Fetch)
+    :param control_mode: one of the robot's ManiSkill controller configurations
+    """
+
+    SUPPORTED_ROBOTS = ["panda", "fetch"]
+    MOBILE_CAMERA_EYES = ((-1.3, -1.1, 1.8), (-1.3, 1.1, 1.8))
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     KIND = "drawer"
     HANDLE_X_RANGE = HANDLE_X_RANGE
@@ -38,20 +67,33 @@ class _CabinetEnv(CategoryTaskEnv):
     def _handle_y_range(self, inst: CabinetInstance) -> tuple[float, float]:
         return HANDLE_Y_RANGE
 
-    def __init__(self, *args: Any, robot_uids: str = "panda", control_mode: Optional[str] = "pd_ee_delta_pose", **kwargs: Any) -> None:
-        super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode, **kwargs)
+    def __init__(self, *args: Any, robot: str = "panda_fixed", control_mode: Optional[str] = "pd_ee_delta_pose",
+                 **kwargs: Any) -> None:
+        if robot not in ROBOTS:
+            raise ValueError(f"robot: expected one of {tuple(ROBOTS)}, got {robot!r}")
+        self.robot_name = robot
+        if self.mobile:
+            self.CAMERA_EYES = self.MOBILE_CAMERA_EYES  # further back: the robot starts up to 1.5 m from the handle
+        super().__init__(*args, robot_uids=ROBOTS[robot], control_mode=control_mode, **kwargs)
+
+    @property
+    def mobile(self) -> bool:
+        """Whether the robot drives a base (``robot="fetch"``)."""
+        return self.robot_name == "fetch"
 
     @classmethod
     def make_instance(cls, instance_id: int, category_seed: int) -> CabinetInstance:
         return CabinetInstance.generate(instance_id, category_seed, cls.KIND)
 
     def make_expert(self) -> CabinetExpert:
-        return CabinetExpert(self)
+        return MobileCabinetExpert(self) if self.mobile else CabinetExpert(self)
 
     def _load_agent(self, options: dict) -> None:
         super()._load_agent(options, sapien.Pose(p=[0, 0, 0]))
 
     def _build_objects(self, options: dict) -> None:
+        if self.mobile:  # Fetch's wheels would drag on the floor: its base is driven through its root joints
+            self.ground.set_collision_group_bit(group=2, bit_idx=FETCH_WHEELS_COLLISION_BIT, bit=1)
         self.cabinets: list[BuiltCabinet] = []
         for i, inst in enumerate(self.instances):
             self.cabinets.append(build_cabinet(self.scene, inst, f"cabinet_{i}", i))
@@ -66,7 +108,7 @@ class _CabinetEnv(CategoryTaskEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
         with torch.device(self.device):
             b = len(env_idx)
-            ps, qs = [], []
+            ps, qs, bases = [], [], []
             for i in env_idx.tolist():
                 rng = self._batched_episode_rng[i]
                 inst = self.instances[i]
@@ -79,12 +121,34 @@ class _CabinetEnv(CategoryTaskEnv):
                 pose = yaw_pose([p[0], p[1], 0.0], rot)
                 ps.append(pose.p)
                 qs.append(pose.q)
+                if self.mobile:
+                    bases.append(self._mobile_start(rng, target, rot))
             self.cabinet.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(ps)), q=torch.tensor(np.array(qs))))
             qlim = self.cabinet.get_qlimits()
             self.cabinet.set_qpos(qlim[env_idx, :, 0])
             self.cabinet.set_qvel(torch.zeros_like(self.cabinet.qpos[env_idx]))
             self.agent.robot.set_pose(Pose.create_from_pq(p=torch.zeros((b, 3))))
-            self.agent.reset(self._robot_rest_qpos(b))
+            if self.mobile:
+                qpos = torch.tensor(FETCH_REST, dtype=torch.float32).repeat(b, 1)
+                qpos[:, FETCH_ARM] += torch.randn((b, len(FETCH_ARM))) * self.robot_init_qpos_noise
+                qpos[:, :3] = torch.tensor(np.array(bases), dtype=torch.float32)
+                self.agent.reset(qpos)
+            else:
+                self.agent.reset(self._robot_rest_qpos(b))
+
+    @staticmethod
+    def _mobile_start(rng: Any, handle_xy: np.ndarray, rot: float) -> np.ndarray:
+        """The mobile base's start ``(x, y, yaw)``: near the normal out of the handle, heading roughly for it.
+
+        :param rng: the scene's episode rng
+        :param handle_xy: the target handle's position (cabinet closed)
+        :param rot: the cabinet's yaw, its front facing ``(cos rot, sin rot)``
+        """
+        dist = rng.uniform(*MOBILE_START_DISTANCE)
+        bearing = rot + rng.uniform(-MOBILE_START_BEARING, MOBILE_START_BEARING)
+        xy = handle_xy + dist * np.array([np.cos(bearing), np.sin(bearing)])
+        yaw = bearing + np.pi + rng.uniform(-MOBILE_START_HEADING, MOBILE_START_HEADING)
+        return np.array([xy[0], xy[1], np.angle(np.exp(1j * yaw))])
 
     # --- task quantities ---------------------------------------------------
     def handle_grasp_point(self) -> torch.Tensor:

@@ -9,7 +9,9 @@ waypoints chosen from the instance:
   handle (vertical for a horizontal bar or a knob, horizontal for a vertical
   bar), comes in front of the handle, closes on it, then follows the handle
   outwards (a drawer) or round the hinge (a door, the hand turning with it)
-  until the part is open, and holds still;
+  until the part is open, and holds still; on Fetch (``robot="fetch"``) the
+  base first drives to a stand-off pose in front of the handle, then follows
+  the part as it opens (:class:`MobileCabinetExpert`);
 - chairs: both arms press on the back and push the chair towards the goal,
   steering by pushing harder on the side away from the goal's bearing;
 - buckets: both arms pinch the rim at opposite sides, lift, carry the bucket
@@ -85,7 +87,11 @@ class _Expert:
 
 
 class CabinetExpert(_Expert):
-    """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`."""
+    """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`.
+
+    Targets are worked out in the world frame and turned into the arm controller's root frame (the
+    fixed Panda's base, which is the world's; Fetch's torso), so the same waypoints serve either robot.
+    """
 
     def _inst(self) -> CabinetInstance:
         return self.env.instances[0]
@@ -93,6 +99,10 @@ class CabinetExpert(_Expert):
     def _tcp(self) -> tuple[np.ndarray, np.ndarray]:
         pose = self.env.agent.tcp.pose
         return _np(pose.p[0]), _quat_matrix(pose.q[0])
+
+    def _root_rotation(self) -> np.ndarray:
+        """World rotation of the frame the arm's end-effector deltas are read in."""
+        return _quat_matrix(self.env.agent.controller.controllers["arm"].root_link.pose.q[0])
 
     def _handle_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """The handle's grasp centre and its outward normal (horizontal), world frame."""
@@ -105,18 +115,28 @@ class CabinetExpert(_Expert):
         return float(_np(self.env.open_fraction())[0])
 
     def _desired_rotation(self, n: np.ndarray) -> np.ndarray:
-        """TCP axes: z into the plate, y (the fingers' travel) across the handle."""
-        z = -n
+        """The hand's approach into the plate (along ``-n``), its fingers' travel across the handle.
+
+        The Panda's TCP approaches along its z axis, Fetch's gripper along its x axis; both close along y.
+        """
+        approach = -n
         if self._inst().handle.kind == "vbar":
             y = np.cross(np.array([0.0, 0.0, 1.0]), n)
             y /= np.linalg.norm(y)
         else:
             y = np.array([0.0, 0.0, 1.0])
-        return np.stack([np.cross(y, z), y, z], axis=1)
+        if self.env.mobile:
+            if np.dot(y, self._tcp()[1][:, 1]) < 0:  # the gripper is symmetric: take the nearer of the two grasps
+                y = -y
+            return np.stack([approach, y, np.cross(approach, y)], axis=1)
+        return np.stack([np.cross(y, approach), y, approach], axis=1)
 
     def _command(self, target: np.ndarray, n: np.ndarray, grip: float, max_step: float = 0.05) -> np.ndarray:
         tcp, rot = self._tcp()
-        return np.r_[move_action(tcp, target, max_step), rotation_action(rot, self._desired_rotation(n)), grip]
+        root = self._root_rotation()
+        move = root.T @ move_action(tcp, target, max_step)
+        turn = rotation_action(root.T @ rot, root.T @ self._desired_rotation(n))
+        return np.r_[move, turn, grip]
 
     def act(self) -> np.ndarray:
         s = self.state
@@ -160,6 +180,121 @@ class CabinetExpert(_Expert):
     def _hinge_world(self) -> np.ndarray:
         m = _np(self.env.cabinet.pose.to_transformation_matrix()[0])
         return m[:3, :3] @ self._inst().hinge_point() + m[:3, 3]
+
+
+def _wrap(angle: float) -> float:
+    return float(np.angle(np.exp(1j * angle)))
+
+
+class MobileCabinetExpert(CabinetExpert):
+    """:class:`CabinetExpert` on Fetch: drives the base to a pose in front of the handle, then opens the part.
+
+    While the base drives (towards the stand-off pose, forwards or backing up, turning on the spot when
+    facing well away, then turning to face the handle) the arm holds its hand ready ahead of the torso,
+    at the handle's height and turned as it will grasp. Then the arm does what the fixed Panda's does
+    while the base follows the part: it backs away from a drawer as it comes out, and turns after a
+    door's handle as it swings round. The action is Fetch's ``pd_ee_delta_pose`` one: arm (6, in the
+    torso's frame), gripper, body (3, held still), base (forward speed, turn rate).
+    """
+
+    FIRST_PHASE = "drive"
+    STANDOFF = 0.8  # from the base's centre to a drawer's handle, before the grasp
+    DOOR_STANDOFF, DOOR_SIDE = 0.9, 0.1  # from the base's centre to a door's handle, and towards its hinge
+    DOOR_NEAR = 0.6  # the base backs away from a door's handle nearer than this
+    READY = 0.64  # the hand's distance ahead of the base's centre while driving
+    FOLLOW_GAIN = 2.0  # turn rate (rad/s) per radian of a door handle's bearing off the base's heading
+    MAX_SKEW = 0.3  # the most the base's way in to a drawer is turned from the handle's normal (rad)
+    MAX_SPEED, MAX_TURN = 1.0, 3.14  # m/s and rad/s of a unit base action (Fetch's controller limits)
+
+    def reset(self) -> None:
+        super().reset()
+        self._goal_pose: np.ndarray | None = None
+
+    def _base(self) -> np.ndarray:
+        """The base's ``(x, y, yaw)``, world frame."""
+        return _np(self.env.agent.robot.get_qpos()[0, :3])
+
+    def _goal(self, handle: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """The base's stand-off pose ``(x, y, yaw)`` before the grasp, fixed on the first call of an episode.
+
+        It faces the (closed) handle from ``STANDOFF`` away (a door's from ``DOOR_STANDOFF``, shifted by
+        ``DOOR_SIDE`` towards the hinge), on the way from the handle to the base's start turned to within
+        ``MAX_SKEW`` of the handle's normal, so the base drives mostly straight in.
+        """
+        if self._goal_pose is None:
+            inst = self._inst()
+            start = self._base()[:2] - handle[:2]
+            normal = np.arctan2(n[1], n[0])
+            bearing = normal + np.clip(_wrap(np.arctan2(start[1], start[0]) - normal), -self.MAX_SKEW, self.MAX_SKEW)
+            out = np.array([np.cos(bearing), np.sin(bearing)])
+            if inst.kind == "drawer":
+                xy = handle[:2] + self.STANDOFF * out
+            else:
+                left = np.array([-n[1], n[0]])  # the cabinet's own +y, where a hinge side of +1 lies
+                xy = handle[:2] + self.DOOR_STANDOFF * out + self.DOOR_SIDE * float(inst.hinge_sides[inst.target]) * left
+            self._goal_pose = np.r_[xy, _wrap(bearing + np.pi)]
+        return self._goal_pose
+
+    def _drive(self, forward: float, turn: float) -> np.ndarray:
+        """Body held, base at ``forward`` m/s and ``turn`` rad/s."""
+        return np.r_[np.zeros(3), np.clip(forward / self.MAX_SPEED, -1, 1), np.clip(turn / self.MAX_TURN, -1, 1)]
+
+    def _ready(self, handle: np.ndarray, base: np.ndarray) -> np.ndarray:
+        """The arm's action while driving: hand ahead of the base at the handle's height, turned to grasp."""
+        ahead = np.array([np.cos(base[2]), np.sin(base[2]), 0.0])
+        target = np.r_[base[:2] + self.READY * ahead[:2], handle[2]]
+        return self._command(target, -ahead, OPEN)
+
+    def act(self) -> np.ndarray:
+        s = self.state
+        if s.phase not in ("drive", "face"):
+            arm = super().act()
+            if s.phase == "open":
+                return np.r_[arm, self._follow()]
+            return np.r_[arm, self._drive(0.0, 0.0)]
+        s.t += 1
+        handle, n = self._handle_frame()
+        base = self._base()
+        goal = self._goal(handle, n)
+        arm = self._ready(handle, base)
+        if s.phase == "drive":
+            forward, turn, dist = self._steer(base, goal)
+            if dist > 0.04 and s.t <= 40:
+                return np.r_[arm, self._drive(forward, turn)]
+            s.goto("face")
+        err = _wrap(goal[2] - base[2])
+        qvel = _np(self.env.agent.robot.get_qvel()[0, :3])
+        if (abs(err) < 0.03 and np.linalg.norm(qvel) < 0.05) or s.t > 20:
+            s.goto("align")
+        return np.r_[arm, self._drive(0.0, 8.0 * err)]
+
+    @staticmethod
+    def _steer(base: np.ndarray, goal: np.ndarray) -> tuple[float, float, float]:
+        """Towards a point: forward speed and turn rate (turning on the spot while facing well away), distance to go.
+
+        With the point behind, the base backs up to it.
+        """
+        delta = goal[:2] - base[:2]
+        dist = float(np.linalg.norm(delta))
+        err, sign = _wrap(np.arctan2(delta[1], delta[0]) - base[2]), 1.0
+        if abs(err) > np.pi / 2:
+            err, sign = _wrap(err - np.pi), -1.0
+        return sign * min(0.8, 3.0 * dist) * max(0.0, np.cos(2 * err)) ** 2, 8.0 * err, dist
+
+    def _follow(self) -> np.ndarray:
+        """The base's action while the part opens.
+
+        It backs away from a drawer's handle nearer than ``STANDOFF``, and turns after a door's handle
+        as it swings towards the hinge (the arm's shoulder pan would run out of range).
+        """
+        handle, _ = self._handle_frame()
+        base = self._base()
+        to_handle = handle[:2] - base[:2]
+        ahead = float(np.dot(to_handle, [np.cos(base[2]), np.sin(base[2])]))
+        if self._inst().kind == "door":
+            back = max(-0.15, min(0.0, 2.0 * (ahead - self.DOOR_NEAR)))
+            return self._drive(back, self.FOLLOW_GAIN * _wrap(np.arctan2(to_handle[1], to_handle[0]) - base[2]))
+        return self._drive(min(0.0, 4.0 * (ahead - self.STANDOFF)), 0.0)
 
 
 class ChairExpert(_Expert):

@@ -1,0 +1,103 @@
+"""The cabinet tasks on ManiSkill's mobile Fetch (``robot="fetch"``): they build and step, the expert drives in and
+succeeds, resets are seeded, the SB3 env passes ``check_env``; the default robot stays the fixed Panda."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+from sb3_gasil.envs.maniskill import make_env
+from sb3_gasil.envs.maniskill.cabinet import MOBILE_START_DISTANCE
+from sb3_gasil.rollout import expert_actor, run_episode
+
+pytestmark = pytest.mark.maniskill
+TASKS = ("GASIL-OpenCabinetDrawer-v0", "GASIL-OpenCabinetDoor-v0")
+# a training and a held-out instance per task, each solved by the mobile expert in benchmarks/mobile_cabinet.py's runs
+EXPERT_CASES = {"GASIL-OpenCabinetDrawer-v0": (3, 44), "GASIL-OpenCabinetDoor-v0": (1, 28)}
+
+
+@pytest.fixture(scope="module", params=TASKS)
+def mobile_env(request):
+    env = make_env(request.param, source="mesh", n_points=128, split="all", robot="fetch")
+    yield request.param, env
+    env.close()
+
+
+def _base_and_handle(env):
+    base = env.unwrapped
+    return base.agent.robot.get_qpos()[0, :3].numpy(), base.handle_grasp_point()[0].numpy()
+
+
+def test_builds_and_steps_and_drives_the_base(mobile_env):
+    task, env = mobile_env
+    assert env.action_space.shape == (12,)  # arm 6, gripper 1, body 3, base 2
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and obs["state"].shape == (37,)
+    assert isinstance(info["instance_id"], int) and info["success"] is False
+    start, _ = _base_and_handle(env)
+    drive = np.zeros(12, np.float32)
+    drive[-2] = 0.5  # forward at 0.5 m/s
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(drive)
+        assert env.observation_space.contains(obs)
+        assert isinstance(reward, float) and isinstance(terminated, bool) and isinstance(truncated, bool)
+    moved, _ = _base_and_handle(env)
+    heading = np.array([np.cos(start[2]), np.sin(start[2])])
+    assert np.dot(moved[:2] - start[:2], heading) > 0.05, "the base drives forward"
+    assert env.unwrapped.device.type == "cpu" and not env.unwrapped.gpu_sim_enabled
+
+
+def test_the_base_starts_away_from_the_handle(mobile_env):
+    task, env = mobile_env
+    for seed in range(4):
+        env.reset(seed=seed)
+        base, handle = _base_and_handle(env)
+        dist = np.linalg.norm(handle[:2] - base[:2])
+        assert MOBILE_START_DISTANCE[0] - 0.01 <= dist <= MOBILE_START_DISTANCE[1] + 0.01
+
+
+def test_expert_reaches_success_on_a_train_and_a_heldout_instance(mobile_env):
+    task, env = mobile_env
+    base = env.unwrapped
+    expert = base.make_expert()
+    train_id, heldout_id = EXPERT_CASES[task]
+    assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
+    for iid in (train_id, heldout_id):
+        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
+        info = episode.info
+        assert info["success"] and episode.last_terminated and not episode.last_truncated, (
+            f"{task} instance {iid}: expert failed in {episode.length} steps")
+        assert info["instance_id"] == iid
+
+
+def test_seeded_reset_gives_the_same_instance_and_scene(mobile_env):
+    task, env = mobile_env
+    obs_a, info_a = env.reset(seed=11)
+    base_a, _ = _base_and_handle(env)
+    obs_b, info_b = env.reset(seed=11)
+    base_b, _ = _base_and_handle(env)
+    assert info_a["instance_id"] == info_b["instance_id"]
+    np.testing.assert_array_equal(base_a, base_b)
+    np.testing.assert_array_equal(obs_a["xyz"], obs_b["xyz"])
+    np.testing.assert_array_equal(obs_a["state"], obs_b["state"])
+    starts = set()
+    for seed in range(3):
+        env.reset(seed=seed, options={"instance_id": 0})
+        starts.add(tuple(np.round(_base_and_handle(env)[0], 4)))
+    assert len(starts) == 3, "different seeds start the base elsewhere"
+
+
+def test_check_env_passes():
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, robot="fetch")
+    check_env(env, warn=True)
+    env.close()
+
+
+def test_the_default_robot_is_the_fixed_panda_and_a_bad_one_is_refused():
+    env = gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", sim_backend="physx_cpu")
+    base = env.unwrapped
+    assert base.robot_name == "panda_fixed" and base.robot_uids == "panda" and not base.mobile
+    assert base.single_action_space.shape == (7,)
+    env.close()
+    with pytest.raises(ValueError, match="robot"):
+        gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", sim_backend="physx_cpu", robot="ur5")
