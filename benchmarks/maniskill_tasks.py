@@ -25,10 +25,11 @@ from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.rollout import expert_actor, run_episode
 
 
-def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -> float:
-    """Random-action steps/s; ``source=None`` is the bare task with ``obs_mode="none"``."""
+def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0, n_points: int = 1200,
+                     **env_kwargs) -> float:
+    """Random-action steps/s; ``source=None`` is the bare task with ``obs_mode="none"``; ``env_kwargs`` go to the task."""
     if source is None:
-        env = gym.make(task, obs_mode="none", num_envs=1)
+        env = gym.make(task, obs_mode="none", num_envs=1, **env_kwargs)
         space = env.unwrapped.single_action_space
         space = gym.spaces.utils.flatten_space(space) if isinstance(space, gym.spaces.Dict) else space
 
@@ -39,7 +40,7 @@ def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -
                 return {k: a[None, i * half:(i + 1) * half] for i, k in enumerate(keys)}
             return a[None]
     else:
-        env = make_env(task, source=source, n_points=1200)
+        env = make_env(task, source=source, n_points=n_points, **env_kwargs)
         space = env.action_space
 
         def act(a: np.ndarray):
@@ -57,9 +58,11 @@ def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0) -
     return rate
 
 
-def expert_success(task: str, split: str, limit: int | None = None, random: bool = False) -> dict:
-    """One episode per instance of ``split`` with the scripted expert (or, ``random=True``, uniform random actions)."""
-    env = make_env(task, source="mesh", n_points=64, split=split)
+def expert_success(task: str, split: str, limit: int | None = None, random: bool = False, repeats: int = 1,
+                   **env_kwargs) -> dict:
+    """``repeats`` episodes per instance of ``split`` (seeds: the instance id, then ``+ 1000 * k``) with the
+    scripted expert (or, ``random=True``, uniform random actions); ``env_kwargs`` go to the task."""
+    env = make_env(task, source="mesh", n_points=64, split=split, **env_kwargs)
     base = env.unwrapped
     rng = np.random.default_rng(0)
     expert = base.make_expert()
@@ -68,16 +71,17 @@ def expert_success(task: str, split: str, limit: int | None = None, random: bool
     ids = list(base.instance_ids(split))[:limit]
     outcome, lengths = {}, []
     t0 = time.perf_counter()
-    for iid in ids:
-        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
-        outcome[iid] = episode.success
-        if outcome[iid]:
-            lengths.append(episode.length)
+    for k in range(repeats):
+        for iid in ids:
+            episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid + 1000 * k, on_reset=expert.reset)
+            outcome[(iid, k)] = episode.success
+            if episode.success:
+                lengths.append(episode.length)
     env.close()
     return {
         "success_rate": float(np.mean(list(outcome.values()))),
-        "episodes": len(ids),
-        "failed_instances": [i for i, ok in outcome.items() if not ok],
+        "episodes": len(outcome),
+        "failed_instances": [i for (i, _), ok in outcome.items() if not ok],
         "mean_steps_of_successes": float(np.mean(lengths)) if lengths else None,
         "seconds": time.perf_counter() - t0,
     }

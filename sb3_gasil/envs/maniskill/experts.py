@@ -284,8 +284,9 @@ class MobileCabinetExpert(CabinetExpert):
     def _follow(self) -> np.ndarray:
         """The base's action while the part opens.
 
-        It backs away from a drawer's handle nearer than ``STANDOFF``, and turns after a door's handle
-        as it swings towards the hinge (the arm's shoulder pan would run out of range).
+        It backs away from a drawer's handle nearer than ``STANDOFF``; it turns after a door's handle as
+        it swings towards the hinge (the arm's shoulder pan would run out of range), and backs away,
+        slowly, from one nearer than ``DOOR_NEAR`` (the elbow would run out of range).
         """
         handle, _ = self._handle_frame()
         base = self._base()
