@@ -42,10 +42,11 @@ bench:
 bench-quick:
 	$(PY) -m benchmarks.run_all --quick
 
-# Methods I-V in the paper's regime (hard FastDrawer, the authors' cadence), 5 seeds, both reward
-# forms: about an hour on 2 cores; resumable (finished runs are kept in benchmarks/results/runs/).
+# Methods I-V and the baselines in the paper's regime (hard FastDrawer at half expert noise, the
+# authors' cadence), 5 seeds, both reward forms: about an hour per form on 2 cores; resumable
+# (finished runs are kept in benchmarks/results/runs/noise05/; runs/main/ is the full-noise study).
 bench-paper:
-	$(PY) -m benchmarks.paper_regime --workers 2
+	$(PY) -m benchmarks.paper_regime --workers 2 --tag noise05
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:

@@ -345,6 +345,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--demos-per-instance", type=int, default=None)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--tag", default="main", help="a name for a variant (runs go to runs/<tag>/)")
+    parser.add_argument("--compare-with", default="noise05", metavar="TAG",
+                        help="whose Method I a variant without its own is compared with (runs/noise05: the "
+                             "regime of the shipped config; runs/main: the full-noise study)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="GAILSAC argument overrides")
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--report-only", action="store_true")
@@ -362,8 +365,10 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     if not runs:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
     if args.tag != "main" and "I" not in args.methods:
-        # A variant's differences are taken from the main study's Method I, same regime and seeds.
-        runs += [r for r in load_runs(out / "runs" / "main")
+        # A variant's differences are taken from its own Method I runs when it has them (a variant of the
+        # regime), else from --compare-with's (a variant of a method in that regime), same seeds.
+        own = [r for r in load_runs(out / "runs" / args.tag) if r["method"] == "I"]
+        runs += [r for r in (own or load_runs(out / "runs" / args.compare_with))
                  if r["method"] == "I" and r["reward_form"] in args.reward_forms and r["seed"] in args.seeds]
     title = f"Methods I-V in the paper regime ({args.tag})"
     write_report(runs, out, args.tag, title)
