@@ -18,6 +18,16 @@ pointing down.
   rest, with the ball still inside.
 
 Success ends the episode.
+
+The ``robot`` env kwarg picks the robot: ``"panda_fixed"`` (the default, the
+two fixed Pandas above) or ``"mobile_dual_panda"`` (the two Pandas on one
+planar base, :mod:`~sb3_gasil.envs.maniskill.mobile_dual_panda`; 11-D
+actions: the same 8, then the base's forward, leftward and turning speed).
+On the mobile robot the scene is laid out as for the fixed one in a task
+frame, and the base starts 0.9-1.3 m behind its fixed-robot place (within
+0.5 rad of straight behind, heading for it to within 0.5 rad), so every
+episode drives; PushChair's goal is then 0.5-1.0 m beyond the chair, out of
+reach of flailing arms.
 """
 
 from __future__ import annotations
@@ -33,11 +43,17 @@ from mani_skill.utils.structs import Actor, Articulation, Pose
 
 from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltBucket, BuiltChair, build_bucket, build_chair
-from sb3_gasil.envs.maniskill.experts import BucketExpert, ChairExpert
+from sb3_gasil.envs.maniskill.experts import BucketExpert, ChairExpert, MobileBucketExpert, MobileChairExpert
 from sb3_gasil.envs.maniskill.instances import BucketInstance, ChairInstance
+from sb3_gasil.envs.maniskill.mobile_dual_panda import ARM_REST, BASE_COLLISION_BIT
 
 ARM_Y = 0.35
 MAX_TILT = 0.2
+ROBOTS = {"panda_fixed": ("panda", "panda"), "mobile_dual_panda": "mobile_dual_panda"}  # the robot option -> ManiSkill's agents
+MOBILE_START_DISTANCE = (0.9, 1.3)  # from the base's fixed-robot place to its start, metres
+MOBILE_START_BEARING = 0.5  # the start lies within this angle (rad) of straight behind that place
+MOBILE_START_HEADING = 0.5  # and the base heads for it to within this angle
+MOBILE_GOAL_DISTANCE = (0.5, 1.0)  # PushChair on the mobile robot: the goal's distance from the chair
 
 
 def _tilt(pose: Pose) -> torch.Tensor:
@@ -56,29 +72,89 @@ def _place_at_rest(art: Articulation, env_idx: torch.Tensor, ps: list, qs: list)
 
 
 class _TwoArmEnv(CategoryTaskEnv):
-    SUPPORTED_ROBOTS = [("panda", "panda")]
+    """The chair and bucket tasks (see the module docstring).
+
+    :param robot: ``"panda_fixed"`` (two fixed Pandas) or ``"mobile_dual_panda"`` (two Pandas on one mobile base)
+    :param control_mode: one of the robot's ManiSkill controller configurations
+    """
+
+    SUPPORTED_ROBOTS = [("panda", "panda"), "mobile_dual_panda"]
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     CAMERA_EYES = ((-0.3, -0.7, 1.0), (-0.3, 0.7, 1.0))
+    MOBILE_CAMERA_EYES = ((-1.2, -1.2, 1.6), (-1.2, 1.2, 1.6))
     CAMERA_TARGET = (0.6, 0.0, 0.2)
 
-    def __init__(self, *args: Any, robot_uids: tuple = ("panda", "panda"), control_mode: Optional[str] = "pd_ee_delta_pos", **kwargs: Any) -> None:
-        super().__init__(*args, robot_uids=robot_uids, control_mode=control_mode, **kwargs)
+    def __init__(self, *args: Any, robot: str = "panda_fixed", control_mode: Optional[str] = "pd_ee_delta_pos", **kwargs: Any) -> None:
+        if robot not in ROBOTS:
+            raise ValueError(f"robot: expected one of {tuple(ROBOTS)}, got {robot!r}")
+        self.robot_name = robot
+        if self.mobile:
+            self.CAMERA_EYES = self.MOBILE_CAMERA_EYES  # further back: the robot starts up to 1.3 m behind
+        super().__init__(*args, robot_uids=ROBOTS[robot], control_mode=control_mode, **kwargs)
+
+    @property
+    def mobile(self) -> bool:
+        """Whether the robot drives a base (``robot="mobile_dual_panda"``)."""
+        return self.robot_name == "mobile_dual_panda"
 
     def _load_agent(self, options: dict) -> None:
-        super()._load_agent(options, [sapien.Pose(p=[0, -ARM_Y, 0]), sapien.Pose(p=[0, ARM_Y, 0])])
+        if self.mobile:
+            super()._load_agent(options, sapien.Pose())
+        else:
+            super()._load_agent(options, [sapien.Pose(p=[0, -ARM_Y, 0]), sapien.Pose(p=[0, ARM_Y, 0])])
 
-    def _reset_arms(self, b: int) -> None:
-        # tucked, hand pointing down, TCP about 0.38 m ahead of its base and 0.32 m up
+    def _load_scene(self, options: dict) -> None:
+        super()._load_scene(options)
+        if self.mobile:  # the arms' feet stand on the floor: the base slides through its virtual joints
+            self.ground.set_collision_group_bit(group=2, bit_idx=BASE_COLLISION_BIT, bit=1)
+
+    def _reset_arms(self, b: int, rngs: Optional[list] = None) -> None:
+        """Arms tucked, hands pointing down (TCP about 0.38 m ahead of its foot, 0.32 m up), plus joint noise.
+
+        :param b: how many scenes reset
+        :param rngs: on the mobile robot, the resetting scenes' episode rngs, which draw the base's start
+        """
+        rest = torch.tensor(ARM_REST, dtype=torch.float32).repeat(b, 2, 1)
+        noise = torch.stack([torch.randn((b, 9)) for _ in range(2)], dim=1) * self.robot_init_qpos_noise
+        noise[:, :, -2:] = 0
+        arms = rest + noise
+        if self.mobile:
+            bases = np.array([self._mobile_start(rng) for rng in rngs])
+            self.agent.robot.set_pose(Pose.create_from_pq(p=torch.zeros((b, 3))))
+            self.agent.reset(torch.tensor(self.agent.rest_qpos(bases, arms.numpy())))
+            return
         for k, agent in enumerate(self.agent.agents):
-            rest = torch.tensor([0.0, -0.5, 0.0, -2.6, 0.0, 2.1, np.pi / 4, 0.04, 0.04]).repeat(b, 1)
-            noise = torch.randn((b, 9)) * self.robot_init_qpos_noise
-            noise[:, -2:] = 0
             agent.robot.set_pose(Pose.create_from_pq(p=torch.tensor([[0.0, (2 * k - 1) * ARM_Y, 0.0]]).repeat(b, 1)))
-            agent.reset(rest + noise)
+            agent.reset(arms[:, k])
+
+    @staticmethod
+    def _mobile_start(rng: Any) -> np.ndarray:
+        """The mobile base's start ``(x, y, yaw)``: behind the origin (the fixed robots' place), heading roughly for it.
+
+        :param rng: the scene's episode rng
+        """
+        dist = rng.uniform(*MOBILE_START_DISTANCE)
+        bearing = np.pi + rng.uniform(-MOBILE_START_BEARING, MOBILE_START_BEARING)
+        yaw = bearing + np.pi + rng.uniform(-MOBILE_START_HEADING, MOBILE_START_HEADING)
+        return np.array([dist * np.cos(bearing), dist * np.sin(bearing), np.angle(np.exp(1j * yaw))])
+
+    def tcp_links(self) -> list:
+        """Both arms' TCP links, arm 0 (-y) first."""
+        return self.agent.tcps if self.mobile else [a.tcp for a in self.agent.agents]
 
     def tcp_positions(self) -> torch.Tensor:
         """``(B, 2, 3)``: both TCPs."""
-        return torch.stack([a.tcp.pose.p for a in self.agent.agents], dim=1)
+        return torch.stack([link.pose.p for link in self.tcp_links()], dim=1)
+
+    def base_pose(self) -> torch.Tensor:
+        """``(B, 3)``: the mobile base's ``(x, y, yaw)``."""
+        return self.agent.robot.get_qpos()[:, :3]
+
+    def robot_state(self) -> torch.Tensor:
+        if not self.mobile:
+            return super().robot_state()
+        robot = self.agent.robot
+        return torch.cat([robot.get_qpos(), robot.get_qvel(), *[link.pose.raw_pose for link in self.tcp_links()]], dim=-1).float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / 5.0
@@ -97,7 +173,7 @@ class PushChairEnv(_TwoArmEnv):
         return ChairInstance.generate(instance_id, category_seed)
 
     def make_expert(self) -> ChairExpert:
-        return ChairExpert(self)
+        return MobileChairExpert(self) if self.mobile else ChairExpert(self)
 
     def _build_objects(self, options: dict) -> None:
         self.chairs: list[BuiltChair] = [build_chair(self.scene, inst, f"chair_{i}", i) for i, inst in enumerate(self.instances)]
@@ -116,10 +192,10 @@ class PushChairEnv(_TwoArmEnv):
                 pose = yaw_pose(centre, yaw)
                 ps.append(pose.p)
                 qs.append(pose.q)
-                dist, bearing = rng.uniform(0.15, 0.25), rng.uniform(-0.4, 0.4)
+                dist, bearing = rng.uniform(*(MOBILE_GOAL_DISTANCE if self.mobile else (0.15, 0.25))), rng.uniform(-0.4, 0.4)
                 self.goal[i] = torch.tensor([centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), 0.0])
             _place_at_rest(self.chair, env_idx, ps, qs)
-            self._reset_arms(len(env_idx))
+            self._reset_arms(len(env_idx), [self._batched_episode_rng[i] for i in env_idx.tolist()])
 
     def robot_state(self) -> torch.Tensor:
         return torch.cat([super().robot_state(), self.goal[:, :2]], dim=-1)
@@ -166,7 +242,7 @@ class MoveBucketEnv(_TwoArmEnv):
         return BucketInstance.generate(instance_id, category_seed)
 
     def make_expert(self) -> BucketExpert:
-        return BucketExpert(self)
+        return MobileBucketExpert(self) if self.mobile else BucketExpert(self)
 
     def _build_objects(self, options: dict) -> None:
         self.buckets: list[BuiltBucket] = [build_bucket(self.scene, inst, f"bucket_{i}", i) for i, inst in enumerate(self.instances)]
@@ -198,7 +274,7 @@ class MoveBucketEnv(_TwoArmEnv):
             _place_at_rest(self.bucket, env_idx, ps, qs)
             self.ball.set_pose(Pose.create_from_pq(p=torch.tensor(np.array(balls), dtype=torch.float32)))
             self.ball.set_linear_velocity(torch.zeros((len(env_idx), 3)))
-            self._reset_arms(len(env_idx))
+            self._reset_arms(len(env_idx), [self._batched_episode_rng[i] for i in env_idx.tolist()])
 
     def evaluate(self) -> dict[str, torch.Tensor]:
         p = self.bucket.pose.p

@@ -15,7 +15,13 @@ waypoints chosen from the instance:
 - chairs: both arms press on the back and push the chair towards the goal,
   steering by pushing harder on the side away from the goal's bearing;
 - buckets: both arms pinch the rim at opposite sides, lift, carry the bucket
-  over the platform and set it down.
+  over the platform and set it down;
+- on the two Pandas' mobile base (``robot="mobile_dual_panda"``) the base
+  first drives (arms held) to a pose from which the fixed-base expert's
+  waypoints are in reach: behind the chair facing its goal, which it then
+  follows while the arms push (:class:`MobileChairExpert`), or the fixed
+  robots' place, where it holds while the arms carry the bucket
+  (:class:`MobileBucketExpert`).
 
 Only single-scene envs (``num_envs=1``) are driven; the expert returns numpy
 actions for the flattened action space.
@@ -413,3 +419,82 @@ class BucketExpert(_Expert):
         for k in range(2):
             out += [*move_action(tcps[k], targets[k], 0.04), grip]
         return np.asarray(out, np.float32)
+
+
+class _MobileTwoArm:
+    """Mixin of the mobile two-arm experts: the fixed-base expert's world-frame arm actions turned into the arms'
+    frames, after a ``drive`` phase that takes the base to :meth:`_base_goal`, with a base command appended.
+
+    The base command is ManiSkill's ``PDBaseVelController``'s: forward and leftward speed (1 m/s a unit) and turn
+    rate (3.14 rad/s a unit), in the base's frame.
+    """
+
+    MAX_SPEED, MAX_TURN = 1.0, 3.14
+    DRIVE_SPEED = 0.8  # m/s, at most, while driving
+
+    def reset(self) -> None:
+        super().reset()
+        self.driving = _Waypoints("drive")
+
+    def _base(self) -> np.ndarray:
+        return _np(self.env.base_pose()[0])
+
+    def _base_goal(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _base_command(self, goal: np.ndarray, speed: float) -> np.ndarray:
+        """A base action towards ``goal`` ``(x, y, yaw)``, at most ``speed`` m/s."""
+        base = self._base()
+        c, s = np.cos(base[2]), np.sin(base[2])
+        delta = goal[:2] - base[:2]
+        v = np.array([c * delta[0] + s * delta[1], -s * delta[0] + c * delta[1]]) * 4.0
+        n = np.linalg.norm(v)
+        if n > speed:
+            v *= speed / n
+        return np.r_[v / self.MAX_SPEED, np.clip(6.0 * _wrap(goal[2] - base[2]) / self.MAX_TURN, -1, 1)]
+
+    def _to_arm_frames(self, action: np.ndarray) -> np.ndarray:
+        """``[move0, grip0, move1, grip1]`` with world-frame moves -> the same in the arms' (the base's) frame."""
+        yaw = self._base()[2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        out = np.array(action, dtype=np.float32)
+        for k in (0, 4):
+            x, y = out[k], out[k + 1]
+            out[k], out[k + 1] = c * x + s * y, -s * x + c * y
+        return out
+
+    def act(self) -> np.ndarray:
+        d = self.driving
+        if d.phase == "drive":
+            d.t += 1
+            goal = self._base_goal()
+            base = self._base()
+            near = np.linalg.norm(goal[:2] - base[:2]) < 0.02 and abs(_wrap(goal[2] - base[2])) < 0.03
+            if not (near or d.t > 60):
+                return np.r_[0, 0, 0, CLOSED, 0, 0, 0, CLOSED, self._base_command(goal, self.DRIVE_SPEED)].astype(np.float32)
+            d.goto("work")
+        arms = self._to_arm_frames(super().act())
+        return np.r_[arms, self._base_command(self._base_goal(), self.DRIVE_SPEED)].astype(np.float32)
+
+
+class MobileChairExpert(_MobileTwoArm, ChairExpert):
+    """:class:`ChairExpert` on the mobile base: drives behind the chair, facing the goal, then follows the push.
+
+    The base keeps its arms' feet ``REACH`` behind the back's contact points, heading from the chair to the goal.
+    """
+
+    REACH = 0.5  # from the base's centre to the back's contact points (the tucked TCPs are 0.38 m ahead)
+
+    def _base_goal(self) -> np.ndarray:
+        chair = _np(self.env.chair_xy()[0])
+        to_goal = _np(self.env.goal[0, :2]) - chair
+        heading = np.arctan2(to_goal[1], to_goal[0])
+        mid = self._contacts().mean(axis=0)[:2]
+        return np.r_[mid - self.REACH * np.array([np.cos(heading), np.sin(heading)]), heading]
+
+
+class MobileBucketExpert(_MobileTwoArm, BucketExpert):
+    """:class:`BucketExpert` on the mobile base: drives to the fixed robots' place (the origin, facing +x) and holds there."""
+
+    def _base_goal(self) -> np.ndarray:
+        return np.zeros(3)
