@@ -1,6 +1,6 @@
 """The chair and bucket tasks on the mobile two-Panda base (``robot="mobile_dual_panda"``) against the fixed Pandas.
 
-    python -m benchmarks.mobile_bimanual [--quick] [--out bench_results]
+    python -m benchmarks.mobile_bimanual [--quick] [--out bench_results] [--robots ...] [--tasks ...]
 
 Per task and robot: random-action env steps/s in one process with the mesh
 source at 256 points (resets included), the scripted expert's success with
