@@ -59,3 +59,21 @@ class CountdownEnv(gym.Env):
         success = self.success_after.get(self.iid) == self.t
         truncated = not success and self.t >= self.max_steps
         return self._obs(), float(success), success, truncated, {"instance_id": self.iid, "success": success}
+
+
+def assert_expert_solves(task: str, env: gym.Env, cases: tuple[int, int], after_each=None) -> None:
+    """The task's scripted expert ends a train and a held-out instance (``cases``) by success, on that instance."""
+    from sb3_gasil.rollout import expert_actor, run_episode
+
+    base = env.unwrapped
+    expert = base.make_expert()
+    train_id, heldout_id = cases
+    assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
+    for iid in (train_id, heldout_id):
+        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
+        info = episode.info
+        assert info["success"] and episode.last_terminated and not episode.last_truncated, (
+            f"{task} instance {iid}: expert failed in {episode.length} steps")
+        assert info["instance_id"] == iid
+        if after_each is not None:
+            after_each(expert)

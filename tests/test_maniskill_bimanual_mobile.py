@@ -9,7 +9,8 @@ from stable_baselines3.common.env_checker import check_env
 
 from sb3_gasil.envs.maniskill import make_env
 from sb3_gasil.envs.maniskill.bimanual import MOBILE_GOAL_DISTANCE, MOBILE_START_DISTANCE
-from sb3_gasil.rollout import expert_actor, run_episode
+
+from .helpers import assert_expert_solves
 
 pytestmark = pytest.mark.maniskill
 TASKS = ("GASIL-PushChair-v0", "GASIL-MoveBucket-v0")
@@ -61,17 +62,11 @@ def test_the_chair_goal_is_far_on_the_mobile_robot():
 
 def test_expert_reaches_success_on_a_train_and_a_heldout_instance(mobile_env):
     task, env = mobile_env
-    base = env.unwrapped
-    expert = base.make_expert()
-    train_id, heldout_id = EXPERT_CASES[task]
-    assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
-    for iid in (train_id, heldout_id):
-        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
-        info = episode.info
-        assert info["success"] and episode.last_terminated and not episode.last_truncated, (
-            f"{task} instance {iid}: expert failed in {episode.length} steps")
-        assert info["instance_id"] == iid
+
+    def drove_in_first(expert):
         assert expert.driving.phase == "work", "the base drove in first"
+
+    assert_expert_solves(task, env, EXPERT_CASES[task], after_each=drove_in_first)
 
 
 def test_seeded_reset_gives_the_same_instance_and_scene(mobile_env):

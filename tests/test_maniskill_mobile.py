@@ -8,7 +8,8 @@ from stable_baselines3.common.env_checker import check_env
 
 from sb3_gasil.envs.maniskill import make_env
 from sb3_gasil.envs.maniskill.cabinet import MOBILE_START_DISTANCE
-from sb3_gasil.rollout import expert_actor, run_episode
+
+from .helpers import assert_expert_solves
 
 pytestmark = pytest.mark.maniskill
 TASKS = ("GASIL-OpenCabinetDrawer-v0", "GASIL-OpenCabinetDoor-v0")
@@ -58,16 +59,7 @@ def test_the_base_starts_away_from_the_handle(mobile_env):
 
 def test_expert_reaches_success_on_a_train_and_a_heldout_instance(mobile_env):
     task, env = mobile_env
-    base = env.unwrapped
-    expert = base.make_expert()
-    train_id, heldout_id = EXPERT_CASES[task]
-    assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
-    for iid in (train_id, heldout_id):
-        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
-        info = episode.info
-        assert info["success"] and episode.last_terminated and not episode.last_truncated, (
-            f"{task} instance {iid}: expert failed in {episode.length} steps")
-        assert info["instance_id"] == iid
+    assert_expert_solves(task, env, EXPERT_CASES[task])
 
 
 def test_seeded_reset_gives_the_same_instance_and_scene(mobile_env):

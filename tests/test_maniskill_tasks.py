@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.rollout import expert_actor, run_episode
+
+from .helpers import assert_expert_solves
 
 pytestmark = pytest.mark.maniskill
 ACTION_DIMS = {"GASIL-OpenCabinetDrawer-v0": 7, "GASIL-OpenCabinetDoor-v0": 7, "GASIL-PushChair-v0": 8, "GASIL-MoveBucket-v0": 8}
@@ -40,15 +41,7 @@ def test_builds_and_steps_on_cpu(task_env):
 
 def test_expert_reaches_success_on_a_train_and_a_heldout_instance(task_env):
     task, env = task_env
-    base = env.unwrapped
-    expert = base.make_expert()
-    train_id, heldout_id = EXPERT_CASES[task]
-    assert train_id in base.instance_ids("train") and heldout_id in base.instance_ids("heldout")
-    for iid in (train_id, heldout_id):
-        episode = run_episode(env, expert_actor(expert), instance_id=iid, seed=iid, on_reset=expert.reset)
-        terminated, truncated, info = episode.last_terminated, episode.last_truncated, episode.info
-        assert info["success"] and terminated and not truncated, f"{task} instance {iid}: expert failed in {episode.length} steps"
-        assert info["instance_id"] == iid
+    assert_expert_solves(task, env, EXPERT_CASES[task])
 
 
 def test_seeded_reset_gives_the_same_instance_and_scene(task_env):
