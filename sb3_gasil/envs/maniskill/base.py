@@ -1,4 +1,4 @@
-"""What the four SAPIEN task families share: instance choice, splits, parts, robot state.
+"""What the four SAPIEN task families share: instance choice, splits, the robot option, parts, robot state.
 
 A task is a ManiSkill3 ``BaseEnv``. With one env per process (the CPU
 backend) every reset rebuilds the scene with a new instance, drawn from the
@@ -6,6 +6,12 @@ split with the episode's seed, or the one named by ``options["instance_id"]``.
 With several parallel scenes (the GPU backend) each scene holds its own
 instance, drawn once when the env is made (``reconfiguration_freq=0``, as in
 ManiSkill's own cabinet tasks).
+
+Every task takes a ``robot`` env kwarg. Its default, ``"mobile"``, names the
+task's mobile robot (the paper's tasks are mobile: Fetch for the cabinets, the
+dual-arm mobile Panda for the chair and the bucket); ``"panda_fixed"`` is the
+fixed-base Panda (or pair of Pandas) that the earlier configs, demos and
+results were made with; the robots' own names are accepted too.
 """
 
 from __future__ import annotations
@@ -23,6 +29,11 @@ from mani_skill.utils.building.ground import build_ground
 from sb3_gasil.envs.category import check_split
 from sb3_gasil.envs.maniskill.instances import InstanceSplit
 
+#: ``robot="mobile"``, every task's default: the task's mobile robot
+MOBILE = "mobile"
+#: the fixed-base robot(s) every task also has
+PANDA_FIXED = "panda_fixed"
+
 
 class CategoryTaskEnv(BaseEnv):
     """Base of the project's SAPIEN tasks (see the module docstring).
@@ -30,8 +41,10 @@ class CategoryTaskEnv(BaseEnv):
     Subclasses set ``N_TRAIN``/``N_HELDOUT``, implement ``make_instance``,
     ``_build_objects`` and the ManiSkill hooks, and fill
     ``self.part_links``: ``K`` lists (one per task mask) of per-scene link
-    lists whose points belong to that mask.
+    lists whose points belong to that mask, and name their robots in
+    ``ROBOTS`` and ``MOBILE_ROBOT``.
 
+    :param robot: ``"mobile"`` (the default: :attr:`MOBILE_ROBOT`), ``"panda_fixed"``, or a key of :attr:`ROBOTS`
     :param split: ``"train"``, ``"heldout"`` or ``"all"``: where instances are drawn from
     :param instance_ids: restrict the draw to these ids (overrides ``split``)
     :param category_seed: which category of instances
@@ -43,12 +56,19 @@ class CategoryTaskEnv(BaseEnv):
     N_MASKS = 2
     CAMERA_EYES: Sequence[Sequence[float]] = ((-0.35, -0.55, 1.1), (-0.35, 0.55, 1.1))
     CAMERA_TARGET: Sequence[float] = (0.55, 0.0, 0.35)
+    #: cameras for a mobile robot, which starts further back
+    MOBILE_CAMERA_EYES: Sequence[Sequence[float]] = CAMERA_EYES
+    #: the ``robot`` option -> ManiSkill's agent uid(s)
+    ROBOTS: dict[str, Any] = {}
+    #: what ``robot="mobile"`` names
+    MOBILE_ROBOT = ""
 
     _categories: dict[tuple[type, int], InstanceSplit] = {}
 
     def __init__(
         self,
         *args: Any,
+        robot: str = MOBILE,
         split: str = "train",
         instance_ids: Optional[Sequence[int]] = None,
         category_seed: int = 0,
@@ -58,6 +78,9 @@ class CategoryTaskEnv(BaseEnv):
         num_envs: int = 1,
         **kwargs: Any,
     ) -> None:
+        self.robot_name = self.resolve_robot(robot)
+        if self.mobile:
+            self.CAMERA_EYES = self.MOBILE_CAMERA_EYES
         self.split = check_split(split)
         self.category_seed = int(category_seed)
         self.category = self.category_of(self.category_seed)
@@ -74,7 +97,31 @@ class CategoryTaskEnv(BaseEnv):
         self.part_links: list[list[Any]] = []
         if reconfiguration_freq is None:
             reconfiguration_freq = 1 if num_envs == 1 else 0
-        super().__init__(*args, reconfiguration_freq=reconfiguration_freq, num_envs=num_envs, **kwargs)
+        super().__init__(*args, robot_uids=self.ROBOTS[self.robot_name], reconfiguration_freq=reconfiguration_freq,
+                         num_envs=num_envs, **kwargs)
+
+    # --- the robot -----------------------------------------------------------
+    @classmethod
+    def robot_options(cls) -> tuple[str, ...]:
+        """What ``robot`` may be: ``"mobile"``, then the robots' names (``"panda_fixed"`` first)."""
+        return (MOBILE, *cls.ROBOTS)
+
+    @classmethod
+    def resolve_robot(cls, robot: str) -> str:
+        """The robot that ``robot`` names: ``"mobile"`` is :attr:`MOBILE_ROBOT`, any other option itself.
+
+        :raises ValueError: for a robot this task does not have
+        """
+        if robot == MOBILE:
+            return cls.MOBILE_ROBOT
+        if robot not in cls.ROBOTS:
+            raise ValueError(f"robot: expected one of {cls.robot_options()}, got {robot!r}")
+        return robot
+
+    @property
+    def mobile(self) -> bool:
+        """Whether the robot drives a base (the task's mobile robot)."""
+        return self.robot_name == self.MOBILE_ROBOT
 
     # --- the category ------------------------------------------------------
     @classmethod

@@ -19,10 +19,11 @@ pointing down.
 
 Success ends the episode.
 
-The ``robot`` env kwarg picks the robot: ``"panda_fixed"`` (the default, the
-two fixed Pandas above) or ``"mobile_dual_panda"`` (the two Pandas on one
-planar base, :mod:`~sb3_gasil.envs.maniskill.mobile_dual_panda`; 11-D
-actions: the same 8, then the base's forward, leftward and turning speed).
+The ``robot`` env kwarg picks the robot: ``"mobile_dual_panda"``, which
+``"mobile"`` (the default) names (the two Pandas on one planar base,
+:mod:`~sb3_gasil.envs.maniskill.mobile_dual_panda`; 11-D actions: the same 8,
+then the base's forward, leftward and turning speed), or ``"panda_fixed"``
+(the two fixed Pandas above, which the shipped results name).
 On the mobile robot the scene is laid out as for the fixed one in a task
 frame, and the base starts 0.9-1.3 m behind its fixed-robot place (within
 0.5 rad of straight behind, heading for it to within 0.5 rad), so every
@@ -41,7 +42,7 @@ from mani_skill.utils.building import actors
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Actor, Articulation, Pose
 
-from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
+from sb3_gasil.envs.maniskill.base import MOBILE, PANDA_FIXED, CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltBucket, BuiltChair, build_bucket, build_chair
 from sb3_gasil.envs.maniskill.experts import BucketExpert, ChairExpert, MobileBucketExpert, MobileChairExpert
 from sb3_gasil.envs.maniskill.instances import BucketInstance, ChairInstance
@@ -49,7 +50,6 @@ from sb3_gasil.envs.maniskill.mobile_dual_panda import ARM_REST, BASE_COLLISION_
 
 ARM_Y = 0.35
 MAX_TILT = 0.2
-ROBOTS = {"panda_fixed": ("panda", "panda"), "mobile_dual_panda": "mobile_dual_panda"}  # the robot option -> ManiSkill's agents
 MOBILE_START_DISTANCE = (0.9, 1.3)  # from the base's fixed-robot place to its start, metres
 MOBILE_START_BEARING = 0.5  # the start lies within this angle (rad) of straight behind that place
 MOBILE_START_HEADING = 0.5  # and the base heads for it to within this angle
@@ -74,28 +74,21 @@ def _place_at_rest(art: Articulation, env_idx: torch.Tensor, ps: list, qs: list)
 class _TwoArmEnv(CategoryTaskEnv):
     """The chair and bucket tasks (see the module docstring).
 
-    :param robot: ``"panda_fixed"`` (two fixed Pandas) or ``"mobile_dual_panda"`` (two Pandas on one mobile base)
+    :param robot: ``"mobile"`` (the default) or ``"mobile_dual_panda"``: two Pandas on one mobile base;
+        ``"panda_fixed"``: two fixed Pandas
     :param control_mode: one of the robot's ManiSkill controller configurations
     """
 
     SUPPORTED_ROBOTS = [("panda", "panda"), "mobile_dual_panda"]
+    ROBOTS = {PANDA_FIXED: ("panda", "panda"), "mobile_dual_panda": "mobile_dual_panda"}
+    MOBILE_ROBOT = "mobile_dual_panda"
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     CAMERA_EYES = ((-0.3, -0.7, 1.0), (-0.3, 0.7, 1.0))
-    MOBILE_CAMERA_EYES = ((-1.2, -1.2, 1.6), (-1.2, 1.2, 1.6))
+    MOBILE_CAMERA_EYES = ((-1.2, -1.2, 1.6), (-1.2, 1.2, 1.6))  # the robot starts up to 1.3 m behind
     CAMERA_TARGET = (0.6, 0.0, 0.2)
 
-    def __init__(self, *args: Any, robot: str = "panda_fixed", control_mode: Optional[str] = "pd_ee_delta_pos", **kwargs: Any) -> None:
-        if robot not in ROBOTS:
-            raise ValueError(f"robot: expected one of {tuple(ROBOTS)}, got {robot!r}")
-        self.robot_name = robot
-        if self.mobile:
-            self.CAMERA_EYES = self.MOBILE_CAMERA_EYES  # further back: the robot starts up to 1.3 m behind
-        super().__init__(*args, robot_uids=ROBOTS[robot], control_mode=control_mode, **kwargs)
-
-    @property
-    def mobile(self) -> bool:
-        """Whether the robot drives a base (``robot="mobile_dual_panda"``)."""
-        return self.robot_name == "mobile_dual_panda"
+    def __init__(self, *args: Any, robot: str = MOBILE, control_mode: Optional[str] = "pd_ee_delta_pos", **kwargs: Any) -> None:
+        super().__init__(*args, robot=robot, control_mode=control_mode, **kwargs)
 
     def _load_agent(self, options: dict) -> None:
         if self.mobile:

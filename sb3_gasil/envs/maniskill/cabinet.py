@@ -3,18 +3,18 @@
 A procedurally generated cabinet, opened by one of two robots (the ``robot``
 env kwarg), both with ``pd_ee_delta_pose`` control by default:
 
-- ``"panda_fixed"`` (the default): a Panda arm fixed at the origin, facing +x;
-  7-D actions (TCP displacement of up to 10 cm and rotation of up to 0.1 rad a
-  step, gripper). Each episode turns the cabinet by up to 0.25 rad and places
-  its target handle 0.62-0.70 m (a door's 0.70-0.76 m) in front of the robot,
-  near its midline;
-- ``"fetch"``: ManiSkill's Fetch, a mobile base with one arm, as in ManiSkill's
-  ``OpenCabinetDrawer-v1``; 12-D actions (arm TCP displacement and rotation in
-  the torso frame, gripper, head pan/tilt and torso lift deltas, base forward
-  and turning velocity). The cabinet is placed as for the Panda; the robot
-  starts 0.8-1.5 m from the target handle, within 0.6 rad of the handle's
-  outward normal, heading for the handle to within 0.6 rad, so every episode
-  drives the base.
+- ``"fetch"``, which ``"mobile"`` (the default) names: ManiSkill's Fetch, a
+  mobile base with one arm, as in ManiSkill's ``OpenCabinetDrawer-v1``; 12-D
+  actions (arm TCP displacement and rotation in the torso frame, gripper, head
+  pan/tilt and torso lift deltas, base forward and turning velocity). The
+  cabinet is placed as for the Panda; the robot starts 0.8-1.5 m from the
+  target handle, within 0.6 rad of the handle's outward normal, heading for
+  the handle to within 0.6 rad, so every episode drives the base;
+- ``"panda_fixed"``: a Panda arm fixed at the origin, facing +x; 7-D actions
+  (TCP displacement of up to 10 cm and rotation of up to 0.1 rad a step,
+  gripper). Each episode turns the cabinet by up to 0.25 rad and places its
+  target handle 0.62-0.70 m (a door's 0.70-0.76 m) in front of the robot,
+  near its midline. The shipped zoo configs and results name it.
 
 Success: the target drawer or door opened to at least 90% of its range and at
 rest; success ends the episode.
@@ -31,7 +31,7 @@ from mani_skill.agents.robots.fetch.fetch import FETCH_WHEELS_COLLISION_BIT
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Articulation, Link, Pose
 
-from sb3_gasil.envs.maniskill.base import CategoryTaskEnv, yaw_pose
+from sb3_gasil.envs.maniskill.base import MOBILE, PANDA_FIXED, CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltCabinet, build_cabinet
 from sb3_gasil.envs.maniskill.experts import CabinetExpert, MobileCabinetExpert
 from sb3_gasil.envs.maniskill.instances import CabinetInstance
@@ -40,7 +40,6 @@ OPEN_FRACTION = 0.9
 HANDLE_X_RANGE = (0.62, 0.70)
 HANDLE_Y_RANGE = (-0.08, 0.08)
 YAW_RANGE = 0.25
-ROBOTS = {"panda_fixed": "panda", "fetch": "fetch"}  # the robot option -> ManiSkill's agent
 MOBILE_START_DISTANCE = (0.8, 1.5)  # from the target handle to the base's centre, metres
 MOBILE_START_BEARING = 0.6  # the base starts within this angle (rad) of the handle's outward normal
 MOBILE_START_HEADING = 0.6  # and heads for the handle to within this angle
@@ -54,12 +53,15 @@ FETCH_ARM = [5, 7, 8, 9, 10, 11, 12]  # the arm's joints among them
 class _CabinetEnv(CategoryTaskEnv):
     """The cabinet tasks (see the module docstring).
 
-    :param robot: ``"panda_fixed"`` (a Panda fixed at the origin) or ``"fetch"`` (ManiSkill's mobile Fetch)
+    :param robot: ``"mobile"`` (the default) or ``"fetch"``: ManiSkill's mobile Fetch; ``"panda_fixed"``: a
+        Panda fixed at the origin
     :param control_mode: one of the robot's ManiSkill controller configurations
     """
 
     SUPPORTED_ROBOTS = ["panda", "fetch"]
-    MOBILE_CAMERA_EYES = ((-1.3, -1.1, 1.8), (-1.3, 1.1, 1.8))
+    ROBOTS = {PANDA_FIXED: "panda", "fetch": "fetch"}
+    MOBILE_ROBOT = "fetch"
+    MOBILE_CAMERA_EYES = ((-1.3, -1.1, 1.8), (-1.3, 1.1, 1.8))  # the robot starts up to 1.5 m from the handle
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     KIND = "drawer"
     HANDLE_X_RANGE = HANDLE_X_RANGE
@@ -67,19 +69,9 @@ class _CabinetEnv(CategoryTaskEnv):
     def _handle_y_range(self, inst: CabinetInstance) -> tuple[float, float]:
         return HANDLE_Y_RANGE
 
-    def __init__(self, *args: Any, robot: str = "panda_fixed", control_mode: Optional[str] = "pd_ee_delta_pose",
+    def __init__(self, *args: Any, robot: str = MOBILE, control_mode: Optional[str] = "pd_ee_delta_pose",
                  **kwargs: Any) -> None:
-        if robot not in ROBOTS:
-            raise ValueError(f"robot: expected one of {tuple(ROBOTS)}, got {robot!r}")
-        self.robot_name = robot
-        if self.mobile:
-            self.CAMERA_EYES = self.MOBILE_CAMERA_EYES  # further back: the robot starts up to 1.5 m from the handle
-        super().__init__(*args, robot_uids=ROBOTS[robot], control_mode=control_mode, **kwargs)
-
-    @property
-    def mobile(self) -> bool:
-        """Whether the robot drives a base (``robot="fetch"``)."""
-        return self.robot_name == "fetch"
+        super().__init__(*args, robot=robot, control_mode=control_mode, **kwargs)
 
     @classmethod
     def make_instance(cls, instance_id: int, category_seed: int) -> CabinetInstance:

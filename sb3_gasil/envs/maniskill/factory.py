@@ -7,11 +7,13 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 import torch
+from mani_skill.utils.registration import REGISTERED_ENVS
 from mani_skill.utils.wrappers.flatten import FlattenActionSpaceWrapper
 from mani_skill.utils.wrappers.record import RecordEpisode
 
 import sb3_gasil.envs.maniskill.bimanual  # noqa: F401  (registers the GASIL tasks)
 import sb3_gasil.envs.maniskill.cabinet  # noqa: F401
+from sb3_gasil.envs.maniskill.base import MOBILE, CategoryTaskEnv
 from sb3_gasil.envs.maniskill.pointcloud import SOURCES, PointCloudObservationWrapper
 
 OBS_MODES = ("pointcloud", "state")
@@ -54,12 +56,26 @@ class SB3Adapter(gym.Wrapper):
         return self._unbatch(frame) if frame is not None else None
 
 
+def task_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with the robot named: for the project's tasks ``robot`` is set to the robot it resolves to
+    (``"mobile"``, the default, becomes the task's mobile robot), so that a file ``RecordEpisode`` writes (it keeps
+    the ``gym.make`` arguments) says which robot made it, whatever the default is when it is read back.
+
+    :raises ValueError: for a robot the task does not have
+    """
+    spec = REGISTERED_ENVS.get(env_id)
+    cls = getattr(spec, "cls", None)
+    if isinstance(cls, type) and issubclass(cls, CategoryTaskEnv):
+        return {**env_kwargs, "robot": cls.resolve_robot(env_kwargs.get("robot", MOBILE))}
+    return env_kwargs
+
+
 def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs_mode: str, pointcloud_seed: int,
                      **env_kwargs: Any) -> gym.Env:
     """``gym.make(env_id)`` with ``num_envs`` scenes -> (flattened actions for several arms) ->
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out."""
     sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
-    env = gym.make(env_id, obs_mode=sim_obs_mode, num_envs=num_envs, **env_kwargs)
+    env = gym.make(env_id, obs_mode=sim_obs_mode, num_envs=num_envs, **task_env_kwargs(env_id, env_kwargs))
     if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):  # type: ignore[attr-defined]
         env = FlattenActionSpaceWrapper(env)
     if obs_mode == "pointcloud":
@@ -83,7 +99,9 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
         target part's pose, the handle position, the TCP-to-handle vector and the open fraction),
         the CPU-sized check that a task can be learned without the point-cloud network
     :param record_dir: write every episode to ``<record_dir>/<trajectory_name>.h5/.json`` with ManiSkill's RecordEpisode
-    :param env_kwargs: passed to ``gym.make`` (``split``, ``instance_ids``, ``reward_mode``, ...)
+    :param env_kwargs: passed to ``gym.make`` (``robot``, ``split``, ``instance_ids``, ``reward_mode``, ...); the
+        project's tasks take ``robot="mobile"`` (the default: Fetch for the cabinets, the dual-arm mobile Panda
+        for the chair and the bucket) or ``robot="panda_fixed"`` (the fixed Panda, or two)
     """
     if source not in SOURCES:
         raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
