@@ -1,5 +1,7 @@
 """convert_demos: a trajectory file of env states (ManiSkill's RecordEpisode) replayed into the project's layout."""
 
+import json
+
 import h5py
 import numpy as np
 import pytest
@@ -18,7 +20,7 @@ def recorded(tmp_path_factory):
     """Expert episodes with point clouds, and the same file with its observations removed (states and actions only)."""
     out = tmp_path_factory.mktemp("conversion")
     full = out / "drawer.h5"
-    stats = record_demos(TASK, full, 1, instance_ids=[0, 44], n_points=256)
+    stats = record_demos(TASK, full, 1, instance_ids=[0, 44], n_points=256, robot="panda_fixed")  # the cases' robot
     assert stats["episodes"] == 2
     states_only = out / "drawer_states.h5"
     states_only.write_bytes(full.read_bytes())
@@ -66,3 +68,19 @@ def test_the_cli_converts_and_refuses_a_file_without_states(recorded, tmp_path, 
     with pytest.raises(DemoFormatError, match="env states") as err:
         convert_demos(bare, tmp_path / "never.h5", n_points=64)
     assert err.value.episode == 0 and not (tmp_path / "never.h5").exists()
+
+
+def test_the_file_robot_is_replayed_and_a_file_naming_none_is_refused_on_another(recorded, tmp_path):
+    full, states_only = recorded
+    meta = json.loads(states_only.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_kwargs"]["robot"] == "panda_fixed", "record_demos names the robot"
+    # as a file written before the mobile robots became the default: no robot named
+    del meta["env_info"]["env_kwargs"]["robot"]
+    old = tmp_path / "old.h5"
+    old.write_bytes(states_only.read_bytes())
+    old.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(DemoFormatError, match=r"expected actions of dimension 12, got shape \(\d+, 7\) .*'fetch'") as err:
+        convert_demos(old, tmp_path / "never.h5", n_points=64)
+    assert err.value.episode == 0 and not (tmp_path / "never.h5").exists()
+    out = convert_demos(old, tmp_path / "old_converted.h5", n_points=64, robot="panda_fixed")
+    assert len(load_demos(out)) == 2

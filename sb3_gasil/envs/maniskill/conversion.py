@@ -60,7 +60,7 @@ def convert_demos(
     :param n_points: points per observation
     :param default_instance_id: instance id for episodes that name none
     :param success_cut: as :func:`sb3_gasil.demos.load_demos`
-    :param env_kwargs: extra ``gym.make`` arguments; the file's ``control_mode`` is used unless given
+    :param env_kwargs: extra ``gym.make`` arguments; the file's ``control_mode`` and ``robot`` are used unless given
     :return: the written ``.h5`` path
     :raises DemoFormatError: naming the file, episode and key, before anything is written
     """
@@ -77,10 +77,12 @@ def convert_demos(
     env_id = env_id or info.get("env_id")
     if not env_id:
         raise DemoFormatError(str(meta_path), "expected env_info.env_id (or pass env_id=)", key="env_info")
-    control_mode = (info.get("env_kwargs") or {}).get("control_mode")
-    if control_mode is not None:
-        env_kwargs.setdefault("control_mode", control_mode)
+    recorded = info.get("env_kwargs") or {}
+    for key in ("control_mode", "robot"):
+        if recorded.get(key) is not None:
+            env_kwargs.setdefault(key, recorded[key])
     env = make_env(env_id, source=source, n_points=n_points, **env_kwargs)
+    action_dim = int(env.action_space.shape[0])
     wrapper, base = _observation_wrapper(env), env.unwrapped
     episodes = meta.get("episodes") or []
     trajs: list[Trajectory] = []
@@ -92,13 +94,20 @@ def convert_demos(
                 if group is None or "env_states" not in group:
                     raise DemoFormatError(str(traj_path), "expected env states to replay (record with "
                                           "RecordEpisode(save_trajectory=True))", eid, f"traj_{eid}/env_states")
+                actions = np.asarray(group["actions"][()], np.float32)
+                if actions.ndim != 2 or actions.shape[1] != action_dim:
+                    # a file that names no robot (written before "mobile" became the default, or by hand), replayed
+                    # on another robot than the one that made it: its states would not fit either
+                    robot = getattr(base, "robot_name", None)
+                    hint = f" (the env's robot is {robot!r}: pass robot= as the file was recorded)" if robot else ""
+                    raise DemoFormatError(str(traj_path), f"expected actions of dimension {action_dim}, got shape "
+                                          f"{actions.shape}{hint}", eid, f"traj_{eid}/actions")
                 reset = episode.get("reset_kwargs") or {}
                 env.reset(seed=reset.get("seed", episode.get("episode_seed")), options=reset.get("options"))
                 frames = []
                 for state in dict_to_list_of_dicts(group["env_states"]):
                     base.set_state_dict(state)
                     frames.append(SB3Adapter._unbatch(wrapper.observation(base.get_obs()) if wrapper else base.get_obs()))
-                actions = np.asarray(group["actions"][()], np.float32)
                 terminated, truncated = group["terminated"][()].astype(bool), group["truncated"][()].astype(bool)
                 success = group["success"][()].astype(bool) if "success" in group else terminated.copy()
                 actions, terminated, truncated, success, obs, _ = cut_after_success(
