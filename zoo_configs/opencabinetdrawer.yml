@@ -13,6 +13,7 @@
 # zoo_configs/paper.yml (the paper's sizes).
 GASIL-OpenCabinetDrawer-v0:
   env_kwargs:
+    robot: panda_fixed          # pinned: the results quoted for this config were made with the fixed Panda
     source: mesh
     n_points: 256
     reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse

@@ -5,6 +5,7 @@
 # iteration, 4 SAC updates, one D phase (5 updates) per >= 8 finished episodes.
 GASIL-OpenCabinetDrawer-v0:
   env_kwargs:
+    robot: panda_fixed          # pinned: its results and the 39-D token groups below are the fixed Panda's
     obs_mode: state
     reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse
   n_envs: 8

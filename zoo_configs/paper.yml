@@ -7,6 +7,7 @@
 # at the first iteration after >= 8 episodes have finished.
 GASIL-OpenCabinetDrawer-v0:
   env_kwargs:
+    robot: panda_fixed          # pinned: the robot of the CPU configs and results it is read against
     source: mesh
     n_points: 1200
   n_envs: 8
