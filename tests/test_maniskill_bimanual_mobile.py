@@ -1,6 +1,6 @@
 """The chair and bucket tasks on the two Pandas' mobile base (``robot="mobile_dual_panda"``): they build and step, the
-base drives, the expert drives in and succeeds, resets are seeded, the SB3 env passes ``check_env``; the default robot
-stays the two fixed Pandas."""
+base drives, the expert drives in and succeeds, resets are seeded, the SB3 env passes ``check_env``; it is the default
+(``robot="mobile"``), and ``robot="panda_fixed"`` is still the two fixed Pandas."""
 
 import gymnasium as gym
 import numpy as np
@@ -92,8 +92,13 @@ def test_check_env_passes():
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_the_default_robot_is_the_two_fixed_pandas_and_a_bad_one_is_refused(task):
+def test_the_default_robot_is_the_mobile_base_the_fixed_pandas_stay_and_a_bad_one_is_refused(task):
     env = gym.make(task, obs_mode="none", sim_backend="physx_cpu")
+    base = env.unwrapped
+    assert base.robot_name == "mobile_dual_panda" and base.robot_uids == "mobile_dual_panda" and base.mobile
+    assert gym.spaces.utils.flatdim(base.single_action_space) == 11
+    env.close()
+    env = gym.make(task, obs_mode="none", sim_backend="physx_cpu", robot="panda_fixed")
     base = env.unwrapped
     assert base.robot_name == "panda_fixed" and base.robot_uids == ("panda", "panda") and not base.mobile
     assert gym.spaces.utils.flatdim(base.single_action_space) == 8
@@ -101,5 +106,5 @@ def test_the_default_robot_is_the_two_fixed_pandas_and_a_bad_one_is_refused(task
         env.reset(seed=0)
         assert 0.14 <= base.evaluate()["goal_distance"][0].item() <= 0.26
     env.close()
-    with pytest.raises(ValueError, match="robot"):
+    with pytest.raises(ValueError, match=r"robot: expected one of \('mobile', 'panda_fixed', 'mobile_dual_panda'\)"):
         gym.make(task, obs_mode="none", sim_backend="physx_cpu", robot="fetch")

@@ -1,4 +1,7 @@
-"""GAILSAC with the point-cloud policy on the SAPIEN tasks: a miniature by default, a short run in the slow tier."""
+"""GAILSAC with the point-cloud policy on the SAPIEN tasks: a miniature by default, a short run in the slow tier.
+
+On the fixed Panda(s) (``robot="panda_fixed"``), whose experts' cases and the README's figures these are; the mobile
+robots are run through their zoo configs (test_zoo)."""
 
 import numpy as np
 import pytest
@@ -12,14 +15,16 @@ from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
 from .conftest import TINY_DISC, TINY_EXTRACTOR
 
 pytestmark = pytest.mark.maniskill
+FIXED = dict(robot="panda_fixed")
 
 
 def _model(task: str, n_points: int, n_envs: int, demos_per_instance: int, instances: list[int], **kw) -> GAILSAC:
-    demo_env = make_env(task, source="mesh", n_points=n_points, instance_ids=instances)
+    demo_env = make_env(task, source="mesh", n_points=n_points, instance_ids=instances, **FIXED)
     demos = record_expert_demos(demo_env, demos_per_instance, seed=0, instance_ids=instances)
     demo_env.close()
     assert len(demos) == demos_per_instance * len(instances), "the expert solved every demo episode"
-    venv = DummyVecEnv([lambda: make_env(task, source="mesh", n_points=n_points, instance_ids=instances) for _ in range(n_envs)])
+    venv = DummyVecEnv([lambda: make_env(task, source="mesh", n_points=n_points, instance_ids=instances, **FIXED)
+                        for _ in range(n_envs)])
     venv.seed(0)
     return GAILSAC("PointCloudPolicy", venv, expert_demos=demos, seed=0, **kw)
 
@@ -57,7 +62,7 @@ def test_gailsac_point_cloud_short_run_on_each_task(task):
     stats = {k: v for k, v in model.logger.name_to_value.items() if k.startswith("disc/")}
     last = model.adversary.train(model.num_timesteps) if len(model.adversary.generated_buffer) else stats
     assert last["disc/acc_expert"] > 0.6 and last["disc/acc_generated"] > 0.6, last
-    ev = make_env(task, source="mesh", n_points=128, split="heldout")
+    ev = make_env(task, source="mesh", n_points=128, split="heldout", **FIXED)
     ids = ev.unwrapped.instance_ids("heldout")[:5]
     learned = np.mean(list(evaluate_success(model_policy(model), ev, ids, 1).values()))
     rand = np.mean(list(evaluate_success(random_policy(ev.action_space, 0), ev, ids, 1).values()))

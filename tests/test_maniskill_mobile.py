@@ -1,5 +1,6 @@
 """The cabinet tasks on ManiSkill's mobile Fetch (``robot="fetch"``): they build and step, the expert drives in and
-succeeds, resets are seeded, the SB3 env passes ``check_env``; the default robot stays the fixed Panda."""
+succeeds, resets are seeded, the SB3 env passes ``check_env``; Fetch is the default (``robot="mobile"``), and
+``robot="panda_fixed"`` is still the fixed Panda."""
 
 import gymnasium as gym
 import numpy as np
@@ -85,11 +86,26 @@ def test_check_env_passes():
     env.close()
 
 
-def test_the_default_robot_is_the_fixed_panda_and_a_bad_one_is_refused():
-    env = gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", sim_backend="physx_cpu")
+@pytest.mark.parametrize("task", TASKS)
+def test_the_default_robot_is_fetch_the_fixed_panda_stays_and_a_bad_one_is_refused(task):
+    for kwargs in ({}, {"robot": "mobile"}):
+        env = gym.make(task, obs_mode="none", sim_backend="physx_cpu", **kwargs)
+        base = env.unwrapped
+        assert base.robot_name == "fetch" and base.robot_uids == "fetch" and base.mobile
+        assert base.single_action_space.shape == (12,)
+        env.close()
+    env = gym.make(task, obs_mode="none", sim_backend="physx_cpu", robot="panda_fixed")
     base = env.unwrapped
     assert base.robot_name == "panda_fixed" and base.robot_uids == "panda" and not base.mobile
     assert base.single_action_space.shape == (7,)
     env.close()
-    with pytest.raises(ValueError, match="robot"):
-        gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", sim_backend="physx_cpu", robot="ur5")
+    with pytest.raises(ValueError, match=r"robot: expected one of \('mobile', 'panda_fixed', 'fetch'\), got 'ur5'"):
+        gym.make(task, obs_mode="none", sim_backend="physx_cpu", robot="ur5")
+
+
+def test_make_env_names_the_robot_it_resolved():
+    from sb3_gasil.envs.maniskill.factory import task_env_kwargs
+
+    assert task_env_kwargs("GASIL-OpenCabinetDoor-v0", {"n_points": 5}) == {"n_points": 5, "robot": "fetch"}
+    assert task_env_kwargs("GASIL-OpenCabinetDoor-v0", {"robot": "panda_fixed"}) == {"robot": "panda_fixed"}
+    assert task_env_kwargs("PickCube-v1", {}) == {}, "ManiSkill's own tasks are left alone"

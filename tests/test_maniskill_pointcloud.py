@@ -1,4 +1,7 @@
-"""PointCloudObservationWrapper: the project's layout from cameras and from meshes, for SB3."""
+"""PointCloudObservationWrapper: the project's layout from cameras and from meshes, for SB3.
+
+Checks that hold on any robot run on the tasks' default (the mobile robots); those whose sizes are the fixed
+Panda's (state sizes, 7-D actions) pin ``robot="panda_fixed"``."""
 
 import numpy as np
 import pytest
@@ -12,12 +15,13 @@ from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
 from sb3_gasil.spaces import PointCloudLayout
 
 pytestmark = pytest.mark.maniskill
+FIXED = dict(robot="panda_fixed")
 UNCONVENTIONAL = "ignore:Your observation .* has an unconventional shape"  # a custom extractor reads them
 
 
 @pytest.mark.parametrize("source", ["mesh", "camera"])
 def test_layout_and_non_empty_masks_from_both_sources(source):
-    env = make_env("GASIL-OpenCabinetDrawer-v0", source=source, n_points=600, instance_ids=[3])
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source=source, n_points=600, instance_ids=[3], **FIXED)
     obs, _ = env.reset(seed=0)
     assert PointCloudLayout.from_space(env.observation_space) == PointCloudLayout(600, 2, 25)
     assert obs["xyz"].dtype == np.float32 and obs["rgb"].dtype == np.uint8 and obs["mask"].dtype == np.uint8
@@ -33,7 +37,9 @@ def test_layout_and_non_empty_masks_from_both_sources(source):
 
 @pytest.mark.parametrize("task", TASK_IDS)
 def test_masks_are_non_empty_on_every_task(task):
-    env = make_env(task, source="mesh", n_points=1200)
+    # The fixed Panda: the mesh source gives each body points by area, and beside Fetch's larger bodies a thin
+    # cabinet handle is missed in some frames even at 1200 points (README, "Supported and not (yet)").
+    env = make_env(task, source="mesh", n_points=1200, **FIXED)
     for seed in (0, 1):
         obs, _ = env.reset(seed=seed)
         assert np.all(obs["mask"].sum(axis=0) > 0), f"{task}: an empty mask {obs['mask'].sum(axis=0)}"
@@ -41,7 +47,7 @@ def test_masks_are_non_empty_on_every_task(task):
 
 
 def test_mesh_points_follow_the_moving_parts():
-    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=1200, instance_ids=[3])
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=1200, instance_ids=[3], **FIXED)
     obs, _ = env.reset(seed=0)
     base = env.unwrapped
     before = obs["xyz"][obs["mask"][:, 1] == 1].mean(axis=0)
@@ -73,7 +79,7 @@ def test_check_env_passes_with_the_camera_source(task):
 
 def test_subproc_vec_env_runs_tasks_in_several_processes():
     venv = make_vec_env(make, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
-                        env_kwargs=dict(env_id="GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64))
+                        env_kwargs=dict(env_id="GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, **FIXED))
     try:
         obs = venv.reset()
         assert obs["xyz"].shape == (2, 64, 3)
@@ -119,7 +125,7 @@ def test_the_same_wrapper_runs_maniskill_own_cabinet_tasks(env_id, kind):
 def test_state_observations_hold_the_privileged_quantities_and_serve_the_expert():
     from sb3_gasil.demos import record_expert_demos
 
-    env = make("GASIL-OpenCabinetDrawer-v0", obs_mode="state", instance_ids=[3])
+    env = make("GASIL-OpenCabinetDrawer-v0", obs_mode="state", instance_ids=[3], **FIXED)
     check_env(env, warn=True)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (39,) and obs.dtype == np.float32  # 9 qpos, 9 qvel, TCP pose, part pose, handle, TCP-to-handle, open

@@ -1,4 +1,7 @@
-"""The four SAPIEN tasks: they build and step on CPU, their experts succeed, resets are seeded."""
+"""The four SAPIEN tasks on the fixed Panda(s): they build and step on CPU, their experts succeed, resets are seeded.
+
+The mobile robots, the tasks' default, have their own modules (test_maniskill_mobile, test_maniskill_bimanual_mobile);
+here every env pins ``robot="panda_fixed"``: the action sizes and expert cases are the fixed robots'."""
 
 import numpy as np
 import pytest
@@ -8,6 +11,7 @@ from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from .helpers import assert_expert_solves
 
 pytestmark = pytest.mark.maniskill
+FIXED = dict(robot="panda_fixed")
 ACTION_DIMS = {"GASIL-OpenCabinetDrawer-v0": 7, "GASIL-OpenCabinetDoor-v0": 7, "GASIL-PushChair-v0": 8, "GASIL-MoveBucket-v0": 8}
 # a training and a held-out instance per task, each solved by the expert in the runs of benchmarks/maniskill_tasks.py
 EXPERT_CASES = {
@@ -20,7 +24,7 @@ EXPERT_CASES = {
 
 @pytest.fixture(scope="module", params=TASK_IDS)
 def task_env(request):
-    env = make_env(request.param, source="mesh", n_points=128, split="all")
+    env = make_env(request.param, source="mesh", n_points=128, split="all", **FIXED)
     yield request.param, env
     env.close()
 
@@ -66,16 +70,16 @@ def test_reset_on_a_named_instance_and_a_bad_one(task_env):
 
 
 def test_split_restricts_the_draw():
-    env = make_env("GASIL-OpenCabinetDoor-v0", source="mesh", n_points=64, split="heldout")
+    env = make_env("GASIL-OpenCabinetDoor-v0", source="mesh", n_points=64, split="heldout", **FIXED)
     heldout = set(env.unwrapped.instance_ids("heldout"))
     assert {env.reset(seed=s)[1]["instance_id"] for s in range(8)} <= heldout
     env.close()
     with pytest.raises(ValueError, match="split"):
-        make_env("GASIL-OpenCabinetDoor-v0", split="test")
+        make_env("GASIL-OpenCabinetDoor-v0", split="test", **FIXED)
 
 
 def test_success_and_dense_reward_follow_the_drawer_state():
-    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, reward_mode="dense", instance_ids=[5])
+    env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, reward_mode="dense", instance_ids=[5], **FIXED)
     base = env.unwrapped
     env.reset(seed=0)
     _, r_closed, *_ = env.step(np.zeros(7, np.float32))
