@@ -3,7 +3,8 @@
 ::
 
     sb3-gasil demos --env GASIL-FastDrawer-v0 --episodes-per-instance 5 --out demos/fastdrawer.h5
-    sb3-gasil demos --env GASIL-OpenCabinetDrawer-v0 --episodes-per-instance 5 --out demos/drawer.h5
+    sb3-gasil demos --env GASIL-OpenCabinetDrawer-v0 --episodes-per-instance 5 --out demos/drawer.h5 \
+        [--env-kwargs robot=panda_fixed]      # the SAPIEN tasks' default robot is the mobile one
     sb3-gasil train --config zoo_configs/fastdrawer.yml [--method V] [--seed 0] [--out runs/x]
     sb3-gasil evaluate --model runs/x/model.zip --env GASIL-FastDrawer-v0 --split heldout
     sb3-gasil tune --config zoo_configs/fastdrawer.yml --trials 20 --storage sqlite:///gasil.db
@@ -248,7 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the .h5 path (the .json is written beside it)")
     p.add_argument("--split", default="train", choices=["train", "heldout", "all"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="passed to the env; the SAPIEN tasks take robot=mobile (the default: Fetch for the cabinets, "
+                        "the dual-arm mobile Panda for the chair and the bucket) or robot=panda_fixed")
     p.add_argument("--instances", type=int, nargs="*", default=None, help="ManiSkill tasks: only these instance ids")
     p.set_defaults(func=cmd_demos)
 
@@ -261,7 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--default-instance-id", type=int, default=None, help="for episodes that name none")
     p.add_argument("--success-cut", default="first", choices=["first", "whole"],
                    help="first: end each episode at its first success (ManiSkill flags every step after it)")
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="passed to the env; the file's control_mode and robot are used unless given")
     p.set_defaults(func=cmd_convert_demos)
 
     p = sub.add_parser("train", help="train GAILSAC from a zoo config (demos recorded on the spot if none given)")
@@ -315,7 +319,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env", required=True)
     p.add_argument("--split", default="heldout", choices=["train", "heldout", "all"])
     p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="as the model was trained: e.g. robot=panda_fixed for a SAPIEN model of the fixed Panda")
     p.set_defaults(func=cmd_evaluate)
     return parser
 
