@@ -4,6 +4,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from sb3_gasil.cli import main
 from sb3_gasil.demos import load_demos
@@ -80,6 +81,42 @@ def test_shipped_configs_build_every_method(config, method):
     demos = record_expert_demos(exp.make_env(), 1, instance_ids=[0, 1])
     model = exp.build_model(0, demos, verbose=0)
     assert model.progressive_discriminator == (method == "V")
+
+
+# the mobile robots' configs: an instance the expert solves with the CLI's first seeds, and the robot's action size
+MOBILE_CONFIGS = {"opencabinetdrawer_mobile.yml": (3, 12), "pushchair_mobile.yml": (0, 11)}
+
+
+@pytest.mark.slow
+@pytest.mark.maniskill
+@pytest.mark.parametrize("name", list(MOBILE_CONFIGS))
+def test_mobile_configs_train_method_i_a_few_steps_through_the_cli(tmp_path, name):
+    """The shipped config with its robot, observations, networks and cadence, at a test's size: one demo, 2 envs,
+    200 env steps, and evaluation episodes cut at 2 steps. About 45 s each, most of it the final evaluation's
+    scene rebuilds (every instance of both splits, twice: about 0.37 s a reset), hence slow; test_zoo runs the
+    same configs' training in the default run."""
+    (env_id, settings), = yaml.safe_load((ROOT / "zoo_configs" / name).read_text()).items()
+    assert settings["env_kwargs"]["robot"] == "mobile" and settings["method"] == "I"
+    iid, action_dim = MOBILE_CONFIGS[name]
+    demos = tmp_path / "demos.h5"
+    env_kwargs = [f"{k}={v}" for k, v in settings["env_kwargs"].items()]
+    assert main(["demos", "--env", env_id, "--episodes-per-instance", "1", "--instances", str(iid), "--out", str(demos),
+                 "--env-kwargs", *env_kwargs]) == 0
+    settings.update(n_envs=2, eval_env_kwargs={"max_episode_steps": 2}, eval={"episodes_per_instance": 1})
+    settings["hyperparams"].update(learning_starts=100, batch_size=32, disc_batch_size=32, buffer_size=2000,
+                                   disc_train_freq=[1, "episode"])
+    cfg = tmp_path / name
+    cfg.write_text(yaml.safe_dump({env_id: settings}))
+    run = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--demos", str(demos), "--total-timesteps", "200", "--eval-freq",
+                 "100000", "--out", str(run)]) == 0
+    results = json.loads((run / "results.json").read_text())
+    assert results["method"] == "I" and results["timesteps"] == 200 and results["gradient_updates"] > 0
+    assert 0.0 <= results["success_heldout"] <= 1.0 and 0.0 <= results["success_train"] <= 1.0
+    from sb3_gasil import GAILSAC
+
+    model = GAILSAC.load(run / "model.zip", device="cpu")
+    assert model.action_space.shape == (action_dim,)
 
 
 @pytest.mark.parametrize("algo", ["bc", "sacfd"])

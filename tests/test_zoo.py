@@ -83,3 +83,21 @@ def test_one_config_builds_envs_demos_model_and_run_files(tmp_path):
     assert json.loads((tmp_path / "run.json").read_text()) == info and info["method"] == "IV"
     assert config.replace(algo="bc", bc={"n_updates": 7}).budget == 7
     assert config.with_hyperparams(n_disc_updates=2).hyperparams["n_disc_updates"] == 2
+
+
+@pytest.mark.maniskill
+@pytest.mark.parametrize("name, instance, action_dim", [("opencabinetdrawer_mobile.yml", 3, 12),
+                                                       ("pushchair_mobile.yml", 0, 11)])
+def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, action_dim):
+    """Method I on the mobile robots as shipped, sized down (test_cli runs them through ``sb3-gasil train``)."""
+    from sb3_gasil.demos import record_expert_demos
+
+    shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name)
+    assert shipped.env_kwargs["robot"] == "mobile" and shipped.method == "I"
+    config = shipped.replace(n_envs=1).with_hyperparams(learning_starts=60, batch_size=16, disc_batch_size=16,
+                                                        buffer_size=1000, disc_train_freq=[1, "episode"])
+    demos = record_expert_demos(config.make_env(), 1, instance_ids=[instance])
+    assert len(demos) == 1 and demos.trajectories[0].actions.shape[1] == action_dim
+    model = config.build_model(seed=0, demos=demos, verbose=0)
+    model.learn(120)
+    assert model.num_timesteps >= 120 and model.action_space.shape == (action_dim,) and model._n_updates > 0

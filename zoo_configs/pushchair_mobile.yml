@@ -1,0 +1,60 @@
+# GASIL-PushChair-v0 on its default robot, the dual-arm mobile Panda (robot: mobile; two Pandas on
+# one holonomic base that starts 0.9-1.3 m behind the chair; 11-D actions; the goal 0.5-1.0 m beyond
+# the chair, so no random policy reaches it), Method I (GAIL + SAC) on mesh-sampled point clouds
+# (256 points, K = 2 masks: seat and back; robot state 58-D: 21 joint positions, base x, y, yaw
+# first, 21 velocities, both TCP poses, the goal's x, y), sized for a CPU as
+# zoo_configs/opencabinetdrawer.yml is for the fixed Panda's drawers, at the authors' ratios: 8 envs
+# x train_freq 8 = 64 env steps per iteration, 4 SAC updates, one D phase (5 updates) per >= 8
+# finished episodes. The expert needs about 80 of the 150 steps, so 10 demos per instance (26
+# training chairs) are about 21k transitions. With obs_mode: state (51-D: joints, velocities, the
+# goal, the chair's pose) and policy: MlpPolicy the same run needs no point-cloud network.
+GASIL-PushChair-v0:
+  env_kwargs:
+    robot: mobile
+    source: mesh
+    n_points: 256
+    reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse
+  n_envs: 8
+  vec_env: dummy              # subproc runs each SAPIEN scene in its own process
+  n_timesteps: 200000
+  method: I                   # --method picks another; II and V grow the point-cloud D
+  policy: PointCloudPolicy
+  demos:
+    episodes_per_instance: 10
+  hyperparams:
+    learning_starts: 4000
+    batch_size: 256
+    disc_batch_size: 256
+    train_freq: 8
+    gradient_steps: 4
+    n_disc_updates: 5
+    disc_train_freq: [8, episode]
+    gamma: 0.95
+    tau: 0.005
+    buffer_size: 200000
+    prefill_replay_with_demos: true
+    slot_capacity: auto
+    expert_buffer_size: auto
+    disc_learning_rate: 5.0e-4
+    disc_weight_decay: 5.0e-6
+    disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
+    policy_kwargs:
+      net_arch: [128, 128]
+      optimizer_kwargs:
+        weight_decay: 5.0e-6
+      features_extractor_kwargs:
+        width: 32
+        pointnet_hidden: [32]
+        state_hidden: [32]
+        n_heads: 2
+    disc_kwargs:
+      width: 32
+      pointnet_hidden: [32]
+      mlp_hidden: [64]
+      n_heads: 2
+  sacfd:
+    demo_ratio: 0.5
+  bc:
+    n_updates: 20000
+  eval:
+    episodes_per_instance: 2
