@@ -7,7 +7,9 @@ with a new instance) included whenever an episode ends, against the same task
 with no observation at all (``obs_mode="none"``, no wrapper). Expert success:
 one episode per instance of each split (seed = instance id), with the mesh
 source (the expert reads privileged state, the observation does not matter),
-next to a seeded uniform-random policy on the same episodes.
+next to a seeded uniform-random policy on the same episodes. On the fixed Panda(s)
+(``robot="panda_fixed"``, pinned: the README's task table is theirs); ``benchmarks.mobile_tasks``
+sets the mobile robots, the tasks' default, beside them.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import numpy as np
 import sb3_gasil  # noqa: F401
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.rollout import expert_actor, run_episode
+
+FIXED = {"robot": "panda_fixed"}
 
 
 def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0, n_points: int = 1200,
@@ -91,14 +95,16 @@ def run(quick: bool = False, tasks: tuple[str, ...] = TASK_IDS) -> dict:
     result: dict = {}
     for task in tasks:
         entry: dict = {
+            "robot": FIXED["robot"],
             "steps_per_s": {
-                "no_obs": steps_per_second(task, None, 100 if quick else 600),
-                "mesh": steps_per_second(task, "mesh", 100 if quick else 600),
-                "camera": steps_per_second(task, "camera", 30 if quick else 150),
+                "no_obs": steps_per_second(task, None, 100 if quick else 600, **FIXED),
+                "mesh": steps_per_second(task, "mesh", 100 if quick else 600, **FIXED),
+                "camera": steps_per_second(task, "camera", 30 if quick else 150, **FIXED),
             }
         }
-        entry["expert"] = {split: expert_success(task, split, 3 if quick else None) for split in ("train", "heldout")}
-        entry["random"] = {split: expert_success(task, split, 3 if quick else None, random=True) for split in ("train", "heldout")}
+        entry["expert"] = {split: expert_success(task, split, 3 if quick else None, **FIXED) for split in ("train", "heldout")}
+        entry["random"] = {split: expert_success(task, split, 3 if quick else None, random=True, **FIXED)
+                           for split in ("train", "heldout")}
         result[task] = entry
         print(task, json.dumps(entry), flush=True)
     return result

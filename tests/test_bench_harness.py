@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from benchmarks import run_all
 
 
@@ -59,3 +61,18 @@ def test_gpu_check_runs_its_cpu_part_and_reports_the_gpu_parts_skipped():
     assert result["physx_cuda"] == result["gailsac_run"] == "skipped: no CUDA device"
     table = gpu_check.markdown(result)
     assert "bf16 / fp32" in table and "skipped" in table
+
+
+@pytest.mark.slow
+@pytest.mark.maniskill
+def test_mobile_tasks_benchmark_times_both_sources_for_both_robots():
+    from benchmarks import mobile_tasks
+
+    result = mobile_tasks.run(quick=True, tasks=("GASIL-PushChair-v0",))
+    assert set(result) == {"GASIL-PushChair-v0 panda_fixed", "GASIL-PushChair-v0 mobile_dual_panda"}
+    for row in result.values():
+        assert all(row["steps_per_s"][s]["steps_per_s"] > 0 for s in ("mesh", "camera"))
+        assert row["expert"]["train"]["episodes"] == 3 and row["random"]["heldout"]["episodes"] == 3
+    assert [row["action_dim"] for row in result.values()] == [8, 11]
+    table = mobile_tasks.markdown(result)
+    assert "| GASIL-PushChair-v0 | mobile_dual_panda | 11 |" in table
