@@ -92,7 +92,7 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
     if m:
         for task, r in m.items():
             sps = r.get("steps_per_s", {})
-            out.append(_row(f"{task} env steps/s, mesh source", sps.get("mesh"), "report", None,
+            out.append(_row(f"{task} env steps/s, mesh source, {r.get('robot', 'panda_fixed')}", sps.get("mesh"), "report", None,
                             f"no obs {sps.get('no_obs', float('nan')):.0f}, camera {sps.get('camera', float('nan')):.1f}"))
     k = results.get("cadence")
     if k:

@@ -1,13 +1,13 @@
 # GASIL-PushChair-v0 on its default robot, the dual-arm mobile Panda (robot: mobile; two Pandas on
 # one holonomic base that starts 0.9-1.3 m behind the chair; 11-D actions; the goal 0.5-1.0 m beyond
-# the chair, so no random policy reaches it), Method I (GAIL + SAC) on mesh-sampled point clouds
+# the chair: random actions solved none of 204 episodes), Method I (GAIL + SAC) on mesh-sampled point clouds
 # (256 points, K = 2 masks: seat and back; robot state 58-D: 21 joint positions, base x, y, yaw
 # first, 21 velocities, both TCP poses, the goal's x, y), sized for a CPU as
 # zoo_configs/opencabinetdrawer.yml is for the fixed Panda's drawers, at the authors' ratios: 8 envs
 # x train_freq 8 = 64 env steps per iteration, 4 SAC updates, one D phase (5 updates) per >= 8
 # finished episodes. The expert needs about 80 of the 150 steps, so 10 demos per instance (26
-# training chairs) are about 21k transitions. With obs_mode: state (51-D: joints, velocities, the
-# goal, the chair's pose) and policy: MlpPolicy the same run needs no point-cloud network.
+# training chairs) are about 21k transitions. (obs_mode: state gives 51-D: joints, velocities, the
+# goal, the chair's pose; zoo_configs/opencabinetdrawer_mobile.yml shows settings for state.)
 GASIL-PushChair-v0:
   env_kwargs:
     robot: mobile
