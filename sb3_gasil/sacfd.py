@@ -11,6 +11,14 @@ default of this class's ``"MlpPolicy"`` and ``"MultiInputPolicy"``), a critic en
 
 Demo transitions are rewarded as the sparse env reward would reward them: 1 at the step that
 ends an episode by success, 0 elsewhere.
+
+The entropy coefficient starts at 0.01 (``ent_coef="auto_0.01"``), not at SAC's 1.0. The actor
+trades ``alpha * log pi`` against differences in Q between actions, and with a 0/1 reward those
+are at most 1 and shrink by gamma per step from success; at alpha near 1 the entropy term wins
+and the policy stays near uniform (a 4-D tanh-Gaussian has at most 4 log 2 = 2.8 nats). SAC
+auto-tunes alpha down at its learning rate, slowly: on FastDrawer (state, 40k env steps, 9,500
+updates) alpha was still 0.06 at the end from 1.0 and no rollout succeeded; from 0.01 the
+rollouts did. Pass ``ent_coef`` to choose otherwise.
 """
 
 from __future__ import annotations
@@ -41,6 +49,8 @@ class SACfD(AtomicSaveMixin, SAC):
     :param expert_demos: a :class:`~sb3_gasil.demos.DemoDataset` or a ``.h5`` path; never saved in the zip
         (pass it again to :meth:`load`)
     :param demo_ratio: share of every batch drawn from the demonstrations (RLPD: 0.5)
+    :param ent_coef: SAC's entropy coefficient; ``"auto_0.01"`` auto-tunes it from 0.01 (see the module's
+        docstring for why not from SAC's 1.0)
     :param kwargs: SAC's arguments, with SAC's defaults
     """
 
@@ -57,6 +67,7 @@ class SACfD(AtomicSaveMixin, SAC):
         env: Union[GymEnv, str],
         expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
         demo_ratio: float = 0.5,
+        ent_coef: Union[str, float] = "auto_0.01",
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
@@ -64,7 +75,7 @@ class SACfD(AtomicSaveMixin, SAC):
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
         self.expert_demos = expert_demos
         self.demo_ratio = demo_ratio
-        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
+        super().__init__(policy, env, ent_coef=ent_coef, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()
 
