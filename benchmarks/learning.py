@@ -35,13 +35,16 @@ PROFILES: dict[str, Path] = {
 
 def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = "state",
             demos_per_instance: Optional[int] = None, eval_episodes: int = 3, n_envs: Optional[int] = None,
-            extra: Optional[dict[str, Any]] = None, bc_updates: Optional[int] = None) -> dict[str, Any]:
+            extra: Optional[dict[str, Any]] = None, bc_updates: Optional[int] = None,
+            eval_freq: Optional[int] = None) -> dict[str, Any]:
     """One run of a profile's zoo config; ``extra`` overrides its hyperparams (as a test's smaller sizes),
-    ``bc_updates`` BC's budget (``bc.n_updates``)."""
+    ``bc_updates`` BC's budget (``bc.n_updates``). Held-out success (deterministic, one episode per
+    instance) is recorded every ``eval_freq`` env steps (default: an eighth of the budget; BC: none)."""
     import torch as th
-    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     import sb3_gasil  # noqa: F401
+    from sb3_gasil.callbacks import SuccessEvalCallback
     from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
     from sb3_gasil.zoo import ExperimentConfig
 
@@ -70,18 +73,28 @@ def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = 
         def _on_step(self) -> bool:
             return True
 
+    callbacks: list[BaseCallback] = [Record()]
+    if method != "BC":
+        ev = config.make_env("heldout")
+        evaluator = SuccessEvalCallback(ev, ev.unwrapped.instance_ids("heldout"), eval_freq or max(steps // 8, 1),
+                                        seed=70_000 + seed * 1000)
+        callbacks.append(evaluator)
     t0 = time.time()
-    model.learn(steps, callback=Record())
+    model.learn(steps, callback=CallbackList(callbacks))
     seconds = time.time() - t0
     out: dict[str, Any] = {"method": method, "seed": seed, "steps": 0 if method == "BC" else steps, "profile": profile,
-                           "train_seconds": seconds, "gradient_updates": int(getattr(model, "_n_updates", 0)),
-                           "expert_reward_curve": curve}
+                           "train_seconds": seconds - (sum(evaluator.seconds) if method != "BC" else 0.0),
+                           "gradient_updates": int(getattr(model, "_n_updates", 0)),
+                           "expert_reward_curve": curve, "heldout_curve": evaluator.curve if method != "BC" else []}
     for split in ("train", "heldout"):
         ev = config.make_env(split)
         ids = ev.unwrapped.instance_ids(split)
         rates = evaluate_success(model_policy(model), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
         out[f"success_{split}"] = float(np.mean(list(rates.values())))
         out[f"per_instance_{split}"] = rates
+        stoch = evaluate_success(model_policy(model, deterministic=False), ev, ids, eval_episodes,
+                                 seed=60_000 + seed * 1000)
+        out[f"success_{split}_stoch"] = float(np.mean(list(stoch.values())))
         if method == "I":
             rnd = evaluate_success(random_policy(ev.action_space, seed), ev, ids, eval_episodes, seed=50_000 + seed * 1000)
             out[f"random_{split}"] = float(np.mean(list(rnd.values())))
@@ -98,7 +111,10 @@ def _job(args: tuple) -> dict[str, Any]:
 
 
 def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state", workers: int = 2,
-        out: Optional[Path] = None, **kwargs: Any) -> dict[str, Any]:
+        out: Optional[Path] = None, name: Optional[str] = None, **kwargs: Any) -> dict[str, Any]:
+    """Every method and seed, ``workers`` at a time; with ``out``, ``<name>.json`` (default
+    ``learning_<profile>``) and plots there."""
+    name = name or f"learning_{profile}"
     jobs = [(m, s, steps, profile, kwargs) for m in methods for s in seeds]
     ctx = mp.get_context("spawn")
     t0 = time.time()
@@ -112,6 +128,11 @@ def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state"
             "heldout_per_seed": [r["success_heldout"] for r in rs],
             "train_mean": float(np.mean([r["success_train"] for r in rs])),
             "train_per_seed": [r["success_train"] for r in rs],
+            "heldout_stoch_mean": float(np.mean([r["success_heldout_stoch"] for r in rs])),
+            "heldout_stoch_per_seed": [r["success_heldout_stoch"] for r in rs],
+            "train_stoch_mean": float(np.mean([r["success_train_stoch"] for r in rs])),
+            "gradient_updates": [r["gradient_updates"] for r in rs],
+            "train_seconds": [r["train_seconds"] for r in rs],
         }
         if m == "I":
             table["random"] = {
@@ -122,13 +143,19 @@ def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state"
                "runs": results}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"learning_{profile}.json").write_text(json.dumps(summary, indent=1))
+        (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
         from sb3_gasil.plotting import plot_bars, plot_curves
 
-        plot_bars({m: table[m]["heldout_per_seed"] for m in methods}, out / f"learning_{profile}_heldout.png",
+        plot_bars({m: table[m]["heldout_per_seed"] for m in methods}, out / f"{name}_heldout.png",
                   "held-out success", f"FastDrawer, {steps} steps, {len(seeds)} seeds")
         plot_curves({f"{r['method']} s{r['seed']}": r["expert_reward_curve"] for r in results},
-                    out / f"learning_{profile}_expert_reward.png", "-log D on policy data", "expert reward")
+                    out / f"{name}_expert_reward.png", "-log D on policy data", "expert reward")
+        from benchmarks.plot_paper_regime import plot_heldout_curves
+
+        plot_heldout_curves([{"reward_form": profile, "heldout_det_curve": r["heldout_curve"] or [(0, 0.0)],
+                              "heldout_det": r["success_heldout"], **r} for r in results],
+                            out / f"{name}_heldout_curves.png",
+                            title="FastDrawer, {form} profile: held-out success during training")
     return summary
 
 
@@ -140,8 +167,12 @@ def main() -> None:
     parser.add_argument("--profile", default="state", choices=sorted(PROFILES))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="bench_results")
+    parser.add_argument("--name", default=None, help="file stem of the outputs (default: learning_<profile>)")
+    parser.add_argument("--eval-freq", type=int, default=None,
+                        help="env steps between held-out evaluations (default: an eighth of the budget)")
     args = parser.parse_args()
-    summary = run(args.methods, args.seeds, args.steps, args.profile, args.workers, Path(args.out))
+    summary = run(args.methods, args.seeds, args.steps, args.profile, args.workers, Path(args.out), name=args.name,
+                  eval_freq=args.eval_freq)
     print(json.dumps(summary["table"], indent=1))
     print(f"wall {summary['wall_seconds']:.0f} s")
 

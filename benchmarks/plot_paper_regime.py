@@ -85,9 +85,10 @@ def plot_success(runs: list[dict[str, Any]], path: Path) -> None:
     _save(fig, path)
 
 
-def plot_heldout_curves(runs: list[dict[str, Any]], path: Path) -> bool:
+def plot_heldout_curves(runs: list[dict[str, Any]], path: Path,
+                        title: str = "held-out success during training, reward {form}") -> bool:
     """Held-out success (deterministic, one episode per instance) over env steps, mean over seeds;
-    BC, which takes no env steps, as a dashed line at its final value."""
+    BC, which takes no env steps, as a dashed line at its final value. ``title`` may name ``{form}``."""
     forms = sorted({r["reward_form"] for r in runs if r.get("heldout_det_curve")})
     if not forms:
         return False
@@ -108,7 +109,7 @@ def plot_heldout_curves(runs: list[dict[str, Any]], path: Path) -> bool:
         ax.set_ylim(0, 1)
         ax.set_xlabel("env steps")
         ax.set_ylabel("held-out success (deterministic)")
-        ax.set_title(f"held-out success during training, reward {form}", fontsize=9)
+        ax.set_title(title.format(form=form), fontsize=9)
         ax.legend(fontsize=7)
     _save(fig, path)
     return True

@@ -1,3 +1,4 @@
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -5,6 +6,7 @@ from gymnasium import spaces
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer
+from sb3_gasil.demos import DemoDataset, Trajectory
 from sb3_gasil.sacfd import SACfD
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_EXTRACTOR, make_env
@@ -70,3 +72,56 @@ def test_sacfd_runs_the_pointcloud_policy(cloud_demos):
                                                       critic_layer_norm=True))
     model.learn(40)
     assert any(isinstance(m, th.nn.LayerNorm) for m in model.critic.q_networks[0])
+
+
+class _Stairs(gym.Env):
+    """Three stairs: an action above 0.8 climbs one; reward 1 on reaching the top, else 0; 8 steps at most."""
+
+    observation_space = spaces.Box(0, 1, (4,), np.float32)
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+
+    def _obs(self):
+        return np.eye(4, dtype=np.float32)[self.stair]
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.stair, self.t = 0, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        self.stair += int(float(action[0]) > 0.8)
+        top = self.stair == 3
+        return self._obs(), float(top), top, self.t >= 8 and not top, {"is_success": top}
+
+
+def _stairs_demos(n=5):
+    return DemoDataset([
+        Trajectory(obs=np.eye(4, dtype=np.float32), actions=np.full((3, 1), 0.9, np.float32),
+                   terminated=np.array([False, False, True]), truncated=np.zeros(3, bool),
+                   success=np.array([False, False, True]), instance_id=0, episode_id=i)
+        for i in range(n)
+    ])
+
+
+def _success_rate(act, env, episodes):
+    wins = 0
+    for i in range(episodes):
+        obs, _ = env.reset(seed=i)
+        while True:
+            obs, _, terminated, truncated, _ = env.step(act(obs))
+            if terminated or truncated:
+                wins += int(terminated)
+                break
+    return wins / episodes
+
+
+def test_sacfd_learns_a_sparse_task_from_demos_with_its_default_temperature():
+    env = _Stairs()
+    env.action_space.seed(0)
+    assert _success_rate(lambda _: env.action_space.sample(), env, 200) < 0.1, "random actions must not solve it"
+    model = SACfD("MlpPolicy", env, expert_demos=_stairs_demos(), seed=0, learning_starts=100, batch_size=64,
+                  gamma=0.9, policy_kwargs=dict(net_arch=[32, 32]))
+    assert float(model.log_ent_coef.exp()) == pytest.approx(0.01)
+    model.learn(800)
+    assert _success_rate(lambda o: model.predict(o, deterministic=True)[0], env, 10) == 1.0
