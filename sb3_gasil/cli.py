@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="go on from RUN_DIR's newest checkpoint, with its config (other options are ignored)")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("tune", help="Optuna sweep of the discriminator settings, pruned on held-out success")
+    p = sub.add_parser("tune", help="Optuna sweep (GAILSAC: the discriminator settings; sacfd / bc: their own), "
+                                    "pruned on held-out success")
     p.add_argument("--config", default="zoo_configs/fastdrawer.yml")
     p.add_argument("--method", choices=["I", "II", "III", "IV", "V"], default=None)
     p.add_argument("--trials", type=int, default=10)

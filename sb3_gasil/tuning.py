@@ -1,4 +1,5 @@
-"""Optuna sweeps of GAILSAC's adversarial hyperparameters, with pruning on held-out success.
+"""Optuna sweeps, with pruning on held-out success: GAILSAC's adversarial hyperparameters, or the
+baselines' own (``algo: sacfd | bc``).
 
 ::
 
@@ -22,14 +23,21 @@ from sb3_gasil.zoo import ExperimentConfig
 
 
 def search_space(config: ExperimentConfig, budget: int) -> Callable[[optuna.Trial], dict[str, Any]]:
-    """The default sampler for a config: D's optimiser and cadence, plus what the method has.
+    """The default sampler for a config: for GAILSAC, D's optimiser and cadence, plus what the method has.
 
     - every method: :func:`sample_adversarial_params`;
     - CLIB (IV, V): ``slot_capacity`` (``"auto"``, or 2k / 6k / 20k transitions per instance);
     - a progressive D (II, V): the schedule's phases in env steps, as shares of the budget
       (alpha = 0 for 10-40% of it, then a rise over 20-60% of it).
+
+    For ``algo: sacfd`` :func:`sample_sacfd_params`, for ``algo: bc`` :func:`sample_bc_params`.
     """
     from sb3_gasil.gail import METHODS
+
+    if config.algo == "sacfd":
+        return sample_sacfd_params
+    if config.algo == "bc":
+        return sample_bc_params
 
     switches = METHODS[config.method]
 
@@ -54,6 +62,27 @@ def sample_adversarial_params(trial: optuna.Trial) -> dict[str, Any]:
         "n_disc_updates": trial.suggest_int("n_disc_updates", 1, 10),
         "disc_train_freq": trial.suggest_categorical("disc_train_freq", [1, 4, 8, 16]),
         "disc_reward_form": trial.suggest_categorical("disc_reward_form", ["neg_log_d", "logit", "log_one_minus_d"]),
+    }
+
+
+def sample_sacfd_params(trial: optuna.Trial) -> dict[str, Any]:
+    """A search space over SAC from demonstrations: the demos' share of each batch, the entropy
+    coefficient's start (it matters most on a 0/1 reward; see :mod:`sb3_gasil.sacfd`), the
+    update-to-data ratio (``gradient_steps`` per ``train_freq``) and the learning rate."""
+    return {
+        "demo_ratio": trial.suggest_float("demo_ratio", 0.1, 0.75),
+        "ent_coef": trial.suggest_categorical("ent_coef", ["auto_0.001", "auto_0.01", "auto_0.1"]),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 1e-3, log=True),
+    }
+
+
+def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
+    """A search space over behaviour cloning: learning rate, batch size and weight decay."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
+        "weight_decay": trial.suggest_categorical("weight_decay", [0.0, 1e-6, 1e-5, 1e-4]),
     }
 
 
@@ -102,14 +131,14 @@ def make_objective(
 ) -> Callable[[optuna.Trial], float]:
     """An objective that trains one model per trial from an experiment config and returns held-out success.
 
-    :param config: the experiment (its method, env, SAC settings); a trial's sampled values override
-        its ``hyperparams``. A sampled combination the config refuses raises :class:`~sb3_gasil.zoo.ConfigError`
+    :param config: the experiment (its algorithm, method, env, SAC settings); a trial's sampled values
+        override the config's (:meth:`~sb3_gasil.zoo.ExperimentConfig.with_overrides`). A sampled combination the config refuses raises :class:`~sb3_gasil.zoo.ConfigError`
         (a ``ValueError``) in the trial, which Optuna records as a failed trial.
     :param demos: demonstrations shared by all trials
-    :param n_timesteps: budget per trial (default: the config's)
-    :param eval_freq: env steps between intermediate evaluations (Optuna's pruning points)
+    :param n_timesteps: budget per trial (default: the config's; for BC, gradient updates)
+    :param eval_freq: env steps (BC: gradient updates) between intermediate evaluations (Optuna's pruning points)
     :param episodes_per_instance: evaluation episodes per held-out instance
-    :param sampler: maps a trial to GAILSAC keyword arguments (default: :func:`search_space` of the config)
+    :param sampler: maps a trial to the model's keyword arguments (default: :func:`search_space` of the config)
 
     A trial whose training produces a non-finite number (:class:`~sb3_gasil.guards.NonFiniteError`)
     is pruned, with the error as its ``diverged`` user attribute, rather than ending the study.
@@ -126,8 +155,8 @@ def make_objective(
     def objective(trial: optuna.Trial) -> float:
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")
         sampled = sample(trial)
-        trial.set_user_attr("hyperparams", sampled)  # what the trial gave GAILSAC: see trial_config()
-        trial_config = config.with_hyperparams(**sampled)
+        trial.set_user_attr("hyperparams", sampled)  # what the trial gave the model: see trial_config()
+        trial_config = config.with_overrides(**sampled)
         model = trial_config.build_model(seed=trial.number, demos=demos, verbose=0)
         # The evaluation env is made as the training envs are (envs.make: wrappers, point-cloud source and all).
         eval_env = trial_config.make_env("heldout")
@@ -150,4 +179,4 @@ def trial_config(config: ExperimentConfig, trial: optuna.trial.FrozenTrial) -> E
     """The experiment a finished trial ran (for example the study's best), ready to ``build_model``."""
     if "hyperparams" not in trial.user_attrs:
         raise KeyError(f"trial {trial.number} has no 'hyperparams' user attribute (not run by make_objective)")
-    return config.with_hyperparams(**trial.user_attrs["hyperparams"])
+    return config.with_overrides(**trial.user_attrs["hyperparams"])

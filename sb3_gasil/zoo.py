@@ -23,7 +23,7 @@ import json
 import subprocess
 from functools import partial
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, ClassVar, Optional, Union
 
 import yaml
 
@@ -163,6 +163,23 @@ class ExperimentConfig:
 
     def with_hyperparams(self, **values: Any) -> ExperimentConfig:
         return self.replace(hyperparams={**self.hyperparams, **values})
+
+    #: keys that belong in the ``sacfd`` / ``bc`` blocks rather than the shared ``hyperparams``
+    _ALGO_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sacfd": ("demo_ratio",),
+        "bc": ("weight_decay", "std_loss_coef", "n_updates"),
+    }
+
+    def with_overrides(self, **values: Any) -> ExperimentConfig:
+        """These values over the config's, each where the algorithm reads it: ``demo_ratio`` in the
+        ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in ``hyperparams`` (a tuned
+        value thus wins over the block's)."""
+        own = self._ALGO_KEYS.get(self.algo, ())
+        block = {k: v for k, v in values.items() if k in own}
+        config = self.with_hyperparams(**{k: v for k, v in values.items() if k not in own})
+        if block:
+            config = config.replace(**{self.algo: {**getattr(self, self.algo), **block}})
+        return config
 
     @property
     def budget(self) -> int:

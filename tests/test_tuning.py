@@ -84,3 +84,25 @@ def test_a_diverging_trial_is_pruned_not_crashed(state_demos, monkeypatch):
     trial = study.trials[0]
     assert trial.state == optuna.trial.TrialState.PRUNED
     assert "relabelled reward" in trial.user_attrs["diverged"]
+
+
+@pytest.mark.parametrize("algo", ["sacfd", "bc"])
+def test_the_baselines_are_swept_over_their_own_settings(algo, state_demos):
+    config = CFG.replace(algo=algo, sacfd={"demo_ratio": 0.5}, bc={"n_updates": 60})
+    objective = make_objective(config, state_demos, n_timesteps=120, eval_freq=60)
+    study = optuna.create_study(direction="maximize")
+    study.optimize(objective, n_trials=1)
+    trial = study.trials[0]
+    assert trial.state == optuna.trial.TrialState.COMPLETE and len(trial.intermediate_values) == 2
+    expected = {"sacfd": {"demo_ratio", "ent_coef", "gradient_steps", "learning_rate"},
+                "bc": {"learning_rate", "batch_size", "weight_decay"}}[algo]
+    assert set(trial.params) == expected
+    from sb3_gasil.tuning import trial_config
+
+    model = trial_config(config, trial).build_model(seed=0, demos=state_demos, verbose=0)
+    if algo == "sacfd":  # the sampled share wins over the config's sacfd block
+        assert model.demo_ratio == pytest.approx(trial.params["demo_ratio"])
+        assert model.gradient_steps == trial.params["gradient_steps"]
+    else:
+        assert model.batch_size == trial.params["batch_size"]
+        assert model.weight_decay == trial.params["weight_decay"]
