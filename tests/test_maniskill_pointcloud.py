@@ -2,13 +2,14 @@
 
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from sb3_gasil.envs import make
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper
+from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper, draw_indices
 from sb3_gasil.spaces import PointCloudLayout
 
 pytestmark = pytest.mark.maniskill
@@ -83,6 +84,18 @@ def test_subproc_vec_env_runs_tasks_in_several_processes():
         assert len({p.pid for p in venv.processes}) == 2 and all(p.is_alive() for p in venv.processes)
     finally:
         venv.close()
+
+
+def test_the_subsampling_draws_every_scene_at_once_and_is_seeded():
+    gen = torch.Generator()
+    for n_scenes in (1, 4):
+        idx = draw_indices(n_scenes, 50, 20, gen.manual_seed(3))
+        assert idx.shape == (n_scenes, 20) and idx.dtype == torch.int64 and 0 <= int(idx.min()) and int(idx.max()) < 50
+        assert all(len(set(row.tolist())) == 20 for row in idx), "without replacement"
+        np.testing.assert_array_equal(idx, draw_indices(n_scenes, 50, 20, gen.manual_seed(3)))
+    assert len({tuple(row.tolist()) for row in idx}) == 4, "each scene its own draw"
+    few = draw_indices(2, 5, 20, gen)
+    assert few.shape == (2, 20) and int(few.max()) < 5, "with replacement when there are fewer candidates than N"
 
 
 def test_bad_arguments_are_refused():

@@ -43,16 +43,17 @@ def _scene_link(merged: Any, i: int) -> Any:
 
 
 def part_masks(parts: Sequence[TaskPart], xyz: torch.Tensor, seg: torch.Tensor) -> torch.Tensor:
-    """``(B, N, K)`` uint8: which points (``xyz`` ``(B, N, 3)``, segmentation ids ``seg`` ``(B, N)``) are on each part."""
-    masks = torch.zeros((*seg.shape, len(parts)), dtype=torch.uint8)
+    """``(B, N, K)`` uint8 on the points' device: which points (``xyz`` ``(B, N, 3)``, segmentation ids ``seg``
+    ``(B, N)``) are on each part. Scene by scene (the mesh source's points are batched, the masks not yet)."""
+    masks = torch.zeros((*seg.shape, len(parts)), dtype=torch.uint8, device=seg.device)
     for k, part in enumerate(parts):
         for i in range(seg.shape[0]):
             link = part.links[i]
             sel = seg[i] == int(link.per_scene_id.reshape(-1)[0])
             if part.local_boxes is not None and bool(sel.any()):
-                m = link.pose.to_transformation_matrix()[0].cpu()
+                m = link.pose.to_transformation_matrix()[0].to(xyz.device)
                 local = (xyz[i] - m[:3, 3]) @ m[:3, :3]
-                lo, hi = (torch.from_numpy(b) for b in part.local_boxes[i])
+                lo, hi = (torch.from_numpy(b).to(xyz.device) for b in part.local_boxes[i])
                 sel &= ((local >= lo - 0.005) & (local <= hi + 0.005)).all(dim=1)
             masks[i, :, k] = sel.to(torch.uint8)
     return masks

@@ -9,6 +9,7 @@ Its points come from a :class:`PointSource`:
 - ``"mesh"`` (:class:`MeshSource`): points sampled once per scene build on every body's collision
   shapes, moved with the bodies' poses each step (:mod:`~sb3_gasil.envs.maniskill.mesh_sampling`).
   Nothing is rendered, so it is several times faster on a CPU; the env can run with ``obs_mode="none"``.
+  All scenes are computed at once on the env's device (``(B, ...)`` tensors, no loop over scenes).
 
 Its masks come from :mod:`~sb3_gasil.envs.maniskill.parts`.
 """
@@ -22,11 +23,11 @@ import numpy as np
 import torch
 from gymnasium.vector.utils import batch_space
 
-from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler
+from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, Points
 from sb3_gasil.envs.maniskill.parts import TaskPart, default_parts, part_masks
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
-Points = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+Draw = Callable[[int, int], torch.Tensor]
 
 
 def robot_state(env: Any) -> torch.Tensor:
@@ -53,13 +54,18 @@ class PointSource:
     def rebuild(self, env: Any) -> None:
         """Take in a freshly built scene."""
 
-    def points(self, env: Any, observation: Any, scene: int, draw: Callable[[int], torch.Tensor]) -> Points:
-        """N points of ``scene``: xyz ``(N, 3)``, rgb ``(N, 3)`` uint8, segmentation ids ``(N,)``; ``draw(n)`` picks N of n."""
+    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
+        """N points of every scene, on the env's device: xyz ``(B, N, 3)``, rgb ``(B, N, 3)`` uint8, segmentation
+        ids ``(B, N)`` int64; ``draw(n_scenes, n)`` picks N of ``n`` candidates for each of ``n_scenes`` scenes."""
         raise NotImplementedError
 
 
 class CameraSource(PointSource):
-    """The env's camera point cloud, without the ground and empty pixels."""
+    """The env's camera point cloud, without the ground and empty pixels.
+
+    Scene by scene: each scene has its own number of valid pixels to draw from, so this source loops over the
+    scenes in Python (the mesh source does not).
+    """
 
     def __init__(self, env: Any, n_pool: int, seed: int) -> None:
         if env.obs_mode != "pointcloud":
@@ -69,22 +75,28 @@ class CameraSource(PointSource):
     def rebuild(self, env: Any) -> None:
         self.ground_ids = [k for k, v in env.segmentation_id_map.items() if getattr(v, "name", "") == "ground"]
 
-    def points(self, env: Any, observation: Any, scene: int, draw: Callable[[int], torch.Tensor]) -> Points:
+    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
+        per_scene = [self._scene_points(env, observation, i, draw) for i in range(env.num_envs)]
+        xyz, rgb, seg = (torch.stack(t) for t in zip(*per_scene))
+        return xyz, rgb, seg
+
+    def _scene_points(self, env: Any, observation: Any, scene: int, draw: Draw) -> Points:
         pc = observation["pointcloud"]
         valid = pc["xyzw"][scene, :, 3] > 0
         sid = pc["segmentation"][scene, :, 0].long()
         for g in self.ground_ids:
             valid &= sid != g
         valid &= sid != 0
-        pts, col, sid = pc["xyzw"][scene, valid, :3].cpu(), pc["rgb"][scene, valid].cpu(), sid[valid].cpu()
+        pts, col, sid = pc["xyzw"][scene, valid, :3], pc["rgb"][scene, valid], sid[valid]
         if pts.shape[0] == 0:
             raise RuntimeError(f"{type(env).__name__}: no points from the camera source in scene {scene}")
-        idx = draw(pts.shape[0])
-        return pts[idx], col[idx].to(torch.uint8), sid[idx].long()
+        idx = draw(1, pts.shape[0])[0].to(pts.device)
+        return pts[idx], col[idx].to(torch.uint8), sid[idx]
 
 
 class MeshSource(PointSource):
-    """Samples of the bodies' collision shapes (a :class:`MeshSampler` per scene build), at their current poses."""
+    """Samples of the bodies' collision shapes (a :class:`MeshSampler` per scene build), at their current poses:
+    every scene at once, on the env's device."""
 
     def __init__(self, env: Any, n_pool: int, seed: int) -> None:
         self.n_pool, self.seed = n_pool, seed
@@ -93,16 +105,26 @@ class MeshSource(PointSource):
     def rebuild(self, env: Any) -> None:
         seed = getattr(env, "_episode_seed", None)
         episode_seed = int(np.atleast_1d(seed)[0]) if seed is not None else 0
-        self.sampler = MeshSampler(env, self.n_pool, np.random.default_rng([self.seed, episode_seed]))
+        self.sampler = MeshSampler.from_env(env, self.n_pool, np.random.default_rng([self.seed, episode_seed]))
 
-    def points(self, env: Any, observation: Any, scene: int, draw: Callable[[int], torch.Tensor]) -> Points:
+    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
         assert self.sampler is not None
-        idx = draw(self.sampler.pool_size(scene))
-        return self.sampler.world_points(scene, idx), self.sampler.rgb[scene][idx], self.sampler.seg[scene][idx].long()
+        return self.sampler.points(draw(self.sampler.num_scenes, self.sampler.n_pool))
 
 
 POINT_SOURCES: dict[str, Callable[[Any, int, int], PointSource]] = {"camera": CameraSource, "mesh": MeshSource}
 SOURCES = tuple(POINT_SOURCES)
+
+
+def draw_indices(n_scenes: int, n: int, n_points: int, generator: torch.Generator) -> torch.Tensor:
+    """``n_points`` indices into ``n`` candidates for each of ``n_scenes`` scenes, ``(n_scenes, n_points)``, on the
+    generator's device: without replacement when there are enough, all scenes in one draw."""
+    device = generator.device
+    if n < n_points:
+        return torch.randint(0, n, (n_scenes, n_points), generator=generator, device=device)
+    if n_scenes == 1:  # the same draw; on a CPU randperm is about ten times cheaper than sorting random keys
+        return torch.randperm(n, generator=generator, device=device)[:n_points].unsqueeze(0)
+    return torch.rand((n_scenes, n), generator=generator, device=device).argsort(dim=1)[:, :n_points]
 
 
 class PointCloudObservationWrapper(gym.ObservationWrapper):
@@ -129,7 +151,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self._seed = int(seed)
         self.point_source = POINT_SOURCES[source](base, self.pool_factor * self.n_points, self._seed)
         self._parts_fn = parts or default_parts
-        self._gen = torch.Generator().manual_seed(self._seed)
+        self._gen = torch.Generator(device=base.device).manual_seed(self._seed)
         self._parts: list[TaskPart] = []
         state_dim = int(robot_state(base).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
@@ -157,18 +179,15 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             raise ValueError(f"{type(base).__name__}: expected {self.layout.n_masks} task parts, got {len(self._parts)}")
         self.point_source.rebuild(base)
 
-    def _draw(self, n: int) -> torch.Tensor:
-        """N indices into ``n`` candidate points: without replacement when there are enough."""
-        if n >= self.n_points:
-            return torch.randperm(n, generator=self._gen)[: self.n_points]
-        return torch.randint(0, n, (self.n_points,), generator=self._gen)
+    def _draw(self, n_scenes: int, n: int) -> torch.Tensor:
+        """:func:`draw_indices` with this wrapper's N and generator."""
+        return draw_indices(n_scenes, n, self.n_points, self._gen)
 
     def observation(self, observation: Any) -> dict[str, torch.Tensor]:
         base = self.base_env
         if not self._parts:
             self._rebuild()
-        per_scene = [self.point_source.points(base, observation, i, self._draw) for i in range(base.num_envs)]
-        xyz, rgb, seg = (torch.stack(t) for t in zip(*per_scene))
+        xyz, rgb, seg = self.point_source.points(base, observation, self._draw)
         device = base.device
         return {
             XYZ_KEY: xyz.to(device),
