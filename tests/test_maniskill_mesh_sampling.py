@@ -189,3 +189,19 @@ def test_a_sapien_env_builds_steps_and_reproduces_a_seeded_reset():
         assert not np.array_equal(env.reset(seed=6)[0]["xyz"], obs_a["xyz"])
     finally:
         env.close()
+
+
+class _Link:
+    def __init__(self, sid):
+        self.per_scene_id = torch.tensor([sid])
+
+
+def test_part_masks_compare_every_scenes_part_id_at_once():
+    from sb3_gasil.envs.maniskill.parts import TaskPart, part_masks
+
+    seg = torch.tensor([[3, 4, 3, 9], [7, 7, 3, 8]])
+    parts = [TaskPart([_Link(3), _Link(7)]), TaskPart([_Link(4), _Link(8)])]
+    masks = part_masks(parts, torch.zeros(2, 4, 3), seg)
+    assert masks.dtype == torch.uint8 and masks.shape == (2, 4, 2)
+    assert masks[..., 0].tolist() == [[1, 0, 1, 0], [1, 1, 0, 0]]
+    assert masks[..., 1].tolist() == [[0, 1, 0, 0], [0, 0, 0, 1]]

@@ -3,7 +3,7 @@ frame (a handle that is a mesh inside a bigger link, as in ManiSkill's own PartN
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -17,6 +17,11 @@ class TaskPart:
 
     links: Sequence[Any]
     local_boxes: Optional[np.ndarray] = None  # (n_scenes, 2, 3): low and high corners
+    #: the part's segmentation id in each scene ``(n_scenes,)``, read once (a link's id is fixed at build)
+    seg_ids: torch.Tensor = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.seg_ids = torch.tensor([int(link.per_scene_id.reshape(-1)[0]) for link in self.links], dtype=torch.long)
 
 
 def default_parts(env: Any) -> list[TaskPart]:
@@ -44,16 +49,16 @@ def _scene_link(merged: Any, i: int) -> Any:
 
 def part_masks(parts: Sequence[TaskPart], xyz: torch.Tensor, seg: torch.Tensor) -> torch.Tensor:
     """``(B, N, K)`` uint8 on the points' device: which points (``xyz`` ``(B, N, 3)``, segmentation ids ``seg``
-    ``(B, N)``) are on each part. Scene by scene (the mesh source's points are batched, the masks not yet)."""
+    ``(B, N)``) are on each part. One comparison for all scenes per part; a part narrowed to a box (ManiSkill's
+    PartNet cabinets) is narrowed scene by scene."""
     masks = torch.zeros((*seg.shape, len(parts)), dtype=torch.uint8, device=seg.device)
     for k, part in enumerate(parts):
-        for i in range(seg.shape[0]):
-            link = part.links[i]
-            sel = seg[i] == int(link.per_scene_id.reshape(-1)[0])
-            if part.local_boxes is not None and bool(sel.any()):
-                m = link.pose.to_transformation_matrix()[0].to(xyz.device)
+        sel = seg == part.seg_ids.to(seg.device)[:, None]
+        if part.local_boxes is not None:
+            for i in range(seg.shape[0]):
+                m = part.links[i].pose.to_transformation_matrix()[0].to(xyz.device)
                 local = (xyz[i] - m[:3, 3]) @ m[:3, :3]
                 lo, hi = (torch.from_numpy(b).to(xyz.device) for b in part.local_boxes[i])
-                sel &= ((local >= lo - 0.005) & (local <= hi + 0.005)).all(dim=1)
-            masks[i, :, k] = sel.to(torch.uint8)
+                sel[i] &= ((local >= lo - 0.005) & (local <= hi + 0.005)).all(dim=1)
+        masks[..., k] = sel.to(torch.uint8)
     return masks
