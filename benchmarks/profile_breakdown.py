@@ -14,7 +14,7 @@ The parts are timed by wrapping the methods that do them on one model (no change
 - logging: ``logger.dump``;
 - other: the rest of ``learn`` (SB3's loop, callbacks, conversions).
 
-    python -m benchmarks.profile_breakdown [--steps 6400] [--method V] [--cadence official]
+    python -m benchmarks.profile_breakdown [--steps 6400] [--method V] [--profiles pointcloud] [--cadences official]
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import json
 import time
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional, Sequence
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud": ZOO / "fastdrawer_pointcloud.yml"}
@@ -148,25 +148,30 @@ def table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def run(quick: bool = False, steps: int = 6400, method: str = "V") -> dict[str, Any]:
+def run(quick: bool = False, steps: int = 6400, method: str = "V", profiles: Sequence[str] = tuple(PROFILES),
+        cadences: Sequence[str] = tuple(CADENCES)) -> dict[str, Any]:
+    """Every profile at every cadence; point clouds get half the env steps of the state profile."""
     steps = 640 if quick else steps
     results = [measure(p, steps if p == "state" else steps // 2, method, cadence)
-               for p in PROFILES for cadence in CADENCES]
+               for p in profiles for cadence in cadences]
     return {"runs": results, "table": table(results)}
 
 
-def main() -> None:
+def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=6400)
+    parser.add_argument("--steps", type=int, default=6400, help="env steps of the state profile (point clouds: half)")
     parser.add_argument("--method", default="V")
+    parser.add_argument("--profiles", nargs="+", choices=tuple(PROFILES), default=list(PROFILES))
+    parser.add_argument("--cadences", nargs="+", choices=tuple(CADENCES), default=list(CADENCES))
     parser.add_argument("--out", default="bench_results")
-    args = parser.parse_args()
+    parser.add_argument("--name", default="profile_breakdown", help="file stem of the .json, .md and .png written")
+    args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = run(steps=args.steps, method=args.method)
-    (out / "profile_breakdown.json").write_text(json.dumps(res, indent=1))
-    (out / "profile_breakdown.md").write_text(res["table"] + "\n")
-    plot(res["runs"], out / "profile_breakdown.png")
+    res = run(steps=args.steps, method=args.method, profiles=args.profiles, cadences=args.cadences)
+    (out / f"{args.name}.json").write_text(json.dumps(res, indent=1))
+    (out / f"{args.name}.md").write_text(res["table"] + "\n")
+    plot(res["runs"], out / f"{args.name}.png")
     print(res["table"])
 
 
