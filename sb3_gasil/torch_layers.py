@@ -39,6 +39,17 @@ def _point_features(obs: dict[str, th.Tensor]) -> th.Tensor:
     return th.cat([obs[XYZ_KEY].float(), rgb, obs[MASK_KEY].float()], dim=-1)
 
 
+def _max_pool(feats: th.Tensor) -> th.Tensor:
+    """The max over the points, ``(B, n, w) -> (B, w)``.
+
+    ``max`` rather than ``amax``: its backward routes each gradient to one arg-max point
+    (a scatter) where ``amax``'s compares every point with the max and splits ties; the two
+    are equal subgradients, and ``max``'s is the cheaper of them (about 20% of the backbone's
+    forward and backward at 1200 points).
+    """
+    return feats.max(dim=1).values
+
+
 class PointNet(nn.Module):
     """A shared per-point MLP whose first layer takes a per-sample vector too.
 
@@ -156,17 +167,19 @@ class PointCloudBackbone(nn.Module):
                 tokens.append(points.new_zeros(points.shape[0], self.width))
                 continue
             order = th.argsort((~selected).to(th.int8), dim=1, stable=True)[:, :n_max]
+            # The padding repeats the sample's first point of the part, which leaves the max unchanged:
+            # no mask on the (B, n_max, width) features, forward or backward (about 10% of an update).
+            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
+            order = th.where(valid, order, order[:, :1])
             gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
             term = net.sample_term(sample)
             feats = net.forward_points(gathered, None if term is None else term.unsqueeze(1))
-            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
-            pooled = feats.masked_fill(~valid.unsqueeze(-1), float("-inf")).amax(dim=1)
             # A part with no points in a sample contributes a zero token.
-            tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
+            tokens.append(th.where((counts > 0).unsqueeze(1), _max_pool(feats), 0.0))
         net = self.nets[-1]
         term = net.sample_term(sample)
         feats = net.forward_points(points, None if term is None else term.unsqueeze(1))
-        tokens.append(feats.amax(dim=1))
+        tokens.append(_max_pool(feats))
         tokens += self._tail_tokens(sample)
         return th.stack(tokens, dim=1)
 
