@@ -42,12 +42,11 @@ def _point_features(obs: dict[str, th.Tensor]) -> th.Tensor:
 def _max_pool(feats: th.Tensor) -> th.Tensor:
     """The max over the points, ``(B, n, w) -> (B, w)``.
 
-    ``max`` rather than ``amax``: its backward routes each gradient to one arg-max point
-    (a scatter) where ``amax``'s compares every point with the max and splits ties; the two
-    are equal subgradients, and ``max``'s is the cheaper of them (about 20% of the backbone's
-    forward and backward at 1200 points).
+    With a backward to come, ``max``: its backward routes each gradient to one arg-max point (a
+    scatter), where ``amax``'s compares every point with the max and splits ties (equal subgradients;
+    ``max``'s costs less). Without one (rollouts, relabelling), ``amax``, which keeps no indices.
     """
-    return feats.max(dim=1).values
+    return feats.max(dim=1).values if feats.requires_grad else feats.amax(dim=1)
 
 
 class PointNet(nn.Module):
