@@ -20,6 +20,7 @@ from benchmarks import (
     learning,
     maniskill_tasks,
     profile_breakdown,
+    scaling,
     storage_bytes,
 )
 from benchmarks.summary import write as write_summary
@@ -43,6 +44,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         ("checkpoint_cost", checkpoint_cost.run),
         ("profile_breakdown", profile_breakdown.run),
         ("cadence", cadence.run),
+        ("scaling", lambda quick: scaling.run(quick=quick, out=out)),
     )
     results = {}
     for name, fn in benches:

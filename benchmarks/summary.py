@@ -107,10 +107,52 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                             f"(1/{1 / rs[0]['updates_per_env_step']:.0f} SAC updates per env step)", steps, "report", None,
                             f"{len(reached)}/{len(rs)} seeds within {k['steps']} steps; training time to it: {secs}; "
                             f"final held-out det {sum(r['heldout_det'] for r in rs) / len(rs):.2f}"))
+    out += _scaling_rows(results.get("scaling") or {})
+    cs = results.get("compile_speed")
+    if cs:
+        for profile, r in cs["profiles"].items():
+            sac, disc, learn = r["sac_updates_per_s"], r["disc_updates_per_s"], r["learn_env_steps_per_s"]
+            out.append(_row(f"compile=True / eager SAC updates/s, {profile} profile, batch {r['batch_size']}",
+                            r["compiled_over_eager_sac"], "report", None,
+                            f"SAC {sac['eager']:.1f} / {sac['compiled']:.1f}, D {disc['eager']:.1f} / {disc['compiled']:.1f} "
+                            f"updates/s, learn {learn['eager']:.0f} / {learn['compiled']:.0f} env steps/s (eager / compiled); "
+                            f"compiling took {r['compile_seconds']:.0f} s"))
     c = results.get("checkpoint_cost")
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
                         "report", None, f"load {c['load_seconds']} s, {c['total_mib']} MiB"))
+    return out
+
+
+def _scaling_rows(s: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rows of ``benchmarks.scaling``: envs, updates and memory, whichever parts ran."""
+    out = []
+    e = s.get("envs")
+    if e:
+        for t in e["tasks"].values():
+            rates, counts = t["steps_per_s"], t["env_counts"]
+            out.append(_row(f"{t['env_id']} env steps/s, SubprocVecEnv {counts[-1]} envs / 1 env "
+                            f"({e['cpu_count']} cores)", t["subproc_speedup_max_over_1"], "report", None,
+                            f"at {', '.join(map(str, counts))} envs: subproc "
+                            + ", ".join(f"{r:,.0f}" for r in rates["subproc"])
+                            + "; dummy " + ", ".join(f"{r:,.0f}" for r in rates["dummy"])))
+    u = s.get("updates")
+    if u:
+        batches = u["batch_sizes"]
+        for profile, p in u["profiles"].items():
+            ms = {k: ", ".join(f"{1e3 * v:.1f}" for v in vals) for k, vals in p["seconds_per_step"].items()}
+            out.append(_row(f"GAILSAC (I) / SAC seconds per gradient step, batch {batches[-1]}, {profile} profile",
+                            p["gailsac_over_sac"][-1], "report", None,
+                            f"ms per step at batch {', '.join(map(str, batches))}: GAILSAC {ms['gailsac']}; "
+                            f"SAC {ms['sac']}; D update {ms['disc']}"))
+    m = s.get("memory")
+    if m:
+        big = m["rows"][-1]
+        gib = {k: f"{big[k]['bytes'] / 2**30:.1f} GiB" + (" (computed: would not fit)" if big[k]["computed"] else "")
+               for k in ("compact", "sb3_native", "sb3_float32")}
+        out.append(_row(f"replay GiB at {big['transitions']:,} transitions, {m['n_points']} points, "
+                        "compact / SB3 DictReplayBuffer", m["compact_over_sb3_native"], "report", None,
+                        f"compact {gib['compact']}, SB3 {gib['sb3_native']}, SB3 float32 {gib['sb3_float32']}"))
     return out
 
 
