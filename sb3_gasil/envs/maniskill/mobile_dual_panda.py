@@ -32,8 +32,12 @@ import numpy as np
 import sapien
 from mani_skill import PACKAGE_ASSET_DIR
 from mani_skill.agents.base_agent import BaseAgent, Keyframe
-from mani_skill.agents.controllers import (PDBaseVelControllerConfig, PDEEPosControllerConfig, PDJointPosControllerConfig,
-                                           PDJointPosMimicControllerConfig)
+from mani_skill.agents.controllers import (
+    PDBaseVelControllerConfig,
+    PDEEPosControllerConfig,
+    PDJointPosControllerConfig,
+    PDJointPosMimicControllerConfig,
+)
 from mani_skill.agents.registration import register_agent
 from mani_skill.utils.structs import Link
 
