@@ -38,6 +38,7 @@ from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILDictReplayBuffer, GAILReplayBuffer, is_relabelling_buffer
 from sb3_gasil.callbacks import SelfImitationCallback
+from sb3_gasil.compiled import check_can_compile, compile_in_place, discriminator_modules, policy_modules
 from sb3_gasil.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.discriminator import Discriminator
 from sb3_gasil.expert_buffers import AnyExpertBuffer, ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
@@ -157,12 +158,16 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self_imitation_start: int = 0,
         nan_policy: str = "raise",
         amp: Optional[str] = None,
+        compile: bool = False,
     ) -> None:
         self.expert_demos = expert_demos
         self.nan_policy = check_nan_policy(nan_policy)
         if amp not in AMP_MODES:
             raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")
         self.amp = amp
+        if not isinstance(compile, bool):
+            raise TypeError(f"compile: expected True or False, got {compile!r}")
+        self.compile = compile
         parse_disc_train_freq(disc_train_freq)
         for name, size in (("expert_buffer_size", expert_buffer_size), ("slot_capacity", slot_capacity)):
             if size != AUTO and (isinstance(size, str) or int(size) < 1):
@@ -223,6 +228,9 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             self.expert_demos = load_demos(self.expert_demos)
         if self.expert_demos is not None:
             self.expert_demos.check_spaces(self.observation_space, self.action_space)
+        if self.compile:
+            check_can_compile(self.device)
+            compile_in_place(policy_modules(self.policy))
         self._setup_adversary()
         self._check_memory()
         if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
@@ -243,6 +251,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         disc_kwargs = dict(self.disc_kwargs)
         disc_kwargs.setdefault("progressive", self.progressive_discriminator)
         discriminator = Discriminator(self.observation_space, self.action_space, **disc_kwargs).to(self.device)  # type: ignore[arg-type]
+        if self.compile:
+            compile_in_place(discriminator_modules(discriminator))
         demos = self._scaled_demos()
         slot_capacity, fifo_size = self.slot_capacity, self.expert_buffer_size
         if AUTO in (slot_capacity, fifo_size):

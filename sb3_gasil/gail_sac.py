@@ -78,6 +78,9 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     :param nan_policy: ``"raise"`` or ``"skip"`` on a non-finite relabelled reward or D loss (see :mod:`sb3_gasil.guards`)
     :param amp: ``"bf16"`` runs the SAC and discriminator updates' forward and backward passes under
         ``torch.autocast`` in bfloat16 (parameters, optimiser state and rollouts stay float32); ``None``: float32
+    :param compile: ``torch.compile`` the actor's extractor and latent MLP, the critics and the discriminator's
+        parts, in place (parameters and ``state_dict`` keys unchanged, so saving and loading are too; a loaded
+        model compiles again); the first updates pay for compiling (see :mod:`sb3_gasil.compiled`)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -137,6 +140,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         self_imitation_start: int = 0,
         nan_policy: str = "raise",
         amp: Optional[str] = None,
+        compile: bool = False,
         _init_setup_model: bool = True,
     ) -> None:
         passed = locals()  # the arguments (no other local exists yet)
