@@ -14,6 +14,7 @@ from typing import Optional, Sequence
 from benchmarks import (
     cadence,
     checkpoint_cost,
+    compile_speed,
     env_speed,
     extractor_speed,
     gail_overhead,
@@ -45,6 +46,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         ("profile_breakdown", profile_breakdown.run),
         ("cadence", cadence.run),
         ("scaling", lambda quick: scaling.run(quick=quick, out=out)),
+        ("compile_speed", compile_speed.run),
     )
     results = {}
     for name, fn in benches:
