@@ -64,7 +64,9 @@ def whole_runs(trees: dict[str, Path], rounds: int, profile_args: Sequence[str],
     runs: dict[str, list[dict[str, Any]]] = {side: [] for side in trees}
     for r in range(rounds):
         for side, tree in trees.items():
+            start = os.getloadavg()[0]
             result = profile_tree(tree, scratch, f"{side}_{r}", profile_args)
+            result["load_average_1min"] = [start, os.getloadavg()[0]]  # the other jobs on the shared cores
             runs[side].append(result)
             print(f"round {r} {side}: " + ", ".join(f"{x['profile']} {x['cadence']} {x['env_steps_per_s']:.1f} steps/s"
                                                     for x in result["runs"]), flush=True)
@@ -165,14 +167,25 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append("")
     w = result.get("whole_runs")
     if w:
-        last = len(w["runs"]["after"]) - 1
-        labels = [f"{r['profile']} ({r['cadence']}, {r['method']})" for r in w["runs"]["after"][last]["runs"]]
-        lines += ["## Whole runs, the two trees in turn in fresh processes", "",
-                  "After / before, env steps/s, per round: " + "; ".join(
-                      f"round {i}: " + ", ".join(f"{lab} {x:.3f}" for lab, x in zip(labels, row))
-                      for i, row in enumerate(w["after_over_before_steps_per_s"])), ""]
-        for side in ("before", "after"):
-            lines += [f"### {side} (round {last})", "", w["runs"][side][last]["table"], ""]
+        lines += ["## Whole runs, the two trees in turn in fresh processes (seconds of each part, its share)", "",
+                  "Other jobs share the cores and their load changes between runs minutes long, so these ratios "
+                  "move from round to round more than the change does; the interleaved table above is the measure.", ""]
+        from benchmarks.profile_breakdown import PARTS
+
+        for r, (before, after) in enumerate(zip(w["runs"]["before"], w["runs"]["after"])):
+            pairs = list(zip(before["runs"], after["runs"]))
+            loads = ", ".join(f"{side} {x['load_average_1min'][0]:.1f}-{x['load_average_1min'][1]:.1f}"
+                              for side, x in (("before", before), ("after", after)) if "load_average_1min" in x)
+            lines += [f"### Round {r}" + (f" (load average: {loads})" if loads else ""), "",
+                      "| part | " + " | ".join(f"{b['cadence']} before | {b['cadence']} after" for b, _ in pairs) + " |",
+                      "|" + " --- |" * (2 * len(pairs) + 1)]
+            for part in PARTS:
+                cells = [f"{x['seconds'][part]:.1f} s ({100 * x['share'][part]:.0f}%)" for pair in pairs for x in pair]
+                lines.append(f"| {part} | " + " | ".join(cells) + " |")
+            lines.append("| total (env steps/s) | " + " | ".join(f"{x['total_seconds']:.1f} s ({x['env_steps_per_s']:.0f})"
+                                                                 for pair in pairs for x in pair) + " |")
+            ratios = [f"{a['env_steps_per_s'] / b['env_steps_per_s']:.3f}" for b, a in pairs]
+            lines += ["| after / before, env steps/s | " + " | ".join(f" | {x}" for x in ratios) + " |", ""]
     return "\n".join(lines)
 
 
