@@ -211,10 +211,19 @@ def measure_memory(quick: bool, n_points: int = PAPER_POINTS, n_envs: int = PAPE
         rows.append(row)
     terminal = compact_terminal_bytes(space, action_space, 200 if quick else 2000, n_envs)
     big = rows[-1]
-    return {"n_points": n_points, "n_envs": n_envs, "available_bytes": available, "rows": rows,
+    return {"n_points": n_points, "n_envs": n_envs, "available_bytes": available, "total_bytes": _total_memory(), "rows": rows,
             "bytes_per_transition": per_transition, "compact_terminal_bytes_per_transition": terminal,
             "compact_over_sb3_native": big["compact"]["bytes"] / big["sb3_native"]["bytes"],
             "compact_over_sb3_float32": big["compact"]["bytes"] / big["sb3_float32"]["bytes"]}
+
+
+def _total_memory() -> Optional[int]:
+    try:
+        import psutil
+
+        return int(psutil.virtual_memory().total)
+    except ImportError:
+        return None
 
 
 def compact_terminal_bytes(space: Any, action_space: Any, steps: int, n_envs: int, seed: int = 0) -> float:
@@ -248,10 +257,17 @@ def run(quick: bool = False, parts: Sequence[str] = PARTS, out: Optional[Path] =
     result: dict[str, Any] = {"quick": quick}
     for part, fn in (("envs", measure_envs), ("updates", measure_updates), ("memory", measure_memory)):
         if part in parts:
+            start = _load_average()
             result[part] = fn(quick)
+            # The cores are shared: the load that other jobs put on them says how far to trust the figures.
+            result[part]["load_average_1min"] = [start, _load_average()]
     if out is not None:
         write(result, Path(out))
     return result
+
+
+def _load_average() -> Optional[float]:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else None
 
 
 # --- output ------------------------------------------------------------------------------------
@@ -261,7 +277,7 @@ def markdown(result: dict[str, Any]) -> str:
     if e:
         counts = sorted({n for t in e["tasks"].values() for n in t["env_counts"]})
         lines += [f"## Env steps/s against the number of envs ({e['cpu_count']} cores, {e['cpus_usable']} usable; "
-                  "random actions, resets included)", "",
+                  f"random actions, resets included; {_load_label(e)})", "",
                   "| task | VecEnv | " + " | ".join(f"{n} envs" for n in counts) + " |",
                   "|" + " --- |" * (len(counts) + 2)]
         for t in e["tasks"].values():
@@ -273,7 +289,7 @@ def markdown(result: dict[str, Any]) -> str:
     u = result.get("updates")
     if u:
         lines += [f"## Milliseconds per gradient step against the batch size (one torch thread; fastest of "
-                  f"{u['rounds']} rounds of {u['steps_per_round']} steps)", "",
+                  f"{u['rounds']} rounds of {u['steps_per_round']} steps; {_load_label(u)})", "",
                   "| profile | what | " + " | ".join(f"batch {b}" for b in u["batch_sizes"]) + " |",
                   "|" + " --- |" * (len(u["batch_sizes"]) + 2)]
         labels = {"gailsac": "GAILSAC (Method I) SAC step, relabelled batch", "sac": "SB3 SAC step",
@@ -285,8 +301,9 @@ def markdown(result: dict[str, Any]) -> str:
         lines.append("")
     m = result.get("memory")
     if m:
+        total = f" of {m['total_bytes'] / GIB:.1f}" if m.get("total_bytes") else ""
         lines += [f"## Replay memory against the buffer size ({m['n_points']} points, {m['n_envs']} envs; "
-                  f"{m['available_bytes'] / GIB:.1f} GiB available)", "",
+                  f"{m['available_bytes'] / GIB:.1f} GiB available{total})", "",
                   "| transitions | compact | SB3 DictReplayBuffer, the space's dtypes | SB3 DictReplayBuffer, float32 |",
                   "| --- | --- | --- | --- |"]
         for row in m["rows"]:
@@ -299,6 +316,11 @@ def markdown(result: dict[str, Any]) -> str:
                   f"(float32: {per['sb3_float32']:,.0f}). \"computed\": not allocated, since it would not fit in the memory "
                   "available; per-transition bytes times the size.", ""]
     return "\n".join(lines)
+
+
+def _load_label(part: dict[str, Any]) -> str:
+    start, end = part.get("load_average_1min") or (None, None)
+    return "load average unknown" if start is None else f"load average {start:.1f} at the start, {end:.1f} at the end"
 
 
 def _env_label(kwargs: dict[str, Any]) -> str:
