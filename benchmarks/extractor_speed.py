@@ -27,12 +27,20 @@ def _obs(batch: int, n: int, seed: int = 0) -> dict[str, th.Tensor]:
     }
 
 
-def _time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    t0 = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return (time.perf_counter() - t0) / repeats
+def _time_in_turn(fns: dict, repeats: int) -> dict:
+    """Median seconds of each function, the functions called in turn (order reversed every other round), so that
+    a load on shared cores that changes during the run falls on all of them alike."""
+    import statistics
+
+    for fn in fns.values():
+        fn()  # warm-up
+    seconds: dict = {name: [] for name in fns}
+    for r in range(repeats):
+        for name in (list(fns) if r % 2 == 0 else list(fns)[::-1]):
+            t0 = time.perf_counter()
+            fns[name]()
+            seconds[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(s) for name, s in seconds.items()}
 
 
 def run(quick: bool = False, batch: int = 256, n_points: int = 1200, width: int = 192, extra_dim: int = 4) -> dict:
@@ -42,7 +50,7 @@ def run(quick: bool = False, batch: int = 256, n_points: int = 1200, width: int 
     net = PointCloudBackbone(PointCloudLayout(n_points, 2, 7), extra_dim=extra_dim, width=width)
     obs = _obs(batch, n_points)
     extra = th.randn(batch, extra_dim)
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 4
 
     def step(forward):
         def go():
@@ -51,8 +59,8 @@ def run(quick: bool = False, batch: int = 256, n_points: int = 1200, width: int 
 
         return go
 
-    fast = _time(step(net.forward), repeats)
-    naive = _time(step(net.forward_naive), repeats)
+    timed = _time_in_turn({"fast": step(net.forward), "naive": step(net.forward_naive)}, repeats)
+    fast, naive = timed["fast"], timed["naive"]
     with th.no_grad():
         diff = float((net(obs, extra) - net.forward_naive(obs, extra)).abs().max())
     return {

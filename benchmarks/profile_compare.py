@@ -16,7 +16,7 @@ Written: ``<name>.json`` and ``<name>.md`` (the interleaved table, both whole-ru
 round and the after / before ratio of env steps/s of every round).
 
     python -m benchmarks.profile_compare --before HEAD~1 [--after HEAD] [--rounds 2] [--steps 6400]
-        [--swap sb3_gasil.torch_layers:PointCloudBackbone.forward]
+        [--swap sb3_gasil.torch_layers:PointCloudBackbone.forward [--paper-backbone]]
 """
 
 from __future__ import annotations
@@ -94,7 +94,8 @@ def _resolve(root: Any, dotted: str) -> tuple[Any, str, Any]:
     return owner, name, owner.__dict__[name] if isinstance(owner, type) else getattr(owner, name)
 
 
-def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: str, rounds: int) -> dict[str, Any]:
+def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: str, rounds: int,
+                paper_backbone: bool = False) -> dict[str, Any]:
     """Median seconds of each part with this process's attributes ("after") and the before tree's, by turns.
 
     "After" is the library this process imports (this checkout, whatever ``--after`` says); the
@@ -137,6 +138,19 @@ def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: s
         "D update (one)": (disc_update, 2),
         "policy inference (one rollout step, 8 envs)": (lambda: model.predict(obs), 16),
     }
+    if paper_backbone:  # the paper's sizes, as benchmarks.extractor_speed runs them
+        from benchmarks.extractor_speed import _obs
+        from sb3_gasil.spaces import PointCloudLayout
+        from sb3_gasil.torch_layers import PointCloudBackbone
+
+        net = PointCloudBackbone(PointCloudLayout(1200, 2, 7), extra_dim=4, width=192)
+        paper_obs, paper_extra = _obs(256, 1200), th.randn(256, 4)
+
+        def backbone_step() -> None:
+            net.zero_grad()
+            net(paper_obs, paper_extra).sum().backward()
+
+        parts["backbone forward + backward (batch 256, 1200 points, width 192)"] = (backbone_step, 1)
     seconds: dict[str, dict[str, list[float]]] = {p: {"before": [], "after": []} for p in parts}
     for r in range(rounds):
         for part, (fn, n) in parts.items():
@@ -200,6 +214,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--cadences", nargs="+", choices=tuple(CADENCES), default=list(CADENCES))
     parser.add_argument("--swap", nargs="*", default=[], help="module:attribute to interleave (none: no interleaved part)")
     parser.add_argument("--swap-rounds", type=int, default=20)
+    parser.add_argument("--paper-backbone", action="store_true",
+                        help="interleave the backbone's forward + backward at the paper's sizes too (seconds a round)")
     parser.add_argument("--out", default="bench_results")
     parser.add_argument("--name", default="profile_before_after")
     args = parser.parse_args(argv)
@@ -216,7 +232,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         else:
             result["after_commit"] = "working tree"
         if args.swap:
-            result["interleaved"] = interleaved(trees["before"], args.swap, args.profiles[0], args.method, args.swap_rounds)
+            result["interleaved"] = interleaved(trees["before"], args.swap, args.profiles[0], args.method, args.swap_rounds,
+                                                paper_backbone=args.paper_backbone)
             print(markdown(result), flush=True)
         if args.rounds:
             result["whole_runs"] = whole_runs(trees, args.rounds, profile_args, Path(tmp) / "results")
