@@ -52,7 +52,7 @@ def test_compile_boundary_errors(state_demos, monkeypatch):
     _state_model(state_demos)  # compile=False needs none
 
 
-@pytest.mark.slow  # compiling the graphs takes one to three minutes on 2 CPU cores (seconds with Inductor's cache warm)
+@pytest.mark.slow  # compiling its graphs took 34 s on the 2 loaded CPU cores (9 s with Inductor's cache warm)
 def test_compiled_model_trains_saves_and_loads(tmp_path, state_demos):
     model = _state_model(state_demos, compile=True)
     model.learn(60)
