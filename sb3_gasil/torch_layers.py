@@ -11,8 +11,8 @@ Two facts make the backbone cheap:
 - A PointNet's first layer is linear, so ``W [p; s] = W_p p + W_s s``: the
   per-sample term ``W_s s`` is computed once and broadcast to the points.
 - A part's PointNet only runs on that part's points: each sample's points of the
-  part are gathered to the front (padded to the largest count in the batch) and
-  max-pooled with the padding masked out.
+  part are gathered (padded to the largest count in the batch with copies of one
+  of them, which leave the max unchanged) and max-pooled.
 
 :meth:`PointCloudBackbone.forward_naive` computes the same tokens the plain way
 (every PointNet on every point, with the per-sample vector concatenated, then a
@@ -154,8 +154,9 @@ class PointCloudBackbone(nn.Module):
         """Tokens ``(B, K + 4, width)``, each PointNet on its own points only.
 
         A part's points are moved to the front of each sample (a stable sort of the
-        selection), the first ``max count`` of them gathered, and the padding masked
-        out of the max: dense work on about the part's own points.
+        selection) and the first ``max count`` of them gathered, the places past a
+        sample's own count filled with its first point of the part: dense work on
+        about the part's own points, and a plain max over them.
         """
         points, sample, part_sets = self._inputs(obs, extra)
         tokens = []
@@ -167,7 +168,7 @@ class PointCloudBackbone(nn.Module):
                 continue
             order = th.argsort((~selected).to(th.int8), dim=1, stable=True)[:, :n_max]
             # The padding repeats the sample's first point of the part, which leaves the max unchanged:
-            # no mask on the (B, n_max, width) features, forward or backward (about 10% of an update).
+            # no mask on the (B, n_max, width) features, forward or backward.
             valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
             order = th.where(valid, order, order[:, :1])
             gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
