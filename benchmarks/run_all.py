@@ -14,12 +14,14 @@ from typing import Optional, Sequence
 from benchmarks import (
     cadence,
     checkpoint_cost,
+    compile_speed,
     env_speed,
     extractor_speed,
     gail_overhead,
     learning,
     maniskill_tasks,
     profile_breakdown,
+    scaling,
     storage_bytes,
 )
 from benchmarks.summary import write as write_summary
@@ -43,6 +45,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         ("checkpoint_cost", checkpoint_cost.run),
         ("profile_breakdown", profile_breakdown.run),
         ("cadence", cadence.run),
+        ("scaling", lambda quick: scaling.run(quick=quick, out=out)),
+        ("compile_speed", compile_speed.run),
     )
     results = {}
     for name, fn in benches:

@@ -11,8 +11,8 @@ Two facts make the backbone cheap:
 - A PointNet's first layer is linear, so ``W [p; s] = W_p p + W_s s``: the
   per-sample term ``W_s s`` is computed once and broadcast to the points.
 - A part's PointNet only runs on that part's points: each sample's points of the
-  part are gathered to the front (padded to the largest count in the batch) and
-  max-pooled with the padding masked out.
+  part are gathered (padded to the largest count in the batch with copies of one
+  of them, which leave the max unchanged) and max-pooled.
 
 :meth:`PointCloudBackbone.forward_naive` computes the same tokens the plain way
 (every PointNet on every point, with the per-sample vector concatenated, then a
@@ -37,6 +37,16 @@ def _point_features(obs: dict[str, th.Tensor]) -> th.Tensor:
     """Per-point input: xyz, rgb in [0, 1], masks."""
     rgb = obs[RGB_KEY].float() / 255.0
     return th.cat([obs[XYZ_KEY].float(), rgb, obs[MASK_KEY].float()], dim=-1)
+
+
+def _max_pool(feats: th.Tensor) -> th.Tensor:
+    """The max over the points, ``(B, n, w) -> (B, w)``.
+
+    With a backward to come, ``max``: its backward routes each gradient to one arg-max point (a
+    scatter), where ``amax``'s compares every point with the max and splits ties (equal subgradients;
+    ``max``'s costs less). Without one (rollouts, relabelling), ``amax``, which keeps no indices.
+    """
+    return feats.max(dim=1).values if feats.requires_grad else feats.amax(dim=1)
 
 
 class PointNet(nn.Module):
@@ -144,8 +154,9 @@ class PointCloudBackbone(nn.Module):
         """Tokens ``(B, K + 4, width)``, each PointNet on its own points only.
 
         A part's points are moved to the front of each sample (a stable sort of the
-        selection), the first ``max count`` of them gathered, and the padding masked
-        out of the max: dense work on about the part's own points.
+        selection) and the first ``max count`` of them gathered, the places past a
+        sample's own count filled with its first point of the part: dense work on
+        about the part's own points, and a plain max over them.
         """
         points, sample, part_sets = self._inputs(obs, extra)
         tokens = []
@@ -156,17 +167,19 @@ class PointCloudBackbone(nn.Module):
                 tokens.append(points.new_zeros(points.shape[0], self.width))
                 continue
             order = th.argsort((~selected).to(th.int8), dim=1, stable=True)[:, :n_max]
+            # The padding repeats the sample's first point of the part, which leaves the max unchanged:
+            # no mask on the (B, n_max, width) features, forward or backward.
+            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
+            order = th.where(valid, order, order[:, :1])
             gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
             term = net.sample_term(sample)
             feats = net.forward_points(gathered, None if term is None else term.unsqueeze(1))
-            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
-            pooled = feats.masked_fill(~valid.unsqueeze(-1), float("-inf")).amax(dim=1)
             # A part with no points in a sample contributes a zero token.
-            tokens.append(th.where(th.isinf(pooled), th.zeros_like(pooled), pooled))
+            tokens.append(th.where((counts > 0).unsqueeze(1), _max_pool(feats), 0.0))
         net = self.nets[-1]
         term = net.sample_term(sample)
         feats = net.forward_points(points, None if term is None else term.unsqueeze(1))
-        tokens.append(feats.amax(dim=1))
+        tokens.append(_max_pool(feats))
         tokens += self._tail_tokens(sample)
         return th.stack(tokens, dim=1)
 
