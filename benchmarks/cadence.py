@@ -16,7 +16,6 @@ Writes ``cadence_<profile>.{json,md}`` and ``cadence_<profile>.png`` to ``--out`
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import time
 from pathlib import Path
@@ -140,7 +139,7 @@ def run(quick: bool = False, profile: str = "state", cadences: Sequence[str] = C
         seeds: Sequence[int] = (0, 1, 2), steps: Optional[int] = None, eval_freq: int = 4000, eval_episodes: int = 3,
         workers: int = 2, out: Optional[Path] = None, tag: str = "") -> dict[str, Any]:
     """Every (cadence, seed) run in ``workers`` processes; writes ``cadence_<profile>[_<tag>].{json,md,png}`` to ``out``."""
-    from benchmarks.summary import machine
+    from benchmarks.summary import machine, write_result
     from sb3_gasil.zoo import ExperimentConfig
 
     if quick:
@@ -158,10 +157,8 @@ def run(quick: bool = False, profile: str = "state", cadences: Sequence[str] = C
         "runs": runs,
     }
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         stem = f"cadence_{profile}" + (f"_{tag}" if tag else "")
-        (out / f"{stem}.json").write_text(json.dumps(summary, indent=1))
-        (out / f"{stem}.md").write_text(markdown(summary))
+        write_result(out, stem, summary, markdown(summary))
         plot(summary, out / f"{stem}.png")
     return summary
 

@@ -13,10 +13,11 @@ timed in turn over a few rounds, the fastest round of each kept. The end is a sh
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
+
+from benchmarks.summary import write_result
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud": ZOO / "fastdrawer_pointcloud.yml"}
@@ -108,10 +109,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args(argv)
     result = run(args.quick, args.profiles)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "compile_speed.json").write_text(json.dumps(result, indent=1))
-    (out / "compile_speed.md").write_text(markdown(result))
+    write_result(Path(args.out), "compile_speed", result, markdown(result))
     print(markdown(result))
 
 

@@ -19,13 +19,14 @@ Without CUDA, parts 2 and 3 are reported as skipped and part 1 runs on the CPU;
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 import torch as th
+
+from benchmarks.summary import write_result
 
 TASK = "GASIL-OpenCabinetDrawer-v0"
 ROBOT = "panda_fixed"  # pinned: the robot of the CPU figures (maniskill_tasks, zoo configs) these are read against
@@ -181,10 +182,7 @@ def main() -> None:
     t0 = time.time()
     result = run(args.device, args.quick)
     result["wall_seconds"] = time.time() - t0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "gpu_check.json").write_text(json.dumps(result, indent=1))
-    (out / "gpu_check.md").write_text(markdown(result))
+    write_result(Path(args.out), "gpu_check", result, markdown(result))
     print(markdown(result))
 
 

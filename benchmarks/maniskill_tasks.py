@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_gasil  # noqa: F401
+from benchmarks.summary import write_result
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.rollout import expert_actor, run_episode
 
@@ -159,9 +160,7 @@ def main() -> None:
     args = parser.parse_args()
     result = run(args.quick, tuple(args.tasks))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "maniskill_tasks.json").write_text(json.dumps(result, indent=1))
-    (out / "maniskill_tasks.md").write_text(markdown(result) + "\n")
+    write_result(out, "maniskill_tasks", result, markdown(result))
     plot(result, out / "maniskill_tasks.png")
     print(markdown(result))
 

@@ -28,6 +28,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from benchmarks.maniskill_tasks import expert_success, steps_per_second
+from benchmarks.summary import write_result
 from sb3_gasil.envs.maniskill import MoveBucketEnv, OpenCabinetDoorEnv, OpenCabinetDrawerEnv, PushChairEnv
 
 TASKS = {"GASIL-OpenCabinetDrawer-v0": OpenCabinetDrawerEnv, "GASIL-OpenCabinetDoor-v0": OpenCabinetDoorEnv,
@@ -128,10 +129,7 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", default=list(ROBOTS), choices=ROBOTS)
     args = parser.parse_args()
     result = run(args.quick, tuple(args.tasks), tuple(args.robots))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "mobile_tasks.json").write_text(json.dumps(result, indent=1))
-    (out / "mobile_tasks.md").write_text(markdown(result) + "\n")
+    write_result(Path(args.out), "mobile_tasks", result, markdown(result))
     print(markdown(result))
 
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from benchmarks.profile_breakdown import CADENCES, PROFILES
+from benchmarks.summary import write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -237,8 +238,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             print(markdown(result), flush=True)
         if args.rounds:
             result["whole_runs"] = whole_runs(trees, args.rounds, profile_args, Path(tmp) / "results")
-    (out / f"{args.name}.json").write_text(json.dumps(result, indent=1))
-    (out / f"{args.name}.md").write_text(markdown(result) + "\n")
+    write_result(out, args.name, result, markdown(result))
     print(markdown(result))
 
 

@@ -34,7 +34,6 @@ Writes ``scaling.json``, ``scaling.md`` and ``scaling_envs.png``, ``scaling_upda
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 import warnings
@@ -43,6 +42,8 @@ from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
+
+from benchmarks.summary import write_result
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud": ZOO / "fastdrawer_pointcloud.yml"}
@@ -327,6 +328,26 @@ def _env_label(kwargs: dict[str, Any]) -> str:
     return "(" + ", ".join(f"{k}={v}" for k, v in kwargs.items()) + ")"
 
 
+def _log2_panel(ax: Any, ticks: list[int], xlabel: str, ylabel: str, title: str, title_size: int) -> None:
+    """A panel over powers of two (env counts, batch sizes), from 0 up, with a legend."""
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(ticks, [str(n) for n in ticks])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=title_size)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=7)
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def plot(result: dict[str, Any], out: Path) -> list[Path]:
     import matplotlib
 
@@ -341,17 +362,8 @@ def plot(result: dict[str, Any], out: Path) -> list[Path]:
             for vec, style in (("subproc", "o-"), ("dummy", "s--")):
                 ax.plot(t["env_counts"], t["steps_per_s"][vec], style, label=f"{vec.capitalize()}VecEnv")
             ax.axvline(e["cpu_count"], color="grey", lw=0.8, ls=":", label=f"{e['cpu_count']} cores")
-            ax.set_xscale("log", base=2)
-            ax.set_xticks(t["env_counts"], [str(n) for n in t["env_counts"]])
-            ax.set_xlabel("envs")
-            ax.set_ylabel("env steps/s")
-            ax.set_title(f"{t['env_id']}\n{_env_label(t['env_kwargs'])}", fontsize=8)
-            ax.set_ylim(bottom=0)
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        paths.append(out / "scaling_envs.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+            _log2_panel(ax, t["env_counts"], "envs", "env steps/s", f"{t['env_id']}\n{_env_label(t['env_kwargs'])}", 8)
+        paths.append(_save(fig, out / "scaling_envs.png"))
     u = result.get("updates")
     if u:
         fig, axes = plt.subplots(1, len(u["profiles"]), figsize=(5 * len(u["profiles"]), 3.8), squeeze=False)
@@ -359,17 +371,9 @@ def plot(result: dict[str, Any], out: Path) -> list[Path]:
             for k, label, style in (("gailsac", "GAILSAC (I) SAC step", "o-"), ("sac", "SB3 SAC step", "s--"),
                                     ("disc", "GAILSAC D update", "^:")):
                 ax.plot(u["batch_sizes"], [1e3 * s for s in p["seconds_per_step"][k]], style, label=label)
-            ax.set_xscale("log", base=2)
-            ax.set_xticks(u["batch_sizes"], [str(b) for b in u["batch_sizes"]])
-            ax.set_xlabel("batch size")
-            ax.set_ylabel("ms per gradient step")
-            ax.set_title(f"{profile} profile ({PROFILES[profile].name})", fontsize=9)
-            ax.set_ylim(bottom=0)
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        paths.append(out / "scaling_updates.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+            _log2_panel(ax, u["batch_sizes"], "batch size", "ms per gradient step",
+                        f"{profile} profile ({PROFILES[profile].name})", 9)
+        paths.append(_save(fig, out / "scaling_updates.png"))
     m = result.get("memory")
     if m:
         fig, ax = plt.subplots(figsize=(5.5, 3.8))
@@ -385,17 +389,12 @@ def plot(result: dict[str, Any], out: Path) -> list[Path]:
         ax.set_ylabel("GiB (hollow: computed, not allocated)")
         ax.set_title(f"replay arrays, {m['n_points']} points, {m['n_envs']} envs", fontsize=9)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        paths.append(out / "scaling_memory.png")
-        fig.savefig(paths[-1], dpi=100)
-        plt.close(fig)
+        paths.append(_save(fig, out / "scaling_memory.png"))
     return paths
 
 
 def write(result: dict[str, Any], out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "scaling.json").write_text(json.dumps(result, indent=1))
-    (out / "scaling.md").write_text(markdown(result))
+    write_result(out, "scaling", result, markdown(result))
     plot(result, out)
 
 

@@ -22,6 +22,13 @@ from typing import Any, Callable, Optional
 BACKBONE_BOUND = 2.0
 
 
+def write_result(out: Path, stem: str, result: Any, md: str) -> None:
+    """``<out>/<stem>.json`` (the result) and ``<out>/<stem>.md`` (its table), ``out`` made if need be."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{stem}.json").write_text(json.dumps(result, indent=1))
+    (out / f"{stem}.md").write_text(md if md.endswith("\n") else md + "\n")
+
+
 def machine() -> dict[str, Any]:
     import numpy as np
     import stable_baselines3

@@ -53,7 +53,9 @@ def part_masks(parts: Sequence[TaskPart], xyz: torch.Tensor, seg: torch.Tensor) 
     PartNet cabinets) is narrowed scene by scene."""
     masks = torch.zeros((*seg.shape, len(parts)), dtype=torch.uint8, device=seg.device)
     for k, part in enumerate(parts):
-        sel = seg == part.seg_ids.to(seg.device)[:, None]
+        if part.seg_ids.device != seg.device:  # once: the ids then stay on the points' device
+            part.seg_ids = part.seg_ids.to(seg.device)
+        sel = seg == part.seg_ids[:, None]
         if part.local_boxes is not None:
             for i in range(seg.shape[0]):
                 m = part.links[i].pose.to_transformation_matrix()[0].to(xyz.device)
