@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
 import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
+
+from benchmarks.summary import write_result
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud": ZOO / "fastdrawer_pointcloud.yml"}
@@ -58,25 +59,30 @@ class Clock:
         setattr(owner, name, timed)
 
 
-def measure(profile: str, steps: int, method: str = "V", cadence: str = "official") -> dict[str, Any]:
+def build(config: Any, steps: int, method: str = "V", cadence: str = "official", learning_starts: int = 1000,
+          demos_per_instance: int = 2) -> Any:
+    """A model of ``config`` at ``cadence``, warmed up to ``learning_starts`` (untimed), logging to nowhere."""
     import torch as th
+    from stable_baselines3.common.logger import configure
 
     import sb3_gasil  # noqa: F401
-    from sb3_gasil.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     c = CADENCES[cadence]
-    config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method(method).replace(n_envs=c["n_envs"])
-    config = config.with_hyperparams(learning_starts=1000, **c["hyper"])
+    config = config.with_method(method).replace(n_envs=c["n_envs"])
+    config = config.with_hyperparams(learning_starts=learning_starts, **c["hyper"])
     if "progressive_schedule" in config.hyperparams:  # keep alpha moving within the short run
         config = config.with_hyperparams(progressive_schedule=dict(unit="env_steps", stable_steps=steps // 5,
                                                                    growth_steps=steps // 2))
-    demos = config.record_demos(seed=0, episodes_per_instance=2)
+    demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)
     model = config.build_model(0, demos, verbose=0)
-    from stable_baselines3.common.logger import configure
-
     model.set_logger(configure(None, []))
-    model.learn(1000)  # warm-up to learning_starts, untimed
+    model.learn(learning_starts)
+    return model
+
+
+def timed_learn(model: Any, steps: int) -> dict[str, Any]:
+    """``model.learn(steps)`` with its wall time split into :data:`PARTS` (no change to the library)."""
     clock = Clock()
     venv = model.get_env()
     clock.wrap(venv, "step_wait", "env step")
@@ -97,6 +103,7 @@ def measure(profile: str, steps: int, method: str = "V", cadence: str = "officia
     if model.self_imitation_callback is not None:
         clock.wrap(model.self_imitation_callback, "_finish_episode", "self-imitation pushes")
     clock.wrap(model.logger, "dump", "logging")
+    updates0, disc0 = int(model._n_updates), int(model.adversary.disc_updates_done)
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     total = time.perf_counter() - t0
@@ -109,10 +116,17 @@ def measure(profile: str, steps: int, method: str = "V", cadence: str = "officia
     s["env step"] = s.get("env step", 0.0) - s.get("point-cloud wrapper", 0.0)
     s["other"] = total - sum(v for k, v in s.items() if k != "other")
     parts = {p: s.get(p, 0.0) for p in PARTS}
-    return {"profile": profile, "method": method, "cadence": cadence, "n_envs": c["n_envs"], "steps": steps,
-            "total_seconds": total, "env_steps_per_s": steps / total, "seconds": parts,
-            "share": {p: v / total for p, v in parts.items()}, "sac_updates": int(model._n_updates),
-            "disc_updates": int(model.adversary.disc_updates_done)}
+    return {"n_envs": venv.num_envs, "steps": steps, "total_seconds": total, "env_steps_per_s": steps / total,
+            "seconds": parts, "share": {p: v / total for p, v in parts.items()},
+            "sac_updates": int(model._n_updates) - updates0, "disc_updates": int(model.adversary.disc_updates_done) - disc0}
+
+
+def measure(profile: str, steps: int, method: str = "V", cadence: str = "official") -> dict[str, Any]:
+    """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts."""
+    from sb3_gasil.zoo import ExperimentConfig
+
+    model = build(ExperimentConfig.from_yaml(PROFILES[profile]), steps, method, cadence)
+    return {"profile": profile, "method": method, "cadence": cadence, **timed_learn(model, steps)}
 
 
 def plot(results: list[dict[str, Any]], path: Path) -> Path:
@@ -169,10 +183,14 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     res = run(steps=args.steps, method=args.method, profiles=args.profiles, cadences=args.cadences)
-    (out / f"{args.name}.json").write_text(json.dumps(res, indent=1))
-    (out / f"{args.name}.md").write_text(res["table"] + "\n")
-    plot(res["runs"], out / f"{args.name}.png")
+    write(res, out, args.name)
     print(res["table"])
+
+
+def write(res: dict[str, Any], out: Path, name: str = "profile_breakdown") -> None:
+    """``<name>.json``, ``<name>.md`` (the table) and ``<name>.png`` (the stacked bars) in ``out``."""
+    write_result(out, name, res, res["table"])
+    plot(res["runs"], out / f"{name}.png")
 
 
 if __name__ == "__main__":

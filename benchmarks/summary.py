@@ -124,6 +124,17 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                             f"SAC {sac['eager']:.1f} / {sac['compiled']:.1f}, D {disc['eager']:.1f} / {disc['compiled']:.1f} "
                             f"updates/s, learn {learn['eager']:.0f} / {learn['compiled']:.0f} env steps/s (eager / compiled); "
                             f"compiling took {r['compile_seconds']:.0f} s"))
+    t = results.get("training_share")
+    if t:
+        for r in t["runs"]:
+            sh = r["profile"]["share"]
+            rand = sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
+            out.append(_row(f"GAILSAC ({r['method']}) / random-action env steps/s, {r['task']}, {r['source']} source, "
+                            f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU",
+                            r["share"], f">= {t['goal']}", lambda v, g=t["goal"]: v >= g,
+                            f"{r['gailsac_steps_per_s']:.0f} / {rand:.0f} env steps/s (8 envs, one process); of training's "
+                            f"time: SAC update {100 * sh['SAC update']:.0f}%, env step {100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%, "
+                            f"relabelling {100 * sh['reward relabelling']:.0f}%"))
     c = results.get("checkpoint_cost")
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
@@ -180,5 +191,18 @@ def write(out: Path, results: dict[str, Any], quick: bool) -> dict[str, Any]:
     for r in summary["rows"]:
         met = "" if r["met"] is None else ("yes" if r["met"] else "no")
         lines.append(f"| {r['row']} | {_fmt(r['value'])} | {r['goal']} | {met} | {r['detail']} |")
+    pb = results.get("profile_breakdown")
+    if pb:
+        steps = ", ".join(f"{r['profile']} {r['cadence']}: {r['steps']}" for r in pb["runs"])
+        lines += ["", "## Where the time goes", "",
+                  f"Wall time per part of one training run per profile and cadence (`benchmarks/profile_breakdown.py`; "
+                  f"env steps timed after a 1,000-step warm-up: {steps}; stacked bars in `profile_breakdown.png`).", "",
+                  pb["table"]]
+    t = results.get("training_share")
+    if t:
+        lines += ["", "## Training beside the env, SAPIEN tasks", "",
+                  f"`benchmarks/training_share.py` on `{t['config']}`'s settings, {t['steps']} env steps per side "
+                  "(random actions, GAILSAC, random actions again); the parts as above (`training_share.png`).", "",
+                  t["table"]]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return summary

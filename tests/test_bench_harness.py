@@ -76,3 +76,24 @@ def test_mobile_tasks_benchmark_times_both_sources_for_both_robots():
     assert [row["action_dim"] for row in result.values()] == [8, 11]
     table = mobile_tasks.markdown(result)
     assert "| GASIL-PushChair-v0 | mobile_dual_panda | 11 |" in table
+
+
+@pytest.mark.maniskill
+def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_path):
+    from benchmarks import training_share
+    from benchmarks.summary import rows
+
+    result = training_share.run(quick=True, steps=128, out=tmp_path)
+    (r,) = result["runs"]
+    assert r["task"] == "GASIL-OpenCabinetDrawer-v0" and r["n_points"] == 256 and r["source"] == "mesh"
+    assert all(rate > 0 for rate in r["random_steps_per_s"])
+    rand = sum(r["random_steps_per_s"]) / 2
+    assert r["share"] == pytest.approx(r["gailsac_steps_per_s"] / rand)
+    prof = r["profile"]
+    assert abs(sum(prof["seconds"].values()) - prof["total_seconds"]) < 1e-6
+    assert prof["seconds"]["point-cloud wrapper"] > 0 and prof["seconds"]["SAC update"] > 0
+    assert prof["sac_updates"] == 128 // 64 * 4  # the authors' cadence: 4 updates per 64 env steps
+    (row,) = [x for x in rows({"training_share": result}) if x["row"].startswith("GAILSAC (V) / random-action")]
+    assert row["goal"] == ">= 0.5" and row["met"] == (r["share"] >= 0.5)
+    assert (tmp_path / "training_share.png").stat().st_size > 0
+    assert "| GASIL-OpenCabinetDrawer-v0 |" in (tmp_path / "training_share.md").read_text()
