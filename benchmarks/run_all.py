@@ -4,6 +4,8 @@
 
 The full run rewrites the committed tables (``benchmarks/results/summary.{json,md}`` and each
 benchmark's own files); bench-quick's tiny figures go to the git-ignored ``bench_results/``.
+With ``--only``, the benchmarks not named keep their rows from their ``<name>.json`` in the
+output folder (if there), and the summary says at which commit and when each benchmark ran.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from benchmarks import (
     cadence,
@@ -29,6 +31,22 @@ from benchmarks import (
     training_share,
 )
 from benchmarks.summary import write as write_summary
+from sb3_gasil.zoo import git_commit
+
+#: every benchmark, in the order ``make bench`` runs them: ``run(quick, out)``
+BENCHES: dict[str, Callable[[bool, Path], Any]] = {
+    "env_speed": lambda quick, out: env_speed.run(quick=quick),
+    "extractor_speed": lambda quick, out: extractor_speed.run(quick=quick),
+    "gail_overhead": lambda quick, out: gail_overhead.run(quick=quick),
+    "storage_bytes": lambda quick, out: storage_bytes.run(quick=quick),
+    "maniskill_tasks": lambda quick, out: maniskill_tasks.run(quick=quick),
+    "checkpoint_cost": lambda quick, out: checkpoint_cost.run(quick=quick),
+    "profile_breakdown": lambda quick, out: profile_breakdown.run(quick=quick),
+    "cadence": lambda quick, out: cadence.run(quick=quick),
+    "scaling": lambda quick, out: scaling.run(quick=quick, out=out),
+    "compile_speed": lambda quick, out: compile_speed.run(quick=quick),
+    "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else (1, 2)),
+}
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
@@ -40,37 +58,45 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     args = parser.parse_args(argv)
     out = Path(args.out or ("bench_results" if args.quick else "benchmarks/results"))
     out.mkdir(parents=True, exist_ok=True)
-    benches = (
-        ("env_speed", env_speed.run),
-        ("extractor_speed", extractor_speed.run),
-        ("gail_overhead", gail_overhead.run),
-        ("storage_bytes", storage_bytes.run),
-        ("maniskill_tasks", maniskill_tasks.run),
-        ("checkpoint_cost", checkpoint_cost.run),
-        ("profile_breakdown", profile_breakdown.run),
-        ("cadence", cadence.run),
-        ("scaling", lambda quick: scaling.run(quick=quick, out=out)),
-        ("compile_speed", compile_speed.run),
-        ("training_share", lambda quick: training_share.run(quick=quick, out=out)),
-    )
-    results = {}
-    for name, fn in benches:
+    unknown = sorted(set(args.only or ()) - set(BENCHES))
+    if unknown:
+        parser.error(f"--only: no benchmark named {', '.join(unknown)}; the names: {', '.join(BENCHES)}")
+    earlier = _earlier_runs(out) if args.only is not None and not args.quick else {}
+    results, ran = {}, {}
+    for name, fn in BENCHES.items():
         if args.only is not None and name not in args.only:
+            if name in earlier and (out / f"{name}.json").exists():
+                results[name] = json.loads((out / f"{name}.json").read_text())
+                ran[name] = dict(earlier[name], kept=True)
             continue
         t0 = time.time()
-        result = fn(quick=args.quick)
+        result = fn(args.quick, out)
         results[name] = result
         (out / f"{name}.json").write_text(json.dumps(result, indent=1))
         if name == "profile_breakdown":
             profile_breakdown.write(result, out)
+        ran[name] = {"commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "seconds": time.time() - t0}
         print(f"== {name} ({time.time() - t0:.0f} s)\n{json.dumps(result, indent=1)}", flush=True)
-    summary = write_summary(out, results, args.quick)
+    summary = write_summary(out, results, args.quick, ran)
     print((out / "summary.md").read_text(), flush=True)
     if not args.skip_learning:
         steps = 4000 if args.quick else 40_000
         learned = learning.run(["I"], [0, 1, 2], steps, "state", out=out)
         print(f"== learning (state profile, {steps} steps)\n{json.dumps(learned['table'], indent=1)}")
     return summary
+
+
+def _earlier_runs(out: Path) -> dict[str, dict]:
+    """When and at which commit each benchmark of ``out``'s summary ran (older summaries: the summary's own)."""
+    path = out / "summary.json"
+    if not path.exists():
+        return {}
+    summary = json.loads(path.read_text())
+    if summary.get("quick"):
+        return {}  # bench-quick's figures are not kept beside full ones
+    mach = summary["machine"]
+    fallback = {"commit": mach.get("git_commit"), "date": mach.get("date")}
+    return {name: summary.get("benchmarks", {}).get(name, fallback) for name in summary.get("benchmarks") or BENCHES}
 
 
 if __name__ == "__main__":

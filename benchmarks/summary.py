@@ -130,7 +130,8 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             sh = r["profile"]["share"]
             rand = sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
             out.append(_row(f"GAILSAC ({r['method']}) / random-action env steps/s, {r['task']}, {r['source']} source, "
-                            f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU",
+                            f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU, "
+                            f"{r.get('torch_threads', 1)} torch thread(s)",
                             r["share"], f">= {t['goal']}", lambda v, g=t["goal"]: v >= g,
                             f"{r['gailsac_steps_per_s']:.0f} / {rand:.0f} env steps/s (8 envs, one process); of training's "
                             f"time: SAC update {100 * sh['SAC update']:.0f}%, env step {100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%, "
@@ -180,14 +181,19 @@ def _fmt(value: Optional[float]) -> str:
     return f"{value:.3f}" if abs(value) < 10 else f"{value:,.0f}"
 
 
-def write(out: Path, results: dict[str, Any], quick: bool) -> dict[str, Any]:
-    summary = {"quick": quick, "machine": machine(), "rows": rows(results)}
+def write(out: Path, results: dict[str, Any], quick: bool, ran: Optional[dict[str, dict]] = None) -> dict[str, Any]:
+    """``summary.{json,md}`` in ``out``; ``ran``: per benchmark, the commit and date it ran at (``kept``: an earlier run's)."""
+    summary = {"quick": quick, "machine": machine(), "rows": rows(results), "benchmarks": ran or {}}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     mach = summary["machine"]
     lines = [f"# Benchmark summary{' (bench-quick: tiny sizes, figures not meaningful)' if quick else ''}", "",
              f"{mach['cpu']}, {mach['cores']} cores, GPU: {mach['gpu'] or 'none'}; commit {mach['git_commit']}; "
              f"{mach['date']}; " + ", ".join(f"{k} {v}" for k, v in mach["versions"].items()), "",
              "| row | value | goal | met | detail |", "| --- | --- | --- | --- | --- |"]
+    kept = {n: r for n, r in (ran or {}).items() if r.get("kept")}
+    if kept:
+        lines[3:3] = ["Kept from earlier runs (`run_all --only` reran the others): " + "; ".join(
+            f"{n} (commit {str(r.get('commit'))[:10]}, {r.get('date')})" for n, r in kept.items()), ""]
     for r in summary["rows"]:
         met = "" if r["met"] is None else ("yes" if r["met"] else "no")
         lines.append(f"| {r['row']} | {_fmt(r['value'])} | {r['goal']} | {met} | {r['detail']} |")

@@ -97,3 +97,17 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
     assert row["goal"] == ">= 0.5" and row["met"] == (r["share"] >= 0.5)
     assert (tmp_path / "training_share.png").stat().st_size > 0
     assert "| GASIL-OpenCabinetDrawer-v0 |" in (tmp_path / "training_share.md").read_text()
+
+
+def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(tmp_path):
+    # Full size (not --quick: quick figures are never kept), two fast benchmarks.
+    first = run_all.main(["--skip-learning", "--out", str(tmp_path), "--only", "storage_bytes"])
+    assert set(first["benchmarks"]) == {"storage_bytes"} and not first["benchmarks"]["storage_bytes"].get("kept")
+    second = run_all.main(["--skip-learning", "--out", str(tmp_path), "--only", "env_speed"])
+    assert second["benchmarks"]["storage_bytes"]["kept"] is True
+    assert second["benchmarks"]["storage_bytes"]["date"] == first["benchmarks"]["storage_bytes"]["date"]
+    names = [r["row"] for r in second["rows"]]
+    assert any("bytes per transition" in n for n in names) and any("env steps/s, 1200-point clouds" in n for n in names)
+    assert "Kept from earlier runs" in (tmp_path / "summary.md").read_text()
+    with pytest.raises(SystemExit):
+        run_all.main(["--out", str(tmp_path), "--only", "no_such_bench"])
