@@ -159,10 +159,14 @@ def main() -> None:
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args()
     result = run(args.quick, tuple(args.tasks))
-    out = Path(args.out)
+    write(result, Path(args.out))
+    print(markdown(result))
+
+
+def write(result: dict, out: Path) -> None:
+    """``maniskill_tasks.{json,md,png}`` in ``out``."""
     write_result(out, "maniskill_tasks", result, markdown(result))
     plot(result, out / "maniskill_tasks.png")
-    print(markdown(result))
 
 
 if __name__ == "__main__":

@@ -48,6 +48,12 @@ BENCHES: dict[str, Callable[[bool, Path], Any]] = {
     "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else (1, 2)),
 }
 
+#: the benchmarks whose ``run`` leaves their tables and plots to the caller
+WRITERS: dict[str, Callable[[Any, Path], None]] = {
+    "maniskill_tasks": maniskill_tasks.write,
+    "profile_breakdown": profile_breakdown.write,
+}
+
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     parser = argparse.ArgumentParser()
@@ -73,8 +79,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         result = fn(args.quick, out)
         results[name] = result
         (out / f"{name}.json").write_text(json.dumps(result, indent=1))
-        if name == "profile_breakdown":
-            profile_breakdown.write(result, out)
+        if name in WRITERS:  # their tables and plots beside the json
+            WRITERS[name](result, out)
         ran[name] = {"commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "seconds": time.time() - t0}
         print(f"== {name} ({time.time() - t0:.0f} s)\n{json.dumps(result, indent=1)}", flush=True)
     summary = write_summary(out, results, args.quick, ran)
