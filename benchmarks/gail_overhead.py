@@ -2,6 +2,9 @@
 
 Same env, same features extractor and network sizes, same gradient steps and
 batch size; GAILSAC adds the discriminator updates and the reward relabelling.
+The two models learn by turns, a piece of the budget each per round (``ROUNDS`` rounds), so
+that a change in the machine's load falls on both sides alike; the ratio is the one of the
+two sides' total env steps/s, and each round's own ratio is kept to show the spread.
 """
 
 from __future__ import annotations
@@ -30,11 +33,21 @@ def _profile(name: str) -> dict:
                 disc_kwargs=config.hyperparams.get("disc_kwargs", {}))
 
 
-def _rate(model, steps: int) -> float:
-    model.learn(model.learning_starts + 8)  # warm-up: buffers filled, first updates done
-    t0 = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - t0)
+ROUNDS = 4
+
+
+def _rates(models: dict, steps: int, rounds: int = ROUNDS) -> dict[str, list[float]]:
+    """Seconds per round of each model's ``learn(steps // rounds)``, the models by turns in each round."""
+    for model in models.values():
+        model.learn(model.learning_starts + 8)  # warm-up: buffers filled, first updates done
+    piece = max(1, steps // rounds)
+    seconds: dict[str, list[float]] = {name: [] for name in models}
+    for _ in range(rounds):
+        for name, model in models.items():
+            t0 = time.perf_counter()
+            model.learn(piece, reset_num_timesteps=False)
+            seconds[name].append(time.perf_counter() - t0)
+    return seconds
 
 
 #: SB3 arguments of each training cadence. "official": the authors' 4 SAC updates per 64 env steps
@@ -65,19 +78,22 @@ def measure(profile: str, steps: int, batch_size: int = 128, cadence: str = "off
     sac = SAC(p["policy"], venv(), **common)
     gail = GAILSAC(p["policy"], venv(), expert_demos=demos, disc_batch_size=batch_size, disc_kwargs=p["disc_kwargs"],
                    **gail_args, **common)
-    sac_rate, gail_rate = _rate(sac, steps), _rate(gail, steps)
+    seconds = _rates({"sac": sac, "gailsac": gail}, steps)
+    timed = max(1, steps // ROUNDS) * ROUNDS
+    sac_rate, gail_rate = timed / sum(seconds["sac"]), timed / sum(seconds["gailsac"])
     return {
         "profile": profile, "cadence": cadence, "disc_off": disc_off, "n_envs": c["n_envs"], "batch_size": batch_size,
-        **c["sac"], "n_disc_updates": gail.n_disc_updates, "sac_steps_per_s": sac_rate,
+        **c["sac"], "n_disc_updates": gail.n_disc_updates, "steps": timed, "sac_steps_per_s": sac_rate,
         "gailsac_steps_per_s": gail_rate, "gailsac_over_sac": gail_rate / sac_rate,
+        "round_ratios": [a / b for a, b in zip(seconds["sac"], seconds["gailsac"])],
     }
 
 
 def run(quick: bool = False) -> dict:
-    steps = 256 if quick else 6400
+    steps = 256 if quick else 12_800
     out = {}
     for name in PROFILES:
-        n = steps if name == "state" else steps // (8 if quick else 4)
+        n = steps if name == "state" else steps // (8 if quick else 8)
         for cadence in CADENCES:
             out[f"{name}_{cadence}"] = measure(name, n if cadence == "official" else n // 2, cadence=cadence)
     out["state_official_disc_off"] = measure("state", steps, cadence="official", disc_off=True)

@@ -69,16 +69,17 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
         d = g["state_official_disc_off"]
         out.append(_row("GAILSAC with D off (n_disc_updates=0, env reward) / SAC, state, official cadence",
                         d["gailsac_over_sac"], ">= 0.95", lambda v: v >= 0.95,
-                        f"{d['gailsac_steps_per_s']:.0f} / {d['sac_steps_per_s']:.0f} env steps/s"))
+                        f"{d['gailsac_steps_per_s']:.0f} / {d['sac_steps_per_s']:.0f} env steps/s{_spread(d)}"))
         for key, label in (("state_official", "state"), ("pointcloud_quick_official", "128-point clouds, width 32")):
             r = g[key]
             out.append(_row(f"GAILSAC / SAC, official cadence, {label}", r["gailsac_over_sac"], ">= 0.85",
-                            lambda v: v >= 0.85, f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s"))
+                            lambda v: v >= 0.85, f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s"
+                            f"{_spread(r)}"))
         for key, label in (("state_dense", "state"), ("pointcloud_quick_dense", "128-point clouds, width 32")):
             r = g[key]
             out.append(_row(f"GAILSAC / SAC, dense cadence (2 updates per vec step, D every iteration), {label}",
                             r["gailsac_over_sac"], "report", None,
-                            f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s"))
+                            f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s{_spread(r)}"))
     e = results.get("extractor_speed")
     if e:
         out.append(_row(f"gathered / naive backbone speed, fwd+bwd, batch {e['batch']}, {e['n_points']} points, K = {e['K']}, "
@@ -141,6 +142,12 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
                         "report", None, f"load {c['load_seconds']} s, {c['total_mib']} MiB"))
     return out
+
+
+def _spread(r: dict[str, Any]) -> str:
+    """``; rounds 0.91-0.97`` when a GAILSAC / SAC pair was timed by turns in rounds."""
+    ratios = r.get("round_ratios")
+    return f"; {len(ratios)} rounds by turns, each {min(ratios):.2f}-{max(ratios):.2f}" if ratios else ""
 
 
 def _scaling_rows(s: dict[str, Any]) -> list[dict[str, Any]]:

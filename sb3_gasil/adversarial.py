@@ -61,7 +61,7 @@ class DiscriminatorTrainer:
             raise ValueError(f"reward_form: expected one of {REWARD_FORMS}, got {reward_form!r}")
         if batch_size < 1 or n_updates < 0:
             raise ValueError(f"expected batch_size >= 1 and n_updates >= 0, got {batch_size}, {n_updates}")
-        self.discriminator = discriminator
+        self.discriminator = discriminator.eval()  # train mode only inside train()
         self.expert_buffer = expert_buffer
         self.generated_buffer = generated_buffer
         self.batch_size = batch_size
@@ -88,9 +88,11 @@ class DiscriminatorTrainer:
     def reward(self, obs: TensorObs, actions: th.Tensor, env_rewards: Optional[th.Tensor] = None) -> th.Tensor:
         """``-log D(s, a) (+ env_reward_coef * r_env)``, shape ``(B, 1)``, with the current D."""
         was_training = self.discriminator.training
-        self.discriminator.eval()
+        if was_training:  # D rests in eval mode between its updates: no walk over its modules per batch
+            self.discriminator.eval()
         rewards = self.discriminator.reward(obs, actions, self.reward_form)
-        self.discriminator.train(was_training)
+        if was_training:
+            self.discriminator.train()
         if self.env_reward_coef and env_rewards is not None:
             rewards = rewards + self.env_reward_coef * env_rewards.reshape(rewards.shape)
         if not th.isfinite(rewards).all():
@@ -167,6 +169,7 @@ class DiscriminatorTrainer:
                         correct_by_source[name][0] += int(correct[sel].sum())
                         correct_by_source[name][1] += int(sel.sum())
         self._apply_schedule(num_timesteps)
+        self.discriminator.eval()  # as the relabelling uses it
         self.generated_buffer.clear()
         stats = {
             "disc/loss": float(np.mean(losses)) if losses else float("nan"),
