@@ -31,6 +31,7 @@ from benchmarks import (
     training_share,
 )
 from benchmarks.summary import write as write_summary
+from benchmarks.summary import write_result
 from sb3_gasil.zoo import git_commit
 
 #: every benchmark, in the order ``make bench`` runs them: ``run(quick, out)``
@@ -50,6 +51,7 @@ BENCHES: dict[str, Callable[[bool, Path], Any]] = {
 
 #: the benchmarks whose ``run`` leaves their tables and plots to the caller
 WRITERS: dict[str, Callable[[Any, Path], None]] = {
+    "compile_speed": lambda result, out: write_result(out, "compile_speed", result, compile_speed.markdown(result)),
     "maniskill_tasks": maniskill_tasks.write,
     "profile_breakdown": profile_breakdown.write,
 }

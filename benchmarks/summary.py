@@ -199,7 +199,7 @@ def write(out: Path, results: dict[str, Any], quick: bool, ran: Optional[dict[st
              "| row | value | goal | met | detail |", "| --- | --- | --- | --- | --- |"]
     kept = {n: r for n, r in (ran or {}).items() if r.get("kept")}
     if kept:
-        lines[3:3] = ["Kept from earlier runs (`run_all --only` reran the others): " + "; ".join(
+        lines[4:4] = ["Kept from earlier runs (`run_all --only` reran the others): " + "; ".join(
             f"{n} (commit {str(r.get('commit'))[:10]}, {r.get('date')})" for n, r in kept.items()), ""]
     for r in summary["rows"]:
         met = "" if r["met"] is None else ("yes" if r["met"] else "no")
