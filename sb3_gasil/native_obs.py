@@ -77,7 +77,7 @@ class NativeLayout:
             raise DemoFormatError(source, f"expected {frames} frames in every observation key, got rgb {len(rgb)}, "
                                   f"segmentation {len(seg)}, state {len(state)}", episode, "obs")
         n, k = self.n_points, len(self.part_ids)
-        out = {XYZ_KEY: np.zeros((frames, n, 3), np.float32), RGB_KEY: np.zeros((frames, n, 3), np.uint8),
+        out: dict[str, np.ndarray] = {XYZ_KEY: np.zeros((frames, n, 3), np.float32), RGB_KEY: np.zeros((frames, n, 3), np.uint8),
                MASK_KEY: np.zeros((frames, n, k), bool), STATE_KEY: state}
         for t in range(frames):
             keep = np.flatnonzero((xyzw[t, :, 3] > 0) & ~np.isin(seg[t], self.exclude_ids))

@@ -214,7 +214,8 @@ class ExperimentConfig:
 
         from sb3_gasil.envs import make
 
-        vec_cls = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}[self.vec_env]
+        vec_classes: dict[str, Union[type[DummyVecEnv], type[SubprocVecEnv]]] = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
+        vec_cls = vec_classes[self.vec_env]
         return make_vec_env(partial(make, self.env_id), n_envs=self.n_envs, seed=seed, env_kwargs=dict(self.env_kwargs),
                             vec_env_cls=vec_cls)
 
@@ -235,8 +236,8 @@ class ExperimentConfig:
         if self.algo == "gailsac":
             from sb3_gasil.gail_sac import GAILSAC
 
-            return GAILSAC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose,
-                           **_methods()[self.method], **hyper)
+            switches: dict[str, Any] = _methods()[self.method]
+            return GAILSAC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **switches, **hyper)
         # The baselines share the env, demos and SAC settings; the discriminator's have no meaning there.
         from sb3_gasil.gail import GAIL_ARGS
 
@@ -248,7 +249,7 @@ class ExperimentConfig:
         from sb3_gasil.bc import BC
 
         bc_cfg = {k: v for k, v in self.bc.items() if k != "n_updates"}
-        bc_shared = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
+        bc_shared: dict[str, Any] = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
         return BC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
 
     def write_run_files(self, out: Union[str, Path], **run: Any) -> dict[str, Any]:

@@ -112,6 +112,8 @@ class _TwoArmEnv(CategoryTaskEnv):
         noise[:, :, -2:] = 0
         arms = rest + noise
         if self.mobile:
+            if rngs is None:
+                raise ValueError("the mobile robot's reset needs the resetting scenes' episode rngs (rngs=)")
             bases = np.array([self._mobile_start(rng) for rng in rngs])
             self.agent.robot.set_pose(Pose.create_from_pq(p=torch.zeros((b, 3))))
             self.agent.reset(torch.tensor(self.agent.rest_qpos(bases, arms.numpy())))

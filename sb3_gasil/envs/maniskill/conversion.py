@@ -82,8 +82,9 @@ def convert_demos(
         if recorded.get(key) is not None:
             env_kwargs.setdefault(key, recorded[key])
     env = make_env(env_id, source=source, n_points=n_points, **env_kwargs)
-    action_dim = int(env.action_space.shape[0])
-    wrapper, base = _observation_wrapper(env), env.unwrapped
+    action_dim = int(np.prod(env.action_space.shape or (0,)))
+    wrapper = _observation_wrapper(env)
+    base: Any = env.unwrapped  # the ManiSkill task: set_state_dict, get_obs
     episodes = meta.get("episodes") or []
     trajs: list[Trajectory] = []
     try:

@@ -432,8 +432,11 @@ class _MobileTwoArm:
     MAX_SPEED, MAX_TURN = 1.0, 3.14
     DRIVE_SPEED = 0.8  # m/s, at most, while driving
 
+    env: Any  # the task, set by the expert class this is mixed into
+
     def reset(self) -> None:
-        super().reset()
+        # reset() and act() are the expert class's this is mixed into
+        super().reset()  # type: ignore[misc]
         self.driving = _Waypoints("drive")
 
     def _base(self) -> np.ndarray:
@@ -473,7 +476,7 @@ class _MobileTwoArm:
             if not (near or d.t > 60):
                 return np.r_[0, 0, 0, CLOSED, 0, 0, 0, CLOSED, self._base_command(goal, self.DRIVE_SPEED)].astype(np.float32)
             d.goto("work")
-        arms = self._to_arm_frames(super().act())
+        arms = self._to_arm_frames(super().act())  # type: ignore[misc]
         return np.r_[arms, self._base_command(self._base_goal(), self.DRIVE_SPEED)].astype(np.float32)
 
 

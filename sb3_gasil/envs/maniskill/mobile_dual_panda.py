@@ -75,14 +75,14 @@ def _arm_elements(prefix: str) -> list[ET.Element]:
         if el.tag not in ("link", "joint"):
             continue
         el = copy.deepcopy(el)
-        el.set("name", prefix + el.get("name"))
+        el.set("name", prefix + el.get("name", ""))
         for tag in ("parent", "child"):
             for ref in el.iter(tag):
-                ref.set("link", prefix + ref.get("link"))
+                ref.set("link", prefix + ref.get("link", ""))
         for ref in el.iter("mimic"):
-            ref.set("joint", prefix + ref.get("joint"))
+            ref.set("joint", prefix + ref.get("joint", ""))
         for mesh in el.iter("mesh"):
-            mesh.set("filename", os.path.join(mesh_dir, mesh.get("filename")))
+            mesh.set("filename", os.path.join(mesh_dir, mesh.get("filename", "")))
         out.append(el)
     return out
 
