@@ -36,11 +36,10 @@ def _profile(name: str) -> dict:
 ROUNDS = 4
 
 
-def _rates(models: dict, steps: int, rounds: int = ROUNDS) -> dict[str, list[float]]:
-    """Seconds per round of each model's ``learn(steps // rounds)``, the models by turns in each round."""
+def _rates(models: dict, piece: int, rounds: int = ROUNDS) -> dict[str, list[float]]:
+    """Seconds per round of each model's ``learn(piece)``, the models by turns in each round."""
     for model in models.values():
         model.learn(model.learning_starts + 8)  # warm-up: buffers filled, first updates done
-    piece = max(1, steps // rounds)
     seconds: dict[str, list[float]] = {name: [] for name in models}
     for _ in range(rounds):
         for name, model in models.items():
@@ -78,8 +77,9 @@ def measure(profile: str, steps: int, batch_size: int = 128, cadence: str = "off
     sac = SAC(p["policy"], venv(), **common)
     gail = GAILSAC(p["policy"], venv(), expert_demos=demos, disc_batch_size=batch_size, disc_kwargs=p["disc_kwargs"],
                    **gail_args, **common)
-    seconds = _rates({"sac": sac, "gailsac": gail}, steps)
-    timed = max(1, steps // ROUNDS) * ROUNDS
+    piece = max(1, steps // ROUNDS)
+    seconds = _rates({"sac": sac, "gailsac": gail}, piece)
+    timed = piece * ROUNDS
     sac_rate, gail_rate = timed / sum(seconds["sac"]), timed / sum(seconds["gailsac"])
     return {
         "profile": profile, "cadence": cadence, "disc_off": disc_off, "n_envs": c["n_envs"], "batch_size": batch_size,

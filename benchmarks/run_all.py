@@ -49,7 +49,10 @@ BENCHES: dict[str, Callable[[bool, Path], Any]] = {
     "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else (1, 2)),
 }
 
-#: the benchmarks whose ``run`` leaves their tables and plots to the caller
+#: the benchmarks whose ``run(out=...)`` writes their json, tables and plots itself
+WRITES_ITSELF = frozenset({"scaling", "training_share"})
+
+#: the benchmarks whose ``run`` leaves their json, tables and plots to the caller (the others: the json only)
 WRITERS: dict[str, Callable[[Any, Path], None]] = {
     "compile_speed": lambda result, out: write_result(out, "compile_speed", result, compile_speed.markdown(result)),
     "maniskill_tasks": maniskill_tasks.write,
@@ -80,9 +83,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         t0 = time.time()
         result = fn(args.quick, out)
         results[name] = result
-        (out / f"{name}.json").write_text(json.dumps(result, indent=1))
-        if name in WRITERS:  # their tables and plots beside the json
+        if name in WRITERS:
             WRITERS[name](result, out)
+        elif name not in WRITES_ITSELF:
+            (out / f"{name}.json").write_text(json.dumps(result, indent=1))
         ran[name] = {"commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S"), "seconds": time.time() - t0}
         print(f"== {name} ({time.time() - t0:.0f} s)\n{json.dumps(result, indent=1)}", flush=True)
     summary = write_summary(out, results, args.quick, ran)

@@ -82,7 +82,7 @@ def table(results: list[dict[str, Any]]) -> str:
         sh = r["profile"]["share"]
         pct = {k: f"{100 * sh[k]:.0f}%" for k in PARTS}
         env = f"{100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%"
-        lines.append(f"| {r['task']} | {r.get('torch_threads', 1)} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
+        lines.append(f"| {r['task']} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
                      f"| {r['gailsac_steps_per_s']:.0f} | {r['share']:.2f} | {env} | {pct['SAC update']} "
                      f"| {pct['policy inference']} | {pct['reward relabelling']} | {pct['D update']} "
                      f"| {r['profile']['sac_updates']} / {r['profile']['disc_updates']} |")
@@ -98,11 +98,16 @@ def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optio
     results = [measure(t, steps, learning_starts=256 if quick else 1000, threads=n) for t in tasks for n in threads]
     res = {"config": CONFIG.name, "steps": steps, "goal": GOAL, "runs": results, "table": table(results)}
     if out is not None:
-        write_result(out, "training_share", res, res["table"])
-        parts = [dict(r["profile"], profile=r["task"].replace("GASIL-", "").replace("-v0", ""),
-                      cadence=f"{r['torch_threads']} thread(s)", method=r["method"]) for r in results]
-        plot_parts(parts, out / "training_share.png")
+        write(res, out)
     return res
+
+
+def write(res: dict[str, Any], out: Path) -> None:
+    """``training_share.{json,md,png}`` in ``out`` (the png: each run's parts as stacked bars)."""
+    write_result(out, "training_share", res, res["table"])
+    parts = [dict(r["profile"], profile=r["task"].replace("GASIL-", "").replace("-v0", ""),
+                  cadence=f"{r['torch_threads']} thread(s)", method=r["method"]) for r in res["runs"]]
+    plot_parts(parts, out / "training_share.png")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:

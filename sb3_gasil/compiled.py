@@ -52,7 +52,7 @@ def check_can_compile(device: th.device) -> None:
 def compile_in_place(modules: Iterable[nn.Module], **compile_kwargs: Any) -> None:
     """``module.compile(**compile_kwargs)`` for each module not compiled yet."""
     for module in modules:
-        if getattr(module, "_compiled_call_impl", None) is None:
+        if not is_compiled(module):
             module.compile(**compile_kwargs)
 
 
