@@ -8,6 +8,7 @@ A checkpoint is a directory ``step_<num_timesteps>/`` holding
 - ``replay_buffer.pkl``: the replay buffer;
 - ``expert_buffer.pkl`` and ``generated_buffer.pkl``: B_E (every slot, demos and pushed episodes)
   and B_G (the transitions since the last D phase), with their sampling generators;
+- ``bc_demo_store.pkl``: the demonstrations of the actor's behaviour-cloning term, when it has them;
 - ``state.pkl``: the global RNG states (python, numpy - SB3's replay sampling uses it - and torch),
   the action space's generator, the self-imitation callback's running episodes, and the envs
   themselves where they can be pickled (a ``DummyVecEnv`` of pure-Python envs such as FastDrawer);
@@ -46,6 +47,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_gasil.atomic import atomic_write, atomic_write_text, fsync_dir
 
 MANIFEST = "manifest.json"
+#: the behaviour-cloning term's demonstrations (``bc_source="demos"``), when the model has them
+BC_DEMO_STORE = "bc_demo_store.pkl"
 FORMAT = 1
 _STEP_DIR = re.compile(r"^step_(\d+)$")
 
@@ -123,6 +126,9 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
         if adversary is not None:
             adversary.expert_buffer.save(tmp / "expert_buffer.pkl")
             adversary.generated_buffer.save(tmp / "generated_buffer.pkl")
+        bc_store = getattr(model, "bc_demo_store", None)
+        if bc_store is not None:
+            bc_store.save(tmp / BC_DEMO_STORE)
         envs = _pickled_envs(model.get_env()) if save_envs else None
         callback = getattr(model, "self_imitation_callback", None)
         state = {
@@ -240,6 +246,8 @@ def load_checkpoint(path: Union[str, Path], env: Optional[VecEnv] = None, device
         model.load_expert_buffer(checkpoint / "expert_buffer.pkl")  # type: ignore[attr-defined]
         adversary.generated_buffer = type(adversary.generated_buffer).load(checkpoint / "generated_buffer.pkl",
                                                                            device=model.device)
+        if (checkpoint / BC_DEMO_STORE).is_file():
+            model.load_bc_demo_store(checkpoint / BC_DEMO_STORE)  # type: ignore[attr-defined]
     callback = getattr(model, "self_imitation_callback", None)
     if callback is not None and state["self_imitation"] is not None:
         callback.load_checkpoint_state(state["self_imitation"] if restored_envs else

@@ -36,6 +36,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.atomic import AtomicSaveMixin
+from sb3_gasil.bc_term import BehaviourCloningTerm, check_bc_args
 from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILDictReplayBuffer, GAILReplayBuffer, is_relabelling_buffer
 from sb3_gasil.callbacks import SelfImitationCallback
 from sb3_gasil.compiled import check_can_compile, compile_in_place, discriminator_modules, policy_modules
@@ -159,8 +160,21 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         nan_policy: str = "raise",
         amp: Optional[str] = None,
         compile: bool = False,
+        bc_coef: float = 0.0,
+        bc_coef_final: Optional[float] = None,
+        bc_loss: str = "mse",
+        bc_weighting: str = "fixed",
+        bc_source: str = "demos",
+        bc_batch_size: Optional[int] = None,
     ) -> None:
         self.expert_demos = expert_demos
+        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, bc_source, bc_batch_size)
+        self.bc_coef = bc_coef
+        self.bc_coef_final = bc_coef_final
+        self.bc_loss = bc_loss
+        self.bc_weighting = bc_weighting
+        self.bc_source = bc_source
+        self.bc_batch_size = bc_batch_size
         self.nan_policy = check_nan_policy(nan_policy)
         if amp not in AMP_MODES:
             raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")
@@ -232,6 +246,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             check_can_compile(self.device)
             compile_in_place(policy_modules(self.policy))
         self._setup_adversary()
+        self._setup_bc_term()
         self._check_memory()
         if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
             self._prefill_replay(self.expert_demos)
@@ -303,6 +318,43 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             else None
         )
 
+    def _setup_bc_term(self) -> None:
+        """The behaviour-cloning term of the actor's loss (:mod:`sb3_gasil.bc_term`), when its weight is not 0."""
+        old = getattr(self, "bc_term", None)
+        if old is not None:
+            old.detach()
+        self.bc_term: Optional[BehaviourCloningTerm] = None
+        if self.bc_coef == 0 and not self.bc_coef_final:
+            return
+        sample = self._bc_sampler()
+        self.bc_term = BehaviourCloningTerm(
+            self.bc_coef, self.bc_coef_final, self.bc_loss, self.bc_weighting,
+            int(self.bc_batch_size or self.batch_size), sample, lambda: self._current_progress_remaining,
+        )
+        self.bc_term.attach(self.actor, self.critic)  # type: ignore[attr-defined]
+
+    def _bc_sampler(self) -> Any:
+        """Draws the BC term's expert pairs: from B_E, or from :attr:`bc_demo_store` (the demonstrations alone).
+
+        Both draw with B_E's generator, so that a checkpoint of B_E also restores where the BC batches were.
+        """
+        if self.bc_source == "expert_buffer":
+            self.bc_demo_store: Optional[ExpertBuffer] = None
+            return lambda n: self.adversary.expert_buffer.sample(n)
+        demos = self._scaled_demos()
+        # A model loaded without demos keeps none (a checkpoint restores the store from its own file).
+        self.bc_demo_store = None if demos is None or len(demos) == 0 else ExpertBuffer(
+            self.observation_space, self.action_space, demos.n_transitions, demos, self.device)  # type: ignore[arg-type]
+
+        def sample(n: int) -> Any:
+            store = self.bc_demo_store
+            if store is None or len(store) == 0:
+                raise ValueError("bc_source='demos' needs the demonstrations: pass expert_demos= to load() "
+                                 "or call set_expert_demos()")
+            store.rng = self.adversary.expert_buffer.rng  # type: ignore[attr-defined]
+            return store.sample(n)
+        return sample
+
     def _attach_reward(self) -> None:
         self.replay_buffer.reward_fn = self.adversary.reward  # type: ignore[union-attr]
         self.replay_buffer.nan_policy = self.nan_policy  # type: ignore[union-attr]
@@ -369,6 +421,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         counters = self.self_imitation_callback.state_dict() if self.self_imitation_callback is not None else None
         self.expert_demos = demos
         self._setup_adversary()
+        self._setup_bc_term()
         self.adversary.load_state_dict(state)
         if counters is not None and self.self_imitation_callback is not None:
             self.self_imitation_callback.load_state_dict(counters)
@@ -421,6 +474,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         with self._autocast():
             super().train(gradient_steps, batch_size)
         self._check_sac_losses()
+        if self.bc_term is not None:
+            self.bc_term.record(self.logger)
         self._iterations_since_disc_phase += 1
         n, unit = self._disc_phase_every
         done = self._episodes_since_disc_phase if unit == "episode" else self._iterations_since_disc_phase
@@ -462,7 +517,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     # --- persistence --------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback"]
+        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback", "bc_term",
+                "bc_demo_store"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, variables = super()._get_torch_save_params()
@@ -483,6 +539,10 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         """Restore B_E saved by :meth:`save_expert_buffer`."""
         cls = type(self.adversary.expert_buffer)
         self.adversary.expert_buffer = cls.load(path, device=self.device)
+
+    def load_bc_demo_store(self, path: Union[str, pathlib.Path]) -> None:
+        """Restore the BC term's demonstrations (``bc_source="demos"``), as a checkpoint saved them."""
+        self.bc_demo_store = ExpertBuffer.load(path, device=self.device)
 
 
 #: the GAIL arguments, those of :meth:`AdversarialImitationMixin._init_adversarial` (GAILSAC and GAILTQC take them)

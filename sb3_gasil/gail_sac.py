@@ -81,6 +81,17 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     :param compile: ``torch.compile`` the actor's extractor and latent MLP, the critics and the discriminator's
         parts, in place (parameters and ``state_dict`` keys unchanged, so saving and loading are too; a loaded
         model compiles again); the first updates pay for compiling (see :mod:`sb3_gasil.compiled`)
+    :param bc_coef: weight of a behaviour-cloning term added to the actor's loss (GAIL augmented with BC;
+        see :mod:`sb3_gasil.bc_term`); 0 turns it off (the paper's method)
+    :param bc_coef_final: the term's weight at the end of training, reached linearly from ``bc_coef``;
+        ``None`` keeps ``bc_coef`` throughout
+    :param bc_loss: ``"mse"`` (deterministic action against the expert's) or ``"log_likelihood"``
+        (the expert action's negative log-likelihood under the policy)
+    :param bc_weighting: ``"fixed"``, or ``"q_scaled"``: the weight times the batch's mean ``|Q(s, pi(s))|``
+        (TD3+BC's normalisation)
+    :param bc_source: where the term's expert pairs come from: ``"demos"`` (the demonstrations alone, the same
+        in every method) or ``"expert_buffer"`` (B_E, with the pushed successes of self-imitation)
+    :param bc_batch_size: expert pairs per actor update (default: ``batch_size``)
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -141,6 +152,12 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         nan_policy: str = "raise",
         amp: Optional[str] = None,
         compile: bool = False,
+        bc_coef: float = 0.0,
+        bc_coef_final: Optional[float] = None,
+        bc_loss: str = "mse",
+        bc_weighting: str = "fixed",
+        bc_source: str = "demos",
+        bc_batch_size: Optional[int] = None,
         _init_setup_model: bool = True,
     ) -> None:
         passed = locals()  # the arguments (no other local exists yet)

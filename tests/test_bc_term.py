@@ -1,0 +1,147 @@
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_gasil import GAILSAC, METHODS
+from sb3_gasil.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, bc_loss, check_bc_args
+from sb3_gasil.demos import scale_demo_actions
+from sb3_gasil.gail_tqc import GAILTQC
+
+from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
+
+FAST = dict(learning_starts=50, batch_size=32, disc_batch_size=32, buffer_size=2000, expert_buffer_size=2000)
+
+
+def _venv(kwargs=SMALL_STATE, n=2):
+    venv = DummyVecEnv([lambda: make_env(**kwargs) for _ in range(n)])
+    venv.seed(0)
+    return venv
+
+
+def _demo_batch(model, demos, n=256):
+    """Every demo pair (up to n) as tensors, actions in the policy's scale."""
+    scaled = scale_demo_actions(demos, model.action_space)
+    obs = np.concatenate([t.obs[:-1] for t in scaled.trajectories])[:n]
+    act = np.concatenate([t.actions for t in scaled.trajectories])[:n]
+    return th.as_tensor(obs), th.as_tensor(act)
+
+
+def _bc_only(model, steps):
+    """Train the actor on the BC term alone: a zero actor loss, then the actor's step (the hook adds the term)."""
+    for _ in range(steps):
+        model.actor.optimizer.zero_grad()
+        model.critic(th.zeros((1, *model.observation_space.shape)), th.zeros((1, *model.action_space.shape)))
+        model.actor.optimizer.step()
+
+
+@pytest.mark.parametrize("loss", ["mse", "log_likelihood"])
+def test_bc_term_fits_toy_demos(state_demos, loss):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, bc_coef=1.0, bc_loss=loss,
+                    learning_rate=1e-3, **METHODS["I"], **FAST)
+    obs, act = _demo_batch(model, state_demos)
+    with th.no_grad():
+        before = float(bc_loss(model.actor, obs, act, loss))
+    _bc_only(model, 150)
+    with th.no_grad():
+        after = float(bc_loss(model.actor, obs, act, loss))
+    assert after < before - (0.02 if loss == "mse" else 1.0), (before, after)
+    from stable_baselines3.common.logger import configure
+
+    logger = configure(None, [])
+    model.bc_term.record(logger)
+    assert logger.name_to_value["train/bc_weight"] == 1.0 and np.isfinite(logger.name_to_value["train/bc_loss"])
+
+
+def test_term_is_in_the_actor_step_and_logged(state_demos):
+    """The step with the term equals one Adam step on actor loss + coef * BC (here a zero actor loss)."""
+    kw = dict(expert_demos=state_demos, seed=0, **METHODS["I"], **FAST, bc_batch_size=16)
+    model = GAILSAC("MlpPolicy", _venv(), bc_coef=3.0, **kw)
+    reference = GAILSAC("MlpPolicy", _venv(), **kw)
+    reference.policy.load_state_dict(model.policy.state_dict())
+    rng_state = model.adversary.expert_buffer.rng.bit_generator.state
+    model.actor.optimizer.zero_grad()
+    model.actor.optimizer.step()
+    # The same pairs, drawn by hand, through a plain optimiser step on 3 * BC.
+    reference.adversary.expert_buffer.rng.bit_generator.state = rng_state
+    scaled = reference._scaled_demos()
+    from sb3_gasil.expert_buffers import ExpertBuffer
+
+    store = ExpertBuffer(reference.observation_space, reference.action_space, scaled.n_transitions, scaled)
+    store.rng = reference.adversary.expert_buffer.rng
+    batch = store.sample(16)
+    reference.actor.optimizer.zero_grad()
+    (3.0 * bc_loss(reference.actor, batch.observations, batch.actions)).backward()
+    reference.actor.optimizer.step()
+    for a, b in zip(model.actor.parameters(), reference.actor.parameters()):
+        th.testing.assert_close(a, b)
+    # The critic's parameters are not touched by the term.
+    assert all(p.grad is None or float(p.grad.abs().sum()) == 0 for p in model.critic.parameters())
+
+
+def test_learn_logs_and_saves_loads_resumes(state_demos, tmp_path):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **METHODS["I"], **FAST,
+                    bc_coef=10.0, bc_coef_final=1.0, bc_weighting="q_scaled")
+    model.learn(80)
+    values = model.logger.name_to_value
+    assert values["train/bc_loss"] > 0 and np.isfinite(values["train/bc_weight"])
+    assert model.bc_term.base_weight() < 10.0  # annealed towards 1 as training went on
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=_venv(), expert_demos=state_demos)
+    assert (loaded.bc_coef, loaded.bc_coef_final, loaded.bc_weighting) == (10.0, 1.0, "q_scaled")
+    assert loaded.bc_term is not None
+    before = [p.clone() for p in loaded.actor.parameters()]
+    loaded.learn(20, reset_num_timesteps=False)
+    assert "train/bc_loss" in loaded.logger.name_to_value
+    assert any(not th.equal(a, b) for a, b in zip(before, loaded.actor.parameters()))
+
+
+def test_resume_from_checkpoint_is_exact(state_demos, tmp_path):
+    """A run stopped at a checkpoint and resumed (without passing the demos again) equals one that never stopped."""
+    from sb3_gasil.checkpoints import BC_DEMO_STORE, CheckpointCallback, load_checkpoint
+
+    def model():
+        return GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, device="cpu", **METHODS["III"], **FAST,
+                       bc_coef=5.0)
+
+    straight = model()
+    ckpts = CheckpointCallback(60, tmp_path / "ckpt", keep=None)
+    straight.learn(120, callback=ckpts)
+    assert (ckpts.saved[0] / BC_DEMO_STORE).is_file()
+    resumed = load_checkpoint(ckpts.saved[0], device="cpu")
+    assert resumed.num_timesteps == 60 and len(resumed.bc_demo_store) == len(straight.bc_demo_store)
+    resumed.learn(120 - resumed.num_timesteps, reset_num_timesteps=False)
+    assert resumed._n_updates == straight._n_updates > 0
+    for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
+        th.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+
+
+def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
+    cloud = GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), expert_demos=cloud_demos, seed=0, **METHODS["V"], **FAST,
+                    policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]), disc_kwargs=TINY_DISC,
+                    progressive_schedule=dict(stable_steps=5, growth_steps=10), bc_coef=1.0, bc_source="expert_buffer")
+    cloud.learn(60)
+    assert cloud.logger.name_to_value["train/bc_loss"] > 0
+    tqc = GAILTQC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0, bc_loss="log_likelihood")
+    tqc.learn(60)
+    assert np.isfinite(tqc.logger.name_to_value["train/bc_loss"])
+
+
+def test_off_by_default_and_bad_settings_refused(state_demos):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST)
+    assert model.bc_term is None and not model.actor.optimizer._optimizer_step_pre_hooks
+    for bad in (dict(bc_coef=-1.0), dict(bc_coef=float("nan")), dict(bc_loss="l1"), dict(bc_weighting="abs"),
+                dict(bc_source="replay"), dict(bc_batch_size=0), dict(bc_coef_final=-2.0)):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, **bad)
+    with pytest.raises(ValueError, match="bc_loss"):
+        check_bc_args(1.0, None, "huber", "fixed")
+
+
+def test_log_likelihood_of_edge_actions_is_finite(state_demos):
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST)
+    obs, act = _demo_batch(model, state_demos, n=8)
+    edge = th.ones_like(act)
+    loss = bc_loss(model.actor, obs, edge, "log_likelihood")
+    clipped = bc_loss(model.actor, obs, edge * LOG_LIKELIHOOD_ACTION_BOUND, "log_likelihood")
+    assert th.isfinite(loss) and th.allclose(loss, clipped)
