@@ -15,9 +15,11 @@ the discriminator that noise is expert-like.
 
 from __future__ import annotations
 
+import json
 import time
 import warnings
-from typing import Any, Callable, Optional
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
 
 import numpy as np
 import torch as th
@@ -257,13 +259,24 @@ class SuccessEvalCallback(BaseCallback):
     :param episodes_per_instance: episodes per instance and evaluation
     :param name: the split's name in the logged key
     :param seed: episode seeds start here, the same at every evaluation
+    :param best_model_save_path: where to keep the model of the best evaluation so far (a ``.zip`` path, as
+        SB3's ``EvalCallback`` keeps ``best_model.zip``), with a ``.json`` beside it naming its step and success;
+        a run that falls back after its peak still leaves its best model. ``None``: keep none. A best model
+        picked on held-out instances has an optimistic held-out success (it was chosen on them): report the
+        final model's, or pick on the training instances, where that matters
     """
 
     def __init__(self, eval_env: Any, instance_ids: list[int], eval_freq: int, episodes_per_instance: int = 1,
-                 name: str = "heldout", seed: int = 900_000, verbose: int = 0) -> None:
+                 name: str = "heldout", seed: int = 900_000, verbose: int = 0,
+                 best_model_save_path: Optional[Union[str, Path]] = None) -> None:
         super().__init__(verbose)
         if eval_freq < 1:
             raise ValueError(f"eval_freq: expected >= 1, got {eval_freq}")
+        self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
+        if self.best_model_save_path is not None and self.best_model_save_path.suffix != ".zip":
+            raise ValueError(f"best_model_save_path: expected a .zip path, got {best_model_save_path}")
+        #: the best evaluation so far, ``(step, success)``; read back from the ``.json`` on a resumed run
+        self.best: Optional[tuple[int, float]] = self._read_best()
         self.eval_env = eval_env
         self.instance_ids = list(instance_ids)
         self.eval_freq = int(eval_freq)
@@ -301,5 +314,33 @@ class SuccessEvalCallback(BaseCallback):
         # As SB3's EvalCallback: written at once, at this step (a short run may never reach log_interval).
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
         self.logger.dump(self.num_timesteps)
+        if self.best_model_save_path is not None and (self.best is None or success > self.best[1]):
+            self._save_best(success)
         self.seconds.append(time.perf_counter() - start)
         return success
+
+    def _best_json(self) -> Path:
+        assert self.best_model_save_path is not None
+        return self.best_model_save_path.with_suffix(".json")
+
+    def _read_best(self) -> Optional[tuple[int, float]]:
+        if self.best_model_save_path is None or not self._best_json().is_file():
+            return None
+        try:
+            saved = json.loads(self._best_json().read_text())
+            return int(saved["num_timesteps"]), float(saved["success"])
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"{self._best_json()}: not a best-model record ({err})") from err
+
+    def _save_best(self, success: float) -> None:
+        from sb3_gasil.atomic import atomic_write_text
+
+        assert self.best_model_save_path is not None
+        self.best_model_save_path.parent.mkdir(parents=True, exist_ok=True)
+        self.model.save(self.best_model_save_path)
+        self.best = (int(self.num_timesteps), success)
+        atomic_write_text(self._best_json(), json.dumps(
+            {"num_timesteps": self.best[0], "success": success, "split": self.name,
+             "episodes_per_instance": self.episodes_per_instance, "deterministic": True}, indent=1))
+        if self.verbose:
+            print(f"new best {self.name} success {success:.3f} at {self.num_timesteps} steps: {self.best_model_save_path}")

@@ -118,7 +118,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         run_experiment(config, seed, out, demos=args.demos, total_timesteps=args.total_timesteps,
                        checkpoint_freq=args.checkpoint_freq, eval_freq=args.eval_freq, resume=bool(args.resume),
-                       progress_bar=args.progress_bar)
+                       progress_bar=args.progress_bar, keep_best_model=not args.no_best_model)
     except Interrupted as stop:
         print(f"{stop}; go on with: sb3-gasil train --resume {out}", file=sys.stderr)
         return 130
@@ -283,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="held-out and train success every STEPS (eval/heldout_success; default: a tenth of the budget)")
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="go on from RUN_DIR's newest checkpoint, with its config (other options are ignored)")
+    p.add_argument("--no-best-model", action="store_true",
+                   help="do not keep OUT/best_model.zip (the model of the best held-out evaluation during training)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("tune", help="Optuna sweep (GAILSAC: the discriminator settings; sacfd / bc: their own), "

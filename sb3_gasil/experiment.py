@@ -7,6 +7,7 @@ method, task and seed. A run directory holds
 - ``demos.h5`` / ``.json`` when the demos were recorded on the spot;
 - ``progress.csv`` and TensorBoard event files (SB3's logger: ``disc/*``, ``clib/*``, ``eval/*``, ...);
 - ``checkpoints/step_<n>/`` with ``checkpoint_freq`` (the newest two are kept);
+- ``best_model.zip`` and ``best_model.json``: the model of the best held-out evaluation during training;
 - ``model.zip``, ``results.json`` (train and held-out success, per instance; deterministic and
   stochastic policy; the held-out curve) and ``training.png``.
 
@@ -26,6 +27,7 @@ import numpy as np
 from sb3_gasil.zoo import ExperimentConfig
 
 RESULTS = "results.json"
+BEST_MODEL = "best_model.zip"
 
 
 class Interrupted(RuntimeError):
@@ -53,6 +55,7 @@ def run_experiment(
     progress_bar: bool = False,
     outputs: tuple[str, ...] = ("stdout", "csv", "tensorboard"),
     verbose: int = 1,
+    keep_best_model: bool = True,
 ) -> dict[str, Any]:
     """Train and evaluate one model of ``config`` into ``out``; returns (and writes) its results.
 
@@ -64,6 +67,9 @@ def run_experiment(
         else a tenth of the budget)
     :param resume: go on from the newest checkpoint in ``out`` (its ``config.yml`` and ``run.json`` win)
     :param outputs: SB3 logger formats
+    :param keep_best_model: keep ``best_model.zip`` (and ``best_model.json``: its step and success), the model
+        of the best held-out evaluation during training, so that a run that falls back after its peak still
+        leaves its best model (its held-out success was selected on the held-out instances: optimistic)
     :raises Interrupted: on SIGINT / SIGTERM, after writing a checkpoint
     """
     from stable_baselines3.common.logger import configure
@@ -102,7 +108,9 @@ def run_experiment(
     model.set_logger(configure(str(out), formats))
 
     freq = int(eval_freq or config.eval.get("freq", 0) or max(1, total // 10))
-    evals = [SuccessEvalCallback(env, env.unwrapped.instance_ids(split), freq, name=split)  # type: ignore[attr-defined]
+    best_path = out / BEST_MODEL if keep_best_model else None
+    evals = [SuccessEvalCallback(env, env.unwrapped.instance_ids(split), freq, name=split,  # type: ignore[attr-defined]
+                                 best_model_save_path=best_path if split == "heldout" else None)
              for split, env in (("heldout", config.make_env("heldout")), ("train", config.make_env("train")))]
     callbacks: list[Any] = list(evals)
     if checkpoint_freq:
@@ -131,6 +139,8 @@ def run_experiment(
         "env_id": config.env_id, "algo": config.algo, "method": config.method, "seed": seed, "timesteps": total,
         "train_seconds": train_s, "gradient_updates": int(getattr(model, "_n_updates", 0)),
         "heldout_curve": evals[0].curve, "train_curve": evals[1].curve,
+        "best_model": None if evals[0].best is None else {
+            "path": BEST_MODEL, "num_timesteps": evals[0].best[0], "heldout_success_during_training": evals[0].best[1]},
     }
     t0 = time.time()
     for split in ("train", "heldout"):

@@ -50,6 +50,7 @@ from sb3_gasil.guards import (
     check_nan_policy,
     first_nonfinite_parameter,
     replay_nbytes,
+    warn_edge_actions,
 )
 from sb3_gasil.schedules import ProgressiveSchedule
 from sb3_gasil.spaces import is_pointcloud_space
@@ -242,6 +243,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             self.expert_demos = load_demos(self.expert_demos)
         if self.expert_demos is not None:
             self.expert_demos.check_spaces(self.observation_space, self.action_space)
+            self._warn_edge_actions()
         if self.compile:
             check_can_compile(self.device)
             compile_in_place(policy_modules(self.policy))
@@ -250,6 +252,11 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self._check_memory()
         if self.prefill_replay_with_demos and self.expert_demos is not None and self.replay_buffer.size() == 0:  # type: ignore[union-attr]
             self._prefill_replay(self.expert_demos)
+
+    def _warn_edge_actions(self) -> None:
+        scaled = self._scaled_demos()
+        if scaled is not None and len(scaled):
+            warn_edge_actions(np.concatenate([t.actions for t in scaled.trajectories]), scaled.source)
 
     def _check_memory(self) -> None:
         """The buffers are allocated lazily: refuse them before a page is touched if they cannot fit."""
@@ -420,6 +427,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         state = self.adversary.state_dict()
         counters = self.self_imitation_callback.state_dict() if self.self_imitation_callback is not None else None
         self.expert_demos = demos
+        if demos is not None:
+            self._warn_edge_actions()
         self._setup_adversary()
         self._setup_bc_term()
         self.adversary.load_state_dict(state)

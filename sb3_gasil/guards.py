@@ -141,3 +141,41 @@ def replay_nbytes(buffer: Any) -> int:
         elif isinstance(arr, np.ndarray):
             total += int(arr.nbytes)
     return total
+
+
+#: the share of demo steps at the action box's edge above which a dimension is warned about
+EDGE_ACTION_SHARE = 0.5
+
+
+class EdgeActionWarning(UserWarning):
+    """Demonstrations whose actions sit on the action box's edge in most steps."""
+
+
+def edge_action_shares(actions: np.ndarray, atol: float = 1e-6) -> np.ndarray:
+    """Per action dimension, the share of steps at the edge of the box (``|a| = 1`` in the policy's scale)."""
+    actions = np.asarray(actions, dtype=np.float64).reshape(len(actions), -1)
+    if len(actions) == 0:
+        return np.zeros(actions.shape[1])
+    return (np.abs(actions) >= 1.0 - atol).mean(axis=0)
+
+
+def warn_edge_actions(actions: np.ndarray, source: str, share: float = EDGE_ACTION_SHARE) -> list[int]:
+    """Warn about every action dimension at the box's edge in more than ``share`` of the demo steps.
+
+    A tanh-squashed policy never emits exactly +-1, so a discriminator can tell it from the expert by such a
+    dimension alone, whatever the rest of the move (a gripper commanded at exactly -1 in every demo step is
+    the common case). Returns the dimensions warned about.
+
+    :param actions: every demo action, in the policy's [-1, 1] scale
+    :param source: where the demos came from (the file), for the message
+    """
+    shares = edge_action_shares(actions)
+    flagged = [int(d) for d in np.flatnonzero(shares > share)]
+    for d in flagged:
+        warnings.warn(
+            f"{source}: action dimension {d} is at the edge of the action box (|a| = 1) in {shares[d]:.0%} of the "
+            f"{len(actions)} demo steps; a tanh-squashed policy never reaches it, so the discriminator can tell the "
+            "policy apart by that dimension alone. Consider recording the expert inside the box, or a "
+            "behaviour-cloning term (bc_coef) that holds the policy to the demos",
+            EdgeActionWarning, stacklevel=3)
+    return flagged

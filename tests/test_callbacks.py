@@ -197,3 +197,40 @@ def test_slots_that_no_env_reports_are_warned_about_once():
     with pytest.warns(UserWarning, match=r"no env has reported instance_id \[2, 3\]") as record:
         model.learn(80)
     assert sum("no env has reported" in str(w.message) for w in record) == 1
+
+
+def test_best_model_is_the_best_evaluation_not_the_last(state_demos, tmp_path, monkeypatch):
+    import json
+
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import sb3_gasil.evaluation
+    from sb3_gasil.callbacks import SuccessEvalCallback
+
+    from .conftest import SMALL_STATE, make_env
+
+    scores = iter([0.2, 0.6, 0.4])  # a run that peaks, then falls back
+    snapshots = []
+
+    def scripted(policy, env, ids, episodes, seed=0):
+        snapshots.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone())
+        return {i: value for i, value in zip(ids, [next(scores)] * len(ids))}
+
+    monkeypatch.setattr(sb3_gasil.evaluation, "evaluate_success", scripted)
+    venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(2)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, seed=0, learning_starts=20, batch_size=16,
+                    disc_batch_size=16, buffer_size=1000, expert_buffer_size=1000)
+    ev = make_env(**SMALL_STATE, split="heldout")
+    path = tmp_path / "best" / "best_model.zip"
+    cb = SuccessEvalCallback(ev, ev.unwrapped.instance_ids("heldout"), eval_freq=40, best_model_save_path=path)
+    model.learn(120, callback=cb)
+    assert cb.best == (80, 0.6)
+    assert json.loads(path.with_suffix(".json").read_text())["num_timesteps"] == 80
+    best = GAILSAC.load(path)
+    assert th.equal(th.nn.utils.parameters_to_vector(best.policy.parameters()), snapshots[1])
+    assert not th.equal(snapshots[1], snapshots[2])
+    # A resumed run knows the best so far: a lower score later does not replace it.
+    again = SuccessEvalCallback(ev, ev.unwrapped.instance_ids("heldout"), eval_freq=40, best_model_save_path=path)
+    assert again.best == (80, 0.6)
+    with pytest.raises(ValueError, match="expected a .zip path"):
+        SuccessEvalCallback(ev, [0], eval_freq=40, best_model_save_path=tmp_path / "best.pt")

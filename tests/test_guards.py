@@ -117,3 +117,24 @@ def test_buffers_larger_than_memory_are_refused_before_allocation(state_demos, m
     with pytest.warns(ResourceWarning, match="the buffers will take"):
         check_buffer_memory({"replay buffer": 9_000_000})
     check_buffer_memory({"replay buffer": 1_000_000})
+
+
+def test_demo_actions_at_the_box_edge_are_warned_about_by_dimension(state_demos, tmp_path):
+    import warnings
+
+    from sb3_gasil.demos import save_demos
+    from sb3_gasil.guards import EdgeActionWarning, edge_action_shares, warn_edge_actions
+
+    actions = np.array([[0.3, 1.0, -1.0], [0.2, 1.0, 0.5], [-0.9, -1.0, 0.1], [1.0, 1.0, 0.0]])
+    np.testing.assert_allclose(edge_action_shares(actions), [0.25, 1.0, 0.25])
+    with pytest.warns(EdgeActionWarning, match=r"demos\.h5: action dimension 1 .* 100% of the 4 demo steps"):
+        assert warn_edge_actions(actions, "demos.h5") == [1]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert warn_edge_actions(actions[:, [0, 2]], "demos.h5") == []
+    # The FastDrawer experts command their gripper at exactly +-1: GAILSAC names the file and the dimension.
+    path = tmp_path / "drawer.h5"
+    save_demos(state_demos, path)
+    with pytest.warns(EdgeActionWarning, match=r"drawer\.h5: action dimension 3 "):
+        GAILSAC("MlpPolicy", DummyVecEnv([lambda: make_env(**SMALL_STATE)]), expert_demos=str(path), buffer_size=100,
+                expert_buffer_size=1000)
