@@ -43,8 +43,13 @@ def run_name(method: str, reward_form: str, seed: int) -> str:
 
 def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str = str(CONFIG),
             steps: Optional[int] = None, eval_episodes: Optional[int] = None,
-            overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None) -> dict[str, Any]:
-    """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``."""
+            overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None,
+            diagnostics: bool = False) -> dict[str, Any]:
+    """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``.
+
+    With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.diagnostics`' ``diag/*`` every 2000 env steps
+    (it draws no random numbers, so the run is the same as without).
+    """
     import torch as th
     from stable_baselines3.common.logger import configure
 
@@ -71,8 +76,13 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     # Held-out success during training (deterministic, one episode per instance) for the curves.
     curve = SuccessEvalCallback(heldout_env, heldout_env.unwrapped.instance_ids("heldout"),  # type: ignore[attr-defined]
                                 eval_freq=max(1, total // 10), episodes_per_instance=1)
+    callbacks: list[Any] = [curve]
+    if diagnostics and method not in BASELINES:
+        from sb3_gasil.diagnostics import AdversarialDiagnosticsCallback
+
+        callbacks.append(AdversarialDiagnosticsCallback(freq=2000, info_keys=("open_fraction",)))
     t0 = time.time()
-    model.learn(total, callback=curve, log_interval=500 if method == "BC" else exp.log_interval)
+    model.learn(total, callback=callbacks, log_interval=500 if method == "BC" else exp.log_interval)
     train_seconds = time.time() - t0 - sum(curve.seconds)
 
     episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
@@ -351,6 +361,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="GAILSAC argument overrides")
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("--diagnostics", action="store_true",
+                        help="log sb3_gasil.diagnostics' diag/* (Q and D's reward on demos and policy, ...) in each run")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -360,7 +372,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     else:
         runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,
                          steps=args.steps, eval_episodes=args.eval_episodes, overrides=_parse_overrides(args.set),
-                         demos_per_instance=args.demos_per_instance)
+                         demos_per_instance=args.demos_per_instance, diagnostics=args.diagnostics)
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
     if not runs:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")

@@ -395,6 +395,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         everything = trajectories_to_transitions(scaled.trajectories)
         rng = np.random.default_rng(self._buffer_seed(3))
 
+        #: demo transitions put in the replay buffer (the padding's copies included)
+        self.prefilled_demo_transitions = max(lengths) * n_envs
         for t in range(max(lengths)):
             obs, next_obs, act, done, infos = [], [], [], [], []
             for env_idx in range(n_envs):
