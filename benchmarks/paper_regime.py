@@ -280,6 +280,30 @@ def buffer_evidence(runs: list[dict[str, Any]], runs_dir: Path, last: float = 0.
     return {name: {k: float(np.mean(v)) for k, v in row.items()} for name, row in per.items()}
 
 
+#: the no-collapse criterion: rollout success over the last 20% of training >= HOLD_RATIO x its best 10k-step window
+HOLD_RATIO = 0.8
+
+
+def rollout_windows(progress_csv: Path, window: int = 10_000, last: float = 0.2) -> Optional[dict[str, float]]:
+    """Rollout success (``rollout/ep_rew_mean``: the success rate of the last 100 episodes, the reward being
+    sparse) as its best ``window``-step window and its mean over the last ``last`` of training, and whether the
+    run holds its peak (``last_20 >= HOLD_RATIO * best_10k``); ``None`` without a progress file."""
+    from sb3_gasil.plotting import read_progress
+
+    if not progress_csv.is_file():
+        return None
+    cols = read_progress(progress_csv)
+    steps = np.asarray(cols.get("time/total_timesteps", []), float)
+    success = np.asarray(cols.get("rollout/ep_rew_mean", []), float)[: len(steps)]
+    keep = np.isfinite(steps[: len(success)]) & np.isfinite(success)
+    steps, success = steps[: len(success)][keep], success[keep]
+    if len(steps) == 0:
+        return None
+    best = max(float(success[(steps >= start) & (steps < start + window)].mean()) for start in steps)
+    late = float(success[steps >= (1 - last) * steps.max()].mean())
+    return {"best_10k": best, "last_20": late, "holds": bool(late >= HOLD_RATIO * best)}
+
+
 def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title: str = "") -> dict[str, Any]:
     table = summarise(runs)
     evidence = buffer_evidence(runs, out / "runs" / tag)
@@ -318,6 +342,21 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
                 f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
         lines.append("")
+    holds = []
+    for form, rows in table.items():
+        for m in rows:
+            per_seed = []
+            for r in sorted((r for r in runs if r["method"] == m and r["reward_form"] == form), key=lambda r: r["seed"]):
+                w = rollout_windows(out / "runs" / tag / run_name(m, form, r["seed"]) / "progress.csv")
+                if w is not None:
+                    per_seed.append((r["seed"], w))
+            if per_seed:
+                cells = ", ".join(f"s{seed}: {w['best_10k']:.2f} -> {w['last_20']:.2f}{'' if w['holds'] else ' (falls)'}"
+                                  for seed, w in per_seed)
+                holds.append(f"| {form} | {m} | {sum(w['holds'] for _, w in per_seed)} of {len(per_seed)} | {cells} |")
+    if holds:
+        lines += [f"## Rollout success: best 10k-step window -> last 20% of training (holds: last >= {HOLD_RATIO} x best)",
+                  "", "| reward | method | seeds that hold | per seed |", "| --- | --- | --- | --- |", *holds, ""]
     if evidence:
         short = ["demo share", "D acc demos", "D acc pushed", "D acc policy", "action std demos", "action std pushed",
                  "ent coef", "rollout success", "pushed episodes"]

@@ -111,3 +111,21 @@ def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(
     assert "Kept from earlier runs" in (tmp_path / "summary.md").read_text()
     with pytest.raises(SystemExit):
         run_all.main(["--out", str(tmp_path), "--only", "no_such_bench"])
+
+
+def test_rollout_windows_tell_a_run_that_holds_from_one_that_falls(tmp_path):
+    from benchmarks.paper_regime import rollout_windows
+
+    def progress(name, success):
+        path = tmp_path / name
+        rows = ["time/total_timesteps,rollout/ep_rew_mean"] + [f"{1000 * (i + 1)},{v}" for i, v in enumerate(success)]
+        path.write_text("\n".join(rows) + "\n")
+        return path
+
+    # 100 rows of 1000 steps: a peak of 0.6 at 50-59k, then 0.2 (falls) or 0.55 (holds) over the last 20k.
+    falls = [0.1] * 49 + [0.6] * 10 + [0.3] * 20 + [0.2] * 21
+    w = rollout_windows(progress("falls.csv", falls))
+    assert w == {"best_10k": pytest.approx(0.6), "last_20": pytest.approx(0.2), "holds": False}
+    holds = [0.1] * 49 + [0.6] * 10 + [0.3] * 20 + [0.55] * 21
+    assert rollout_windows(progress("holds.csv", holds))["holds"]
+    assert rollout_windows(tmp_path / "missing.csv") is None
