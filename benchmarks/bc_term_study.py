@@ -1,0 +1,164 @@
+"""The behaviour-cloning term's study: its variants and Methods I-V with it, beside the paper regime's rows without it.
+
+Every row is the paper regime (``zoo_configs/fastdrawer_paper_regime.yml``, logit reward, 100k env steps, the
+authors' cadence), run by ``benchmarks.paper_regime`` under a tag (``runs/<tag>/``); the rows without the term
+and BC's are the committed study's (``paper_regime_noise05.json``, same seeds and evaluation).
+
+    python -m benchmarks.bc_term_study          # benchmarks/results/bc_term_study.{md,json} and _heldout_curves.png
+
+The no-collapse criterion is :func:`benchmarks.paper_regime.rollout_windows`' (rollout success over the last 20%
+of training >= 0.8 x its best 10k-step window); the committed study kept no progress files, so its rows have none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from benchmarks.paper_regime import bootstrap_difference, load_runs, rollout_windows, run_name
+
+RESULTS = Path(__file__).resolve().parent / "results"
+#: (label, tag, method, what the tag's overrides are)
+VARIANTS = (
+    ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100"),
+    ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_coef=10 bc_weighting=q_scaled"),
+    ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_coef=5 bc_loss=log_likelihood"),
+    ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_coef=100 bc_coef_final=10"),
+    ("II + BC term (coef 100)", "bc_mse100", "II", "bc_coef=100"),
+    ("III + BC term (coef 100)", "bc_mse100", "III", "bc_coef=100"),
+    ("IV + BC term (coef 100)", "bc_mse100", "IV", "bc_coef=100"),
+    ("V + BC term (coef 100)", "bc_mse100", "V", "bc_coef=100"),
+)
+KEYS = ("heldout_det", "heldout_stoch", "train_det", "train_stoch")
+
+
+def _row(label: str, runs: list[dict[str, Any]], runs_dir: Optional[Path], overrides: str) -> dict[str, Any]:
+    runs = sorted(runs, key=lambda r: r["seed"])
+    row: dict[str, Any] = {"label": label, "method": runs[0]["method"], "overrides": overrides, "seeds": [r["seed"] for r in runs],
+                           "train_seconds": float(np.mean([r["train_seconds"] for r in runs])),
+                           "env_steps": int(np.mean([r.get("env_steps", r["steps"]) for r in runs])),
+                           "gradient_updates": int(np.mean([r.get("gradient_updates", 0) for r in runs]))}
+    for key in KEYS:
+        vals = [float(r[key]) for r in runs]
+        row[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "per_seed": vals}
+    windows = []
+    if runs_dir is not None:
+        for r in runs:
+            w = rollout_windows(runs_dir / run_name(r["method"], r["reward_form"], r["seed"]) / "progress.csv")
+            if w is not None:
+                windows.append(w)
+    row["windows"] = windows
+    row["curves"] = [r.get("heldout_det_curve", []) for r in runs]
+    return row
+
+
+def build(results: Path = RESULTS, seeds: Sequence[int] = (0, 1, 2, 3, 4)) -> dict[str, Any]:
+    committed = json.loads((results / "paper_regime_noise05.json").read_text())["runs"]
+    base = {m: [r for r in committed if r["method"] == m and r["reward_form"] == "logit" and r["seed"] in seeds]
+            for m in ("BC", "I", "II", "III", "IV", "V")}
+    rows = [_row("BC (committed study)", base["BC"], None, ""),
+            *[_row(f"{m} without the term (committed study)", base[m], None, "") for m in ("I", "II", "III", "IV", "V")
+              if base[m]]]
+    for label, tag, method, overrides in VARIANTS:
+        runs_dir = results / "runs" / tag
+        runs = [r for r in load_runs(runs_dir) if r["method"] == method and r["seed"] in seeds] if runs_dir.is_dir() else []
+        if runs:
+            rows.append(_row(label, runs, runs_dir, overrides))
+    bc = next(r for r in rows if r["label"].startswith("BC ("))
+    for row in rows:
+        same = [s for s in row["seeds"] if s in bc["seeds"]]
+        if row is bc or len(same) < 2:
+            continue
+        for policy in ("det", "stoch"):
+            key = f"heldout_{policy}"
+            mine = [v for s, v in zip(row["seeds"], row[key]["per_seed"]) if s in same]
+            theirs = [v for s, v in zip(bc["seeds"], bc[key]["per_seed"]) if s in same]
+            row[f"{key}_minus_BC"] = float(np.mean(mine) - np.mean(theirs))
+            row[f"{key}_minus_BC_ci95"] = bootstrap_difference(mine, theirs)
+    return {"rows": rows}
+
+
+def _cell(row: dict[str, Any], key: str) -> str:
+    return f"{row[key]['mean']:.2f} +/- {row[key]['std']:.2f}"
+
+
+def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
+    lines = ["# The behaviour-cloning term in the paper regime (FastDrawer, half expert noise, logit reward, "
+             "100k env steps, 1 SAC update per 16 env steps)", "",
+             "Success, mean +/- std over seeds (10 episodes per instance and policy). Held-out - BC: the difference "
+             "from BC's row on the same seeds, with a 95% bootstrap interval over seeds. Holds: rollout success over "
+             "the last 20% of training >= 0.8 x its best 10k-step window (runs with a progress file).", "",
+             "| row | seeds | held-out det | held-out stoch | train det | train stoch | held-out det - BC | "
+             "held-out stoch - BC | holds | env steps | SAC updates | training s |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for row in study["rows"]:
+        diffs = []
+        for policy in ("det", "stoch"):
+            key = f"heldout_{policy}_minus_BC"
+            if key in row:
+                lo, hi = row[f"{key}_ci95"]
+                diffs.append(f"{row[key]:+.2f} [{lo:+.2f}, {hi:+.2f}]")
+            else:
+                diffs.append("")
+        w = row["windows"]
+        holds = f"{sum(x['holds'] for x in w)} of {len(w)}" if w else ""
+        lines.append(f"| {row['label']} | {len(row['seeds'])} | {_cell(row, 'heldout_det')} | {_cell(row, 'heldout_stoch')} "
+                     f"| {_cell(row, 'train_det')} | {_cell(row, 'train_stoch')} | {diffs[0]} | {diffs[1]} | {holds} "
+                     f"| {row['env_steps']} | {row['gradient_updates']} | {row['train_seconds']:.0f} |")
+    lines += ["", "Per seed, held-out det: "]
+    for row in study["rows"]:
+        w = row["windows"]
+        per = ", ".join(f"s{s}: {v:.2f}" for s, v in zip(row["seeds"], row["heldout_det"]["per_seed"]))
+        win = "; rollout best 10k -> last 20%: " + ", ".join(f"{x['best_10k']:.2f} -> {x['last_20']:.2f}" for x in w) if w else ""
+        lines.append(f"- {row['label']}: {per}{win}")
+    (results / "bc_term_study.md").write_text("\n".join(lines) + "\n")
+    (results / "bc_term_study.json").write_text(json.dumps(study, indent=1))
+    _plot(study, results / "bc_term_study_heldout_curves.png")
+    return results / "bc_term_study.md"
+
+
+def _plot(study: dict[str, Any], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(14, 5), sharey=True)
+    for row in study["rows"]:
+        curves = [c for c in row["curves"] if c]
+        if row["label"].startswith("BC ("):
+            for ax in axes:
+                ax.axhline(row["heldout_det"]["mean"], color="tab:brown", ls="--", label="BC (final)")
+            continue
+        if not curves:
+            continue
+        steps = np.asarray([s for s, _ in curves[0]])
+        n = min(len(c) for c in curves)
+        mean = np.mean([[v for _, v in c[:n]] for c in curves], axis=0)
+        ax = axes[0] if row["method"] == "I" else axes[1]
+        ax.plot(steps[:n], mean, label=f"{row['label']} ({len(curves)} seeds)")
+    axes[0].set_title("Method I: without the term, and its variants")
+    axes[1].set_title("Methods II-V with and without the term")
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("held-out success (det, 1 episode per instance)")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", type=Path, default=RESULTS)
+    args = parser.parse_args(argv)
+    print(write(build(args.results), args.results).read_text())
+
+
+if __name__ == "__main__":
+    main()
