@@ -25,6 +25,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 #: (label, tag, method, what the tag's overrides are)
 VARIANTS = (
     ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100"),
+    ("BC term, MSE, coef 300", "bc_mse300", "I", "bc_coef=300"),
     ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_coef=10 bc_weighting=q_scaled"),
     ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_coef=5 bc_loss=log_likelihood"),
     ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_coef=100 bc_coef_final=10"),
