@@ -88,7 +88,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
     result: dict[str, Any] = {
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
-        "overrides": overrides or {}, "demos": len(demos), "demo_transitions": demos.n_transitions,
+        "overrides": overrides or {}, "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
         "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),
         "heldout_det_curve": curve.curve,
