@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PIP := .venv/bin/pip
 PKG := sb3_gasil
 
-.PHONY: install test test-slow test-maniskill lint format type bench bench-quick bench-paper train clean
+.PHONY: install test test-slow test-maniskill lint format type docs bench bench-quick bench-paper train clean
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
@@ -36,6 +36,11 @@ format:
 type:
 	$(PY) -m mypy $(PKG)
 
+# The documentation site (Sphinx, MyST pages, the API from the docstrings); a warning fails it, as in the tests.
+docs:
+	$(PY) -m sphinx -b html -W --keep-going -q docs docs/_build/html
+	@echo "docs: docs/_build/html/index.html"
+
 bench:
 	$(PY) -m benchmarks.run_all
 
@@ -53,4 +58,4 @@ train:
 	$(PY) -m sb3_gasil.cli train --config zoo_configs/fastdrawer.yml
 
 clean:
-	rm -rf .venv .vulkan build *.egg-info .pytest_cache
+	rm -rf .venv .vulkan build docs/_build *.egg-info .pytest_cache

@@ -193,7 +193,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_gasil.evaluation import evaluate_success, model_policy
 
     env = make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
-    ids = env.unwrapped.instance_ids(args.split)  # type: ignore[attr-defined]
+    ids = env.get_wrapper_attr("instance_ids")(args.split)
     per_model: dict[str, Any] = {}
     for path in map(Path, args.model):
         if not path.is_file():
@@ -234,8 +234,12 @@ def cmd_convert_demos(args: argparse.Namespace) -> int:
                         **_parse_env_kwargs(args.env_kwargs))
     bar.close()
     back = load_demos(out)
+    mode = back.env_info.get("env_kwargs", {}).get("control_mode")  # type: ignore[attr-defined]
     print(f"wrote {len(back)} episodes ({back.n_transitions} transitions) of {args.traj} to {out} "
-          f"in the project's layout in {time.time() - t0:.1f} s")
+          f"in the project's layout in {time.time() - t0:.1f} s\n"
+          f"replayed the recorded env states; the actions are as recorded, in control mode {mode!r} "
+          f"(for another: python -m mani_skill.trajectory.replay_trajectory --traj-path {args.traj} "
+          f"-c <mode> --save-traj, then convert that file)")
     return 0
 
 
@@ -255,17 +259,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instances", type=int, nargs="*", default=None, help="ManiSkill tasks: only these instance ids")
     p.set_defaults(func=cmd_demos)
 
-    p = sub.add_parser("convert-demos", help="replay a ManiSkill trajectory file's env states into the project's layout")
+    p = sub.add_parser(
+        "convert-demos", help="replay a ManiSkill trajectory file's env states into the project's layout",
+        description="Restores each recorded env state in the project's env (point clouds, or --env-kwargs "
+                    "obs_mode=state for a task without parts) and writes the observations there. The actions are "
+                    "copied as recorded, so the demos keep the file's control mode; for another, convert the "
+                    "actions first with ManiSkill's tool: python -m mani_skill.trajectory.replay_trajectory "
+                    "--traj-path FILE.h5 -c pd_ee_delta_pos --save-traj (with -o state its output loads directly "
+                    "with load_demos, no convert-demos needed).")
     p.add_argument("traj", help="a ManiSkill .h5 with env_states (its .json beside it)")
     p.add_argument("--out", required=True, help="the project's .h5 to write")
     p.add_argument("--env", default=None, help="default: the file's env_info.env_id")
     p.add_argument("--source", default="mesh", choices=["mesh", "camera"])
     p.add_argument("--n-points", type=int, default=1200)
-    p.add_argument("--default-instance-id", type=int, default=None, help="for episodes that name none")
+    p.add_argument("--default-instance-id", type=int, default=None,
+                   help="for episodes that name none (a task with no category of instances: 0 by default)")
     p.add_argument("--success-cut", default="first", choices=["first", "whole"],
                    help="first: end each episode at its first success (ManiSkill flags every step after it)")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="passed to the env; the file's control_mode and robot are used unless given")
+                   help="passed to the env (obs_mode=state for a task without parts); the file's control_mode and "
+                        "robot are used, and another control_mode is refused")
     p.set_defaults(func=cmd_convert_demos)
 
     p = sub.add_parser("train", help="train GAILSAC from a zoo config (demos recorded on the spot if none given)")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Optional, Sequence, Union
@@ -255,12 +256,20 @@ def _read_obs(node: Union[h5py.Group, h5py.Dataset], source: str, episode: int, 
     return out
 
 
-def instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[int]) -> int:
+def named_instance(episode: Mapping[str, Any]) -> Optional[int]:
+    """The instance id an episode entry of a ``.json`` names (``instance_id`` or ``reset_kwargs.options.instance_id``)."""
     if "instance_id" in episode:
         return int(episode["instance_id"])
     options = (episode.get("reset_kwargs") or {}).get("options") or {}
     if "instance_id" in options:
         return int(options["instance_id"])
+    return None
+
+
+def instance_id_of(episode: Mapping[str, Any], source: str, default: Optional[int]) -> int:
+    named = named_instance(episode)
+    if named is not None:
+        return named
     if default is not None:
         return default
     raise DemoFormatError(
@@ -303,6 +312,7 @@ def load_demos(
     default_instance_id: Optional[int] = None,
     native: Optional[NativeLayout] = None,
     success_cut: str = "first",
+    max_episode_steps: Optional[int] = None,
 ) -> DemoDataset:
     """Read a ManiSkill-format demo file pair, with its observations, into a :class:`DemoDataset`.
 
@@ -316,11 +326,21 @@ def load_demos(
     ``"whole"`` keeps every step and counts only the last one as terminal. Episodes
     that terminate on their last step only (the project's files) are the same either way.
 
+    Files of a task with no category of instances (ManiSkill's ``PushCube-v1``, ...:
+    :func:`sb3_gasil.envs.has_instances` of the file's ``env_info.env_id`` is False) whose
+    episodes name no instance load as instance ``0`` without ``default_instance_id``.
+    An episode longer than the env's time limit (``max_episode_steps``, else the file's
+    ``env_info.max_episode_steps``) is kept, with a warning that names the lengths and the limit:
+    a policy that acts as the demos do would be cut off there before it succeeds.
+
     :param path: the ``.h5`` file; its ``.json`` must lie beside it
-    :param default_instance_id: instance id for episodes that name none (ManiSkill's own demos)
+    :param default_instance_id: instance id for episodes that name none (ManiSkill's own demos of a
+        category-like task); single-instance tasks get ``0`` without it (above)
     :param native: how ManiSkill's nested observations become the project's (default:
         ``NativeLayout()``: 1200 points, no task masks)
     :param success_cut: ``"first"`` or ``"whole"`` (above)
+    :param max_episode_steps: the time limit of the env the demos will train (default: the file's
+        ``env_info.max_episode_steps``); longer episodes are warned about
     :return: every episode of the file, validated
     :raises DemoFormatError: for any fault, naming the file, episode and key; nothing is returned then
     :raises FileNotFoundError: if either file is missing
@@ -340,6 +360,9 @@ def load_demos(
     if not isinstance(episodes, list) or not episodes:
         raise DemoFormatError(str(json_path), "expected a non-empty 'episodes' list", key="episodes")
 
+    env_info = meta.get("env_info") or {}
+    if default_instance_id is None:
+        default_instance_id = single_instance_default(episodes, env_info)
     trajectories = []
     try:
         f = h5py.File(h5_path, "r")
@@ -385,8 +408,39 @@ def load_demos(
                 )
             trajectories.append(traj)
     dataset = DemoDataset(trajectories, source=src)
-    dataset.env_info = meta.get("env_info", {})  # type: ignore[attr-defined]
+    dataset.env_info = env_info  # type: ignore[attr-defined]
+    limit = max_episode_steps if max_episode_steps is not None else env_info.get("max_episode_steps")
+    if limit is not None:
+        warn_if_longer_than(dataset, int(limit), "max_episode_steps" if max_episode_steps is not None
+                            else "the file's env_info.max_episode_steps")
     return dataset
+
+
+def single_instance_default(episodes: Sequence[Mapping[str, Any]], env_info: Mapping[str, Any]) -> Optional[int]:
+    """``0`` when no episode names an instance and the file's env (``env_info.env_id``) is a single task with no
+    category of instances; else ``None`` (episodes that name none are then an error)."""
+    from sb3_gasil.envs import SINGLE_INSTANCE_ID, has_instances
+
+    if any(named_instance(ep) is not None for ep in episodes):
+        return None
+    env_id = env_info.get("env_id")
+    return SINGLE_INSTANCE_ID if isinstance(env_id, str) and not has_instances(env_id) else None
+
+
+def warn_if_longer_than(dataset: DemoDataset, limit: int, where: str) -> None:
+    """Warn when episodes run longer than the time limit ``limit`` (named by ``where``) of the env they are for."""
+    long = [t for t in dataset if len(t) > limit]
+    if not long:
+        return
+    lengths = ", ".join(f"episode {t.episode_id}: {len(t)}" for t in long[:10]) + (" ..." if len(long) > 10 else "")
+    warnings.warn(
+        f"{dataset.source}: {len(long)} of {len(dataset)} demos are longer than the env's time limit of {limit} steps "
+        f"({where}): {lengths} steps. Under that limit a policy that acts as they do is cut off before it succeeds "
+        f"(a file recorded under that limit flags them truncated from there on, and load_demos keeps each episode "
+        f"up to its first success); make the env with a longer limit (max_episode_steps=...), and pass the same "
+        f"max_episode_steps= to load_demos to check the demos against it",
+        stacklevel=3,
+    )
 
 
 def save_demos(dataset: Union[DemoDataset, Sequence[Trajectory]], path: Union[str, Path], env_info: Optional[dict] = None) -> Path:
@@ -465,7 +519,10 @@ def record_expert_demos(
     :param instance_ids: only these instances (default: every instance of ``split``)
     """
     base = env.unwrapped
-    ids = list(instance_ids) if instance_ids is not None else list(base.instance_ids(split))  # type: ignore[attr-defined]
+    if not callable(getattr(base, "make_expert", None)):
+        raise TypeError(f"{type(base).__name__} has no scripted expert (no make_expert()): record demos another way "
+                        "(for ManiSkill's own tasks, its motion planner; see the docs' ManiSkill tasks page) and load them")
+    ids = list(instance_ids) if instance_ids is not None else list(env.get_wrapper_attr("instance_ids")(split))
     expert = base.make_expert()  # type: ignore[attr-defined]
     trajs: list[Trajectory] = []
     wanted = len(ids) * episodes_per_instance

@@ -91,8 +91,8 @@ def run_experiment(
     else:
         total = int(total_timesteps or config.budget)
         config.write_run_files(out, seed=seed, timesteps=total)
-        if isinstance(demos, (str, Path)):
-            demos = load_demos(demos)
+        if isinstance(demos, (str, Path)):  # checked against the training envs' time limit, where the config sets one
+            demos = load_demos(demos, max_episode_steps=config.env_kwargs.get("max_episode_steps"))
         if demos is None:
             say(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
             demos = config.record_demos(seed=seed * 100_000)
@@ -102,7 +102,7 @@ def run_experiment(
     model.set_logger(configure(str(out), formats))
 
     freq = int(eval_freq or config.eval.get("freq", 0) or max(1, total // 10))
-    evals = [SuccessEvalCallback(env, env.unwrapped.instance_ids(split), freq, name=split)  # type: ignore[attr-defined]
+    evals = [SuccessEvalCallback(env, env.get_wrapper_attr("instance_ids")(split), freq, name=split)
              for split, env in (("heldout", config.make_env("heldout")), ("train", config.make_env("train")))]
     callbacks: list[Any] = list(evals)
     if checkpoint_freq:
@@ -135,7 +135,7 @@ def run_experiment(
     t0 = time.time()
     for split in ("train", "heldout"):
         env = config.make_env(split)
-        ids = env.unwrapped.instance_ids(split)  # type: ignore[attr-defined]
+        ids = env.get_wrapper_attr("instance_ids")(split)
         for policy in ("det", "stoch"):
             rates = evaluate_success(model_policy(model, deterministic=policy == "det"), env, ids, episodes)
             key = f"success_{split}" if policy == "det" else f"success_{split}_stoch"

@@ -110,7 +110,7 @@ class TrialEvalCallback(BaseCallback):
         if self.num_timesteps < self._next_eval:
             return True
         self._next_eval += self.eval_freq
-        ids = self.eval_env.unwrapped.instance_ids("heldout")  # type: ignore[attr-defined]
+        ids = self.eval_env.get_wrapper_attr("instance_ids")("heldout")
         rates = evaluate_success(model_policy(self.model), self.eval_env, ids, self.episodes_per_instance)
         self.last_success = float(np.mean(list(rates.values())))
         self.evaluations += 1
@@ -168,7 +168,7 @@ def make_objective(
             raise optuna.TrialPruned(f"diverged: {err}") from err
         if callback.pruned:
             raise optuna.TrialPruned()
-        ids = eval_env.unwrapped.instance_ids("heldout")  # type: ignore[attr-defined]
+        ids = eval_env.get_wrapper_attr("instance_ids")("heldout")
         rates = evaluate_success(model_policy(model), eval_env, ids, episodes_per_instance)
         return float(np.mean(list(rates.values())))
 

@@ -224,8 +224,17 @@ class ExperimentConfig:
         return int(self.demos.get("episodes_per_instance", 5))
 
     def record_demos(self, seed: int = 0, episodes_per_instance: Optional[int] = None) -> Any:
-        """The scripted expert's demonstrations on the training instances."""
+        """The scripted expert's demonstrations on the training instances.
+
+        :raises ConfigError: for a task with no scripted expert of the project's (ManiSkill's own tasks)
+        """
         from sb3_gasil.demos import record_expert_demos
+        from sb3_gasil.envs import has_instances
+
+        if not has_instances(self.env_id):
+            raise ConfigError(f"{self.source}: {self.env_id} has no scripted expert of this project to record demos "
+                              "with: pass a demo file (sb3-gasil train --demos FILE.h5; for ManiSkill's own tasks see "
+                              "the docs' ManiSkill tasks page)")
 
         return record_expert_demos(self.make_env(), int(episodes_per_instance or self.demos_per_instance), seed=seed)
 

@@ -69,7 +69,16 @@ def test_console_script_help():
     assert "demos" in res.stdout and "train" in res.stdout
 
 
-@pytest.mark.parametrize("config", sorted((ROOT / "zoo_configs").glob("*.yml")), ids=lambda p: p.name)
+def _category_configs() -> list[Path]:
+    """The shipped configs of the project's categories (their experts record the demos); the single-task
+    pushcube.yml has none, and tests/test_maniskill_pushcube.py builds and trains it from ManiSkill's demos."""
+    from sb3_gasil.envs.ids import FAST_DRAWER_ID, MANISKILL_TASK_IDS
+
+    paths = sorted((ROOT / "zoo_configs").glob("*.yml"))
+    return [p for p in paths if next(iter(yaml.safe_load(p.read_text()))) in (FAST_DRAWER_ID, *MANISKILL_TASK_IDS)]
+
+
+@pytest.mark.parametrize("config", _category_configs(), ids=lambda p: p.name)
 @pytest.mark.parametrize("method", ["I", "V"])
 def test_shipped_configs_build_every_method(config, method):
     from sb3_gasil.demos import record_expert_demos
@@ -80,7 +89,10 @@ def test_shipped_configs_build_every_method(config, method):
     exp = shipped.with_method(method).replace(n_envs=min(2, shipped.n_envs), vec_env="dummy")
     demos = record_expert_demos(exp.make_env(), 1, instance_ids=[0, 1])
     model = exp.build_model(0, demos, verbose=0)
-    assert model.progressive_discriminator == (method == "V")
+    if exp.algo == "gailsac":
+        assert model.progressive_discriminator == (method == "V")
+    else:  # the baselines' configs: BC or SACfD whatever the method (the GAIL switches do not apply)
+        assert type(model).__name__ == {"bc": "BC", "sacfd": "SACfD"}[exp.algo]
 
 
 # the mobile robots' configs: an instance the expert solves with the CLI's first seeds, and the robot's action size

@@ -28,6 +28,7 @@ from sb3_gasil.demos import (
     save_demos,
 )
 from sb3_gasil.envs.maniskill.factory import SB3Adapter, make_env
+from sb3_gasil.envs.single_instance import SINGLE_INSTANCE_ID
 from sb3_gasil.storage import stack_obs
 
 
@@ -53,12 +54,17 @@ def convert_demos(
 ) -> Path:
     """Replay ``traj_path`` (with ``env_states``) through the project's observation wrapper into ``out``.
 
+    Each recorded env state is restored and observed; the actions are copied as recorded, so the
+    demos keep the file's control mode (for another one, replay the file with ManiSkill's
+    ``python -m mani_skill.trajectory.replay_trajectory -c <control mode> --save-traj`` first).
+    Episodes that name no instance on a task with no category of instances get instance ``0``.
+
     :param traj_path: a ManiSkill ``.h5`` trajectory file; its ``.json`` must lie beside it
     :param out: the project's ``.h5`` to write (``.json`` beside it)
     :param env_id: the task (default: the file's ``env_info.env_id``)
     :param source: point source, ``"mesh"`` or ``"camera"``
     :param n_points: points per observation
-    :param default_instance_id: instance id for episodes that name none
+    :param default_instance_id: instance id for episodes that name none (default for a single task: ``0``)
     :param success_cut: as :func:`sb3_gasil.demos.load_demos`
     :param env_kwargs: extra ``gym.make`` arguments; the file's ``control_mode`` and ``robot`` are used unless given
     :return: the written ``.h5`` path
@@ -78,6 +84,12 @@ def convert_demos(
     if not env_id:
         raise DemoFormatError(str(meta_path), "expected env_info.env_id (or pass env_id=)", key="env_info")
     recorded = info.get("env_kwargs") or {}
+    asked = env_kwargs.get("control_mode")
+    if asked is not None and recorded.get("control_mode") not in (None, asked):
+        raise ValueError(
+            f"control_mode: expected the file's {recorded['control_mode']!r} (its actions are copied as recorded), got "
+            f"{asked!r}; convert the actions first: python -m mani_skill.trajectory.replay_trajectory --traj-path "
+            f"{traj_path} -c {asked} --save-traj")
     for key in ("control_mode", "robot"):
         if recorded.get(key) is not None:
             env_kwargs.setdefault(key, recorded[key])
@@ -85,6 +97,8 @@ def convert_demos(
     action_dim = int(np.prod(env.action_space.shape or (0,)))
     wrapper = _observation_wrapper(env)
     base: Any = env.unwrapped  # the ManiSkill task: set_state_dict, get_obs
+    if default_instance_id is None and not callable(getattr(base, "instance_ids", None)):
+        default_instance_id = SINGLE_INSTANCE_ID  # a single task (no category): its one instance
     episodes = meta.get("episodes") or []
     trajs: list[Trajectory] = []
     try:
