@@ -45,9 +45,13 @@ def _progress_bar(total: int, desc: str):
 
 def cmd_demos(args: argparse.Namespace) -> int:
     from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
-    from sb3_gasil.envs import is_maniskill_id
+    from sb3_gasil.envs import has_instances, is_maniskill_id
 
     env_kwargs = _parse_env_kwargs(args.env_kwargs)
+    if not has_instances(args.env):
+        raise SystemExit(f"demos: {args.env} has no scripted expert of this project (it is not one of its categories); "
+                         "for ManiSkill's own tasks use its motion planner: python -m "
+                         f"mani_skill.examples.motionplanning.panda.run -e {args.env} (docs: ManiSkill's own tasks)")
     if is_maniskill_id(args.env):
         from sb3_gasil.envs.maniskill.recording import record_demos
 

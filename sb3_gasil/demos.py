@@ -428,11 +428,17 @@ def single_instance_default(episodes: Sequence[Mapping[str, Any]], env_info: Map
 
 
 def warn_if_longer_than(dataset: DemoDataset, limit: int, where: str) -> None:
-    """Warn when episodes run longer than the time limit ``limit`` (named by ``where``) of the env they are for."""
-    long = [t for t in dataset if len(t) > limit]
+    """Warn when episodes need more steps than the time limit ``limit`` (named by ``where``) of the env they are
+    for: the steps up to the first success (the whole episode where it never succeeds)."""
+
+    def needed(traj: Trajectory) -> int:
+        hits = np.flatnonzero(traj.success)
+        return int(hits[0]) + 1 if len(hits) else len(traj)
+
+    long = [(t.episode_id, needed(t)) for t in dataset if needed(t) > limit]
     if not long:
         return
-    lengths = ", ".join(f"episode {t.episode_id}: {len(t)}" for t in long[:10]) + (" ..." if len(long) > 10 else "")
+    lengths = ", ".join(f"episode {eid}: {n}" for eid, n in long[:10]) + (" ..." if len(long) > 10 else "")
     warnings.warn(
         f"{dataset.source}: {len(long)} of {len(dataset)} demos are longer than the env's time limit of {limit} steps "
         f"({where}): {lengths} steps. Under that limit a policy that acts as they do is cut off before it succeeds "

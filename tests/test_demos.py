@@ -1,5 +1,6 @@
 import json
 import shutil
+import warnings
 
 import h5py
 import numpy as np
@@ -197,3 +198,41 @@ def test_an_end_flag_that_does_not_hold_to_the_end_is_still_refused(state_demo_f
     with pytest.raises(DemoFormatError, match="ends before its last step") as err:
         load_demos(state_demo_file)
     assert err.value.episode == 1 and err.value.key == "terminated"
+
+
+def test_demos_longer_than_the_time_limit_load_with_a_warning_naming_lengths_and_limit(state_demo_file):
+    meta_path = state_demo_file.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    lengths = [ep["elapsed_steps"] for ep in meta["episodes"]]
+    limit = sorted(lengths)[len(lengths) // 2]  # about half the episodes are longer
+    meta["env_info"]["max_episode_steps"] = limit
+    meta_path.write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match=rf"longer than the env's time limit of {limit} steps \(the file's env_info") as w:
+        demos = load_demos(state_demo_file)
+    message = str(w[0].message)
+    longer = [t for t in demos if len(t) > limit]
+    assert longer and f"{len(longer)} of {len(demos)} demos" in message
+    for traj in longer:
+        assert f"episode {traj.episode_id}: {len(traj)}" in message
+    assert len(demos) == len(lengths)  # kept, only warned about
+    with pytest.warns(UserWarning, match=r"time limit of 3 steps \(max_episode_steps\)"):
+        load_demos(state_demo_file, max_episode_steps=3)  # the training env's limit wins over the file's
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_demos(state_demo_file, max_episode_steps=max(lengths))
+
+
+def test_a_single_task_file_without_instance_ids_loads_as_instance_0(state_demo_file):
+    meta_path = state_demo_file.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    for ep in meta["episodes"]:
+        del ep["instance_id"]
+        ep["reset_kwargs"] = {"seed": ep["episode_seed"], "options": None}
+    meta["env_info"] = {"env_id": "Pendulum-v1"}  # a gymnasium task: no category of instances
+    meta_path.write_text(json.dumps(meta))
+    assert load_demos(state_demo_file).instance_ids == [0]
+    assert load_demos(state_demo_file, default_instance_id=5).instance_ids == [5]
+    meta["env_info"] = {"env_id": "GASIL-FastDrawer-v0"}  # a category: which instance is not for the loader to guess
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(DemoFormatError, match="instance_id"):
+        load_demos(state_demo_file)
