@@ -1,7 +1,7 @@
 """One summary of ``make bench``: every row a figure measured side by side in one run, against its goal.
 
 ``summary.json`` holds the machine (CPU model, cores, GPU), the library versions, the git commit and
-the rows; ``summary.md`` is the same as a table (the README quotes it).
+the rows; ``summary.md`` is the same as a table (docs/results/benchmarks.md quotes it).
 """
 
 from __future__ import annotations

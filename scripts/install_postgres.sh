@@ -8,7 +8,7 @@ if compgen -G "/usr/lib/postgresql/*/bin/initdb" >/dev/null; then
     exit 0
 fi
 if ! command -v apt-get >/dev/null 2>&1; then
-    echo "[postgres] no server binaries and no apt-get: install PostgreSQL to share Optuna studies (README, 'Command line')" >&2
+    echo "[postgres] no server binaries and no apt-get: install PostgreSQL to share Optuna studies (docs/experiments.md)" >&2
     exit 0
 fi
 sudo_cmd=""

@@ -50,7 +50,7 @@ if [[ -f "$icd" ]]; then
 elif command -v nvidia-smi >/dev/null 2>&1 || ls /usr/share/vulkan/icd.d/nvidia_icd.json /etc/vulkan/icd.d/nvidia_icd.json >/dev/null 2>&1; then
     plan="nvidia"; detail="no CPU driver needed"
 elif ! command -v apt-get >/dev/null 2>&1; then
-    plan="no-apt"; detail="install a Vulkan driver yourself (README, 'Vulkan')"
+    plan="no-apt"; detail="install a Vulkan driver yourself (docs/vulkan.md)"
 elif [[ "$codename" == "bookworm" ]]; then
     src="$(debian_source bookworm)" || fail "Debian 12 (bookworm), but no deb822 source with 'Suites: bookworm' and a .../debian URI in $sources_dir"
     plan="backports"; detail="$src"

@@ -1,6 +1,6 @@
 """GAILSAC with the point-cloud policy on the SAPIEN tasks: a miniature by default, a short run in the slow tier.
 
-On the fixed Panda(s) (``robot="panda_fixed"``), whose experts' cases and the README's figures these are; the mobile
+On the fixed Panda(s) (``robot="panda_fixed"``), whose experts' cases and the documented figures (docs/results/sapien.md) these are; the mobile
 robots are run through their zoo configs (test_zoo)."""
 
 import numpy as np

@@ -39,7 +39,7 @@ def test_layout_and_non_empty_masks_from_both_sources(source):
 @pytest.mark.parametrize("task", TASK_IDS)
 def test_masks_are_non_empty_on_every_task(task):
     # The fixed Panda: the mesh source gives each body points by area, and beside Fetch's larger bodies a thin
-    # cabinet handle is missed in some frames even at 1200 points (README, "Supported and not (yet)").
+    # cabinet handle is missed in some frames even at 1200 points (docs/results/sapien.md, "Handle points of the mesh source").
     env = make_env(task, source="mesh", n_points=1200, **FIXED)
     for seed in (0, 1):
         obs, _ = env.reset(seed=seed)

@@ -18,7 +18,7 @@ GASIL-FastDrawer-v0:
     obs_mode: state
   n_envs: 4
   n_timesteps: 40000
-  # Method I did best on this category at 40k steps (README, "Benchmarks"); --method V for all techniques.
+  # Method I did best on this category at 40k steps (docs/results/benchmarks.md); --method V for all techniques.
   method: I
   policy: MlpPolicy
   demos:

@@ -7,7 +7,7 @@ GASIL-FastDrawer-v0:
     n_points: 128
   n_envs: 4
   n_timesteps: 40000
-  # Method I did best on this category at 40k steps (README, "Benchmarks"); --method V for all techniques.
+  # Method I did best on this category at 40k steps (docs/results/benchmarks.md); --method V for all techniques.
   method: V                   # the full method; --method (or the study) picks another, and the schedule only applies to II and V
   policy: PointCloudPolicy
   demos:
