@@ -209,7 +209,7 @@ def test_demos_longer_than_the_time_limit_load_with_a_warning_naming_lengths_and
     meta_path.write_text(json.dumps(meta))
     with pytest.warns(UserWarning, match=rf"longer than the env's time limit of {limit} steps \(the file's env_info") as w:
         demos = load_demos(state_demo_file)
-    message = str(w[0].message)
+    (message,) = [str(x.message) for x in w if "time limit" in str(x.message)]
     longer = [t for t in demos if len(t) > limit]
     assert longer and f"{len(longer)} of {len(demos)} demos" in message
     for traj in longer:

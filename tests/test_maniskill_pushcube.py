@@ -54,7 +54,7 @@ def test_replayed_state_file_loads_as_instance_0_and_warns_about_the_time_limit(
     assert demos.instance_ids == [0] and len(demos) == 2 and all(t.is_success for t in demos)
     lengths = [len(t) for t in demos]
     assert all(n > 50 for n in lengths), lengths  # the planner's episodes reach success after the task's limit
-    message = str(caught[0].message)
+    (message,) = [str(w.message) for w in caught if "time limit" in str(w.message)]  # not a stray ResourceWarning
     for traj in demos:
         assert f"episode {traj.episode_id}: {len(traj)}" in message
     assert demos.action_dim == 4 and demos.trajectories[0].obs.shape[1:] == (35,)
