@@ -59,7 +59,7 @@ def test_replayed_state_file_loads_as_instance_0_and_warns_about_the_time_limit(
         assert f"episode {traj.episode_id}: {len(traj)}" in message
     assert demos.action_dim == 4 and demos.trajectories[0].obs.shape[1:] == (35,)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the env of the config allows 100 steps: nothing to warn about
+        warnings.simplefilter("error", UserWarning)  # the env of the config allows 100 steps: nothing to warn about
         load_demos(replayed, max_episode_steps=100)
 
 
