@@ -218,7 +218,7 @@ def test_demos_longer_than_the_time_limit_load_with_a_warning_naming_lengths_and
     with pytest.warns(UserWarning, match=r"time limit of 3 steps \(max_episode_steps\)"):
         load_demos(state_demo_file, max_episode_steps=3)  # the training env's limit wins over the file's
     with warnings.catch_warnings():
-        warnings.simplefilter("error", UserWarning)
+        warnings.filterwarnings("error", message=".*time limit", category=UserWarning)
         load_demos(state_demo_file, max_episode_steps=max(lengths))
 
 

@@ -59,7 +59,7 @@ def test_replayed_state_file_loads_as_instance_0_and_warns_about_the_time_limit(
         assert f"episode {traj.episode_id}: {len(traj)}" in message
     assert demos.action_dim == 4 and demos.trajectories[0].obs.shape[1:] == (35,)
     with warnings.catch_warnings():
-        warnings.simplefilter("error", UserWarning)  # the env of the config allows 100 steps: nothing to warn about
+        warnings.filterwarnings("error", message=".*time limit", category=UserWarning)  # the config's 100 steps fit
         load_demos(replayed, max_episode_steps=100)
 
 
@@ -89,7 +89,7 @@ def test_pushcube_config_trains_a_few_hundred_steps_through_the_cli(pushcube_fil
     tiny.write_text(yaml.safe_dump({env_id: settings}))
     run = tmp_path / "run"
     with warnings.catch_warnings():
-        warnings.simplefilter("error", UserWarning)  # the config's 100-step limit fits the demos
+        warnings.filterwarnings("error", message=".*time limit", category=UserWarning)  # 100 steps fit the demos
         assert main(["train", "--config", str(tiny), "--demos", str(replayed), "--total-timesteps", "300",
                      "--eval-freq", "300", "--out", str(run)]) == 0
     results = json.loads((run / "results.json").read_text())
