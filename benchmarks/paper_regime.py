@@ -103,6 +103,11 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
             result[f"{split}_{policy}"] = float(np.mean(list(rates.values())))
             result[f"{split}_{policy}_per_instance"] = {str(k): v for k, v in rates.items()}
     result["eval_seconds"] = time.time() - t0
+    from benchmarks.summary import machine
+
+    # The float rounding of CPU kernels differs between processor families: a run reproduces bit for bit
+    # with the same seed and thread count on the same kind of processor.
+    result["machine"] = {k: v for k, v in machine().items() if k in ("cpu", "torch_threads", "git_commit", "versions")}
     cb = getattr(model, "self_imitation_callback", None)
     if cb is not None:
         result["pushed_episodes"] = cb.pushed_episodes
