@@ -28,6 +28,8 @@ from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.rollout import expert_actor, run_episode
 
 FIXED = {"robot": "panda_fixed"}
+#: the point draw the committed rates and successes were measured with (``sampling=`` of ``make_env``)
+SAMPLING = "area"
 
 
 def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0, n_points: int = 1200,
@@ -45,7 +47,7 @@ def steps_per_second(task: str, source: str | None, steps: int, seed: int = 0, n
                 return {k: a[None, i * half:(i + 1) * half] for i, k in enumerate(keys)}
             return a[None]
     else:
-        env = make_env(task, source=source, n_points=n_points, **env_kwargs)
+        env = make_env(task, source=source, n_points=n_points, **{"sampling": SAMPLING, **env_kwargs})
         space = env.action_space
 
         def act(a: np.ndarray):
@@ -67,7 +69,7 @@ def expert_success(task: str, split: str, limit: int | None = None, random: bool
                    **env_kwargs) -> dict:
     """``repeats`` episodes per instance of ``split`` (seeds: the instance id, then ``+ 1000 * k``) with the
     scripted expert (or, ``random=True``, uniform random actions); ``env_kwargs`` go to the task."""
-    env = make_env(task, source="mesh", n_points=64, split=split, **env_kwargs)
+    env = make_env(task, source="mesh", n_points=64, split=split, **{"sampling": SAMPLING, **env_kwargs})
     base = env.unwrapped
     rng = np.random.default_rng(0)
     expert = base.make_expert()

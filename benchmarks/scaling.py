@@ -65,7 +65,8 @@ def env_tasks(quick: bool) -> dict[str, tuple[str, dict[str, Any], tuple[int, ..
     fast = ExperimentConfig.from_yaml(PROFILES["pointcloud"])
     return {
         "fastdrawer": (fast.env_id, dict(fast.env_kwargs), ENV_COUNTS[:2] if quick else ENV_COUNTS, 120 if quick else 1000),
-        "sapien_drawer": ("GASIL-OpenCabinetDrawer-v0", dict(source="mesh", n_points=256, robot="panda_fixed"),
+        "sapien_drawer": ("GASIL-OpenCabinetDrawer-v0", dict(source="mesh", n_points=256, robot="panda_fixed",
+                                                                sampling="area"),
                           ENV_COUNTS[:1] if quick else ENV_COUNTS, 10 if quick else 250),
     }
 

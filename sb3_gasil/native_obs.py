@@ -15,6 +15,12 @@ ManiSkill's ``replay_trajectory -o pointcloud`` (and ``RecordEpisode`` on a
 (drawn without replacement, with it only when a frame has fewer), the K task
 masks as sets of segmentation ids, and the state as every ``agent`` then
 ``extra`` dataset flattened, each group's keys in sorted order.
+
+The points of a frame are kept by the same rule as the live point sources
+(:mod:`sb3_gasil.point_sampling`), so that converted demos and live observations
+agree: ``sampling="balanced"`` (the default) gives the task masks 2/3 of the
+points, each mask at least ceil(N / 24) or all of its points; ``"area"`` draws
+uniformly over the valid points (the earlier draw; the same when there are no masks).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import h5py
 import numpy as np
 
 from sb3_gasil.errors import DemoFormatError
+from sb3_gasil.point_sampling import AREA, BALANCED, balanced_choice, check_sampling
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY
 
 NATIVE_GROUPS = ("agent", "extra", "pointcloud")
@@ -44,16 +51,20 @@ class NativeLayout:
     :param part_ids: for each task mask, the segmentation ids of its points (``()``: no masks)
     :param exclude_ids: segmentation ids to drop before drawing (the ground, say)
     :param seed: seeds the point draw; frame ``t`` of episode ``e`` draws with ``(seed, e, t)``
+    :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (uniform over the valid
+        points), see :mod:`sb3_gasil.point_sampling`; a point in several masks' ids counts for the last of them
     """
 
     n_points: int = 1200
     part_ids: tuple[tuple[int, ...], ...] = ()
     exclude_ids: tuple[int, ...] = ()
     seed: int = 0
+    sampling: str = BALANCED
 
     def __post_init__(self) -> None:
         if self.n_points < 1:
             raise ValueError(f"n_points: expected >= 1, got {self.n_points}")
+        check_sampling(self.sampling)
         object.__setattr__(self, "part_ids", tuple(tuple(int(i) for i in ids) for ids in self.part_ids))
         object.__setattr__(self, "exclude_ids", tuple(int(i) for i in self.exclude_ids))
 
@@ -85,12 +96,22 @@ class NativeLayout:
                 raise DemoFormatError(source, f"expected valid points in every frame, frame {t} has none", episode,
                                       "obs/pointcloud/xyzw")
             rng = np.random.default_rng([self.seed, episode, t])
-            idx = rng.choice(keep, n, replace=len(keep) < n)
+            if self.sampling == AREA or k == 0:
+                idx = rng.choice(keep, n, replace=len(keep) < n)
+            else:
+                idx = keep[balanced_choice(self._groups(seg[t, keep]), k, n, rng)]
             out[XYZ_KEY][t] = xyzw[t, idx, :3]
             out[RGB_KEY][t] = rgb[t, idx]
             for j, ids in enumerate(self.part_ids):
                 out[MASK_KEY][t, :, j] = np.isin(seg[t, idx], ids)
         return out
+
+    def _groups(self, seg: np.ndarray) -> np.ndarray:
+        """Each point's task mask (the last whose ids hold its segmentation id), ``K`` for none."""
+        groups = np.full(seg.shape, len(self.part_ids), np.int64)
+        for j, ids in enumerate(self.part_ids):
+            groups[np.isin(seg, ids)] = j
+        return groups
 
     @staticmethod
     def _state(obs: h5py.Group, source: str, episode: int) -> np.ndarray:

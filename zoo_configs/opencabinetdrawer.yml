@@ -16,6 +16,7 @@ GASIL-OpenCabinetDrawer-v0:
     robot: panda_fixed          # pinned: the results quoted for this config were made with the fixed Panda
     source: mesh
     n_points: 256
+    sampling: area              # pinned: the results quoted for this config were made with the area draw
     reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse
   n_envs: 8
   vec_env: dummy              # subproc runs each SAPIEN scene in its own process

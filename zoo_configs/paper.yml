@@ -10,6 +10,7 @@ GASIL-OpenCabinetDrawer-v0:
     robot: panda_fixed          # pinned: the robot of the CPU configs and results it is read against
     source: mesh
     n_points: 1200
+    sampling: area              # pinned: the point draw of the CPU configs and results it is read against
   n_envs: 8
   vec_env: subproc
   n_timesteps: 3000000

@@ -8,18 +8,31 @@ rotation and translation: nothing loops over scenes and nothing leaves the devic
 
 :meth:`MeshSampler.from_env` collects the bodies of an env; the constructor itself needs only meshes (as
 :class:`BodySurface`) and objects that have a ``pose.raw_pose``.
+
+Two layouts of the pool (:mod:`sb3_gasil.point_sampling`):
+
+- ``"area"``: every body's share of the pool follows its surface area (at least one point each), and each step
+  draws N of the P points uniformly;
+- ``"balanced"``: the task masks' bodies are the pool's groups (each body tagged with its mask, the rest form
+  one group); each scene's N points are split among the groups once per build by the balanced rule, with the
+  groups' surface areas as their sizes, and each group's pool holds ``P // N`` times its points, so that even a
+  small handle has several times its minimum of distinct candidates. Each step then draws each group's points
+  without replacement from its own part of the pool, all scenes at once (one ``rand``, one ``argsort`` and one
+  ``gather``, as the uniform draw).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Sequence, Union
+from dataclasses import dataclass, replace
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 import sapien
 import torch
 import trimesh
 from mani_skill.utils.geometry.trimesh_utils import get_component_meshes
+
+from sb3_gasil.point_sampling import balanced_counts
 
 Points = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
@@ -34,6 +47,7 @@ class BodySurface:
     :param mesh: the body's collision shapes as one ``trimesh.Trimesh``, in the body's frame
     :param rgb: the points' colour, ``(3,)`` uint8
     :param seg_id: the points' segmentation id
+    :param group: the task mask the surface belongs to (the balanced layout), ``-1`` for none
     """
 
     scene: int
@@ -42,6 +56,7 @@ class BodySurface:
     mesh: Any
     rgb: np.ndarray
     seg_id: int
+    group: int = -1
 
 
 class MeshSampler:
@@ -59,13 +74,20 @@ class MeshSampler:
     :param n_pool: P, points per scene, at least one per body
     :param rng: draws the samples
     :param device: where the pool and the world points live (the env's device)
+    :param n_masks: K, the task masks of the balanced layout; ``None``: the area layout
+    :param n_points: N, points per draw of the balanced layout (``P >= N``)
     """
 
     def __init__(self, objects: Sequence[Any], bodies: Sequence[BodySurface], num_scenes: int, n_pool: int,
-                 rng: np.random.Generator, device: Union[str, torch.device] = "cpu") -> None:
+                 rng: np.random.Generator, device: Union[str, torch.device] = "cpu", n_masks: Optional[int] = None,
+                 n_points: Optional[int] = None) -> None:
         self.objects = list(objects)
         self.num_scenes, self.n_pool = int(num_scenes), int(n_pool)
         self.device = torch.device(device)
+        self.n_masks = None if n_masks is None else int(n_masks)
+        self.n_points = None if n_points is None else int(n_points)
+        if self.n_masks is not None and (self.n_points is None or not 1 <= self.n_points <= self.n_pool):
+            raise ValueError(f"n_points: the balanced layout needs 1 <= n_points <= n_pool={self.n_pool}, got {n_points}")
         self.bodies: list[list[BodySurface]] = [[] for _ in range(self.num_scenes)]
         for body in bodies:
             if not 0 <= body.scene < self.num_scenes:
@@ -89,31 +111,96 @@ class MeshSampler:
         slot = np.empty((self.num_scenes, self.n_pool), np.int64)
         rgb = np.empty((self.num_scenes, self.n_pool, 3), np.uint8)
         seg = np.empty((self.num_scenes, self.n_pool), np.int64)
+        # balanced layout: each pool point's group (sorted within a scene), and where each of the N drawn points
+        # is read from in the group-sorted pool
+        pool_group = np.zeros((self.num_scenes, self.n_pool), np.int64)
+        draw_pos = np.zeros((self.num_scenes, self.n_points or 0), np.int64)
+        draw_counts = np.zeros((self.num_scenes, (self.n_masks or 0) + 1), np.int64)
         for scene, items in enumerate(self.bodies):
-            counts = pool_counts(np.array([body.mesh.area for body in items]), self.n_pool)
-            start = 0
-            for g, (body, count) in enumerate(zip(items, counts)):
+            for g, body in enumerate(items):
                 n_rows = rows[body.source]
                 if n_rows > 1 and not 0 <= body.pose_row < n_rows:
                     raise ValueError(f"BodySurface.pose_row: expected 0 <= pose_row < {n_rows} (the rows of object "
                                      f"{body.source}'s raw_pose), got {body.pose_row}")
                 pose_rows[scene, g] = offsets[body.source] + (body.pose_row if n_rows > 1 else 0)
+            if self.n_masks is None:
+                order, counts = list(range(len(items))), pool_counts(np.array([b.mesh.area for b in items]), self.n_pool)
+            else:
+                order, counts, draw_counts[scene], group_pool = self._balanced_pool(scene, items)
+                pool_group[scene] = np.repeat(np.arange(len(group_pool)), group_pool)
+                starts = np.concatenate([[0], np.cumsum(group_pool)[:-1]])
+                draw_pos[scene] = np.concatenate([starts[k] + np.arange(c) for k, c in enumerate(draw_counts[scene])])
+            start = 0
+            for g, count in zip(order, counts):
+                body = items[g]
                 end = start + int(count)
                 local[scene, start:end], _ = trimesh_sample(body.mesh, int(count), rng)
                 slot[scene, start:end] = g
                 rgb[scene, start:end] = body.rgb
                 seg[scene, start:end] = body.seg_id
                 start = end
+        #: balanced layout: points per group of each scene's draw, ``(B, K + 1)`` (masks, then everything else)
+        self.draw_counts = draw_counts
+        self._pool_group = torch.from_numpy(pool_group).to(self.device, torch.float32)
+        self._draw_pos = torch.from_numpy(draw_pos).to(self.device)
         self._pose_rows = torch.from_numpy(pose_rows).to(self.device)
         self.local_points = torch.from_numpy(local).to(self.device)
         self.body_slot = torch.from_numpy(slot).to(self.device)
         self.rgb = torch.from_numpy(rgb).to(self.device)
         self.seg = torch.from_numpy(seg).to(self.device)
 
+    def _balanced_pool(self, scene: int, items: list[BodySurface]) -> tuple[list[int], np.ndarray, np.ndarray,
+                                                                             np.ndarray]:
+        """A scene's bodies in pool order (each mask's, then the rest), their pool points, the scene's points per
+        group in each draw (the balanced rule on the groups' areas) and each group's pool points."""
+        k_masks, n_points = int(self.n_masks or 0), int(self.n_points or 1)
+        group_of = [body.group if 0 <= body.group < k_masks else k_masks for body in items]
+        area = np.array([body.mesh.area for body in items])
+        sizes = np.bincount(group_of, weights=area, minlength=k_masks + 1)
+        draw = balanced_counts(sizes[:k_masks], float(sizes[k_masks]), n_points, finite=False)
+        factor = self.n_pool // n_points
+        group_pool = draw * factor
+        group_pool[k_masks] = self.n_pool - int(group_pool[:k_masks].sum())
+        order: list[int] = []
+        counts: list[np.ndarray] = []
+        for k in range(k_masks + 1):
+            members = [g for g, grp in enumerate(group_of) if grp == k]
+            pool = int(group_pool[k])
+            if not members:
+                if pool > 0:
+                    raise ValueError(f"scene {scene}: the balanced layout needs bodies outside the task masks, got none")
+                continue
+            if pool < len(members):
+                raise ValueError(f"n_pool: expected at least one point for each of the {len(members)} bodies of group "
+                                 f"{k} of scene {scene}, got {pool} of n_pool={self.n_pool}")
+            order += members
+            counts.append(pool_counts(area[members], pool))
+        return order, np.concatenate(counts), draw, group_pool
+
+    def balanced_indices(self, generator: torch.Generator) -> torch.Tensor:
+        """The balanced draw: pool indices ``(B, N)``, each scene's groups their :attr:`draw_counts`, each group's
+        points without replacement from its own part of the pool; all scenes at once."""
+        if self.n_masks is None:
+            raise RuntimeError("MeshSampler: balanced_indices needs the balanced layout (n_masks and n_points)")
+        keys = torch.rand((self.num_scenes, self.n_pool), generator=generator, device=self.device)
+        # keys in [group, group + 1): sorting keeps each group's part of the pool and shuffles within it
+        order = (keys + self._pool_group).argsort(dim=1)
+        return order.gather(1, self._draw_pos)
+
     @classmethod
-    def from_env(cls, env: Any, n_pool: int, rng: np.random.Generator) -> MeshSampler:
+    def from_env(cls, env: Any, n_pool: int, rng: np.random.Generator, parts: Optional[Sequence[Any]] = None,
+                 n_points: Optional[int] = None) -> MeshSampler:
         """The bodies of every scene of the unwrapped ManiSkill ``env``: its segmentation map's actors and links
-        with a collision surface, less the ground and the hidden objects."""
+        with a collision surface, less the ground and the hidden objects.
+
+        :param env: the unwrapped ManiSkill env
+        :param n_pool: P, points per scene
+        :param rng: draws the samples
+        :param parts: the task masks (:class:`~sb3_gasil.envs.maniskill.parts.TaskPart`) for the balanced layout;
+            ``None``: the area layout. A part narrowed to a box of its link gets the link's faces inside the box
+            as a surface of its own
+        :param n_points: N, with ``parts``
+        """
         hidden = getattr(env, "_hidden_objects", [])
         objects: list[Any] = []
         bodies: list[BodySurface] = []
@@ -129,11 +216,14 @@ class MeshSampler:
                 mesh: Any = trimesh.util.concatenate(meshes)
                 if mesh.area <= 0:
                     continue
-                found.append(BodySurface(int(scene), len(objects), j, mesh, _rgb_of(obj, j), int(seg_ids[j])))
+                body = BodySurface(int(scene), len(objects), j, mesh, _rgb_of(obj, j), int(seg_ids[j]))
+                found += [body] if parts is None else _tagged(body, parts)
             if found:  # objects without a surface are not read each step
                 objects.append(obj)
                 bodies += found
-        return cls(objects, bodies, env.num_envs, n_pool, rng, env.device)
+        if parts is None:
+            return cls(objects, bodies, env.num_envs, n_pool, rng, env.device)
+        return cls(objects, bodies, env.num_envs, n_pool, rng, env.device, n_masks=len(parts), n_points=n_points)
 
     def pool_size(self, scene: int = 0) -> int:
         """Points in a scene's pool: ``n_pool``, the same for every scene."""
@@ -191,6 +281,37 @@ def trimesh_sample(mesh: Any, n: int, rng: np.random.Generator) -> tuple[np.ndar
     u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
     a, b, c = tri[face, 0], tri[face, 1], tri[face, 2]
     return a + u[:, None] * (b - a) + v[:, None] * (c - a), face
+
+
+#: how far outside a part's box a point still counts as on the part (as :func:`~sb3_gasil.envs.maniskill.parts.part_masks`)
+BOX_TOLERANCE = 0.005
+
+
+def _tagged(body: BodySurface, parts: Sequence[Any]) -> list[BodySurface]:
+    """``body`` tagged with the last task part whose link it is in its scene; a part narrowed to a box takes the
+    body's faces that lie wholly inside the box as a surface of its own (its points then all lie on the part)."""
+    on = [k for k, part in enumerate(parts) if int(part.seg_ids[body.scene]) == body.seg_id]
+    whole = [k for k in on if parts[k].local_boxes is None]
+    rest: Any = body.mesh
+    out: list[BodySurface] = []
+    for k in on:
+        if parts[k].local_boxes is None:
+            continue
+        lo, hi = (np.asarray(b, np.float64) for b in parts[k].local_boxes[body.scene])
+        tri = rest.triangles
+        inside = ((tri >= lo - BOX_TOLERANCE) & (tri <= hi + BOX_TOLERANCE)).all(axis=(1, 2))
+        if not inside.any():
+            continue
+        region = rest.submesh([np.flatnonzero(inside)], append=True)
+        if region.area > 0:
+            out.append(replace(body, mesh=region, group=k))
+        if inside.all():
+            rest = None
+            break
+        rest = rest.submesh([np.flatnonzero(~inside)], append=True)
+    if rest is not None and rest.area > 0:
+        out.insert(0, replace(body, mesh=rest, group=whole[-1] if whole else -1))
+    return out
 
 
 def _rgb_of(obj: Any, j: int) -> np.ndarray:

@@ -11,7 +11,10 @@ Its points come from a :class:`PointSource`:
   Nothing is rendered, so it is several times faster on a CPU; the env can run with ``obs_mode="none"``.
   All scenes are computed at once on the env's device (``(B, ...)`` tensors, no loop over scenes).
 
-Its masks come from :mod:`~sb3_gasil.envs.maniskill.parts`.
+Its masks come from :mod:`~sb3_gasil.envs.maniskill.parts`. Which N points are kept follows ``sampling``
+(:mod:`sb3_gasil.point_sampling`): ``"balanced"`` (the default) gives the task masks 2/3 of the points, each mask
+at least ceil(N / 24) (or all it has), the rest to everything else; ``"area"`` is the earlier uniform draw (by
+surface area for the mesh source), kept so that results made with it can be reproduced.
 """
 
 from __future__ import annotations
@@ -25,9 +28,8 @@ from gymnasium.vector.utils import batch_space
 
 from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, Points
 from sb3_gasil.envs.maniskill.parts import TaskPart, default_parts, part_masks
+from sb3_gasil.point_sampling import AREA, BALANCED, balanced_indices, check_sampling
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
-
-Draw = Callable[[int, int], torch.Tensor]
 
 
 def robot_state(env: Any) -> torch.Tensor:
@@ -43,20 +45,45 @@ def robot_state(env: Any) -> torch.Tensor:
     return torch.cat(parts, dim=-1).float()
 
 
+class PointDraw:
+    """How a wrapper picks its N points of each scene's candidates: the rule, N and the seeded generator.
+
+    :param n_points: N
+    :param sampling: ``"balanced"`` or ``"area"`` (:mod:`sb3_gasil.point_sampling`)
+    :param generator: draws the points (on the env's device)
+    """
+
+    def __init__(self, n_points: int, sampling: str, generator: torch.Generator) -> None:
+        self.n_points, self.sampling, self.generator = int(n_points), check_sampling(sampling), generator
+
+    def uniform(self, n_scenes: int, n: int) -> torch.Tensor:
+        """:func:`draw_indices`: N of ``n`` candidates for each of ``n_scenes`` scenes, ``(n_scenes, N)``."""
+        return draw_indices(n_scenes, n, self.n_points, self.generator)
+
+    def balanced(self, groups: torch.Tensor, n_masks: int) -> torch.Tensor:
+        """N indices into one scene's candidates by the balanced rule, ``(N,)``; ``groups`` ``(n,)`` holds each
+        candidate's mask (``n_masks`` for none)."""
+        return balanced_indices(groups, n_masks, self.n_points, self.generator)
+
+
 class PointSource:
     """Where the points of a :class:`PointCloudObservationWrapper` come from.
 
     :param env: the unwrapped ManiSkill env
     :param n_pool: mesh source: samples kept per scene
     :param seed: mesh source: seeds the samples, with each episode's seed
+    :param draw: how the N points are picked
     """
 
-    def rebuild(self, env: Any) -> None:
-        """Take in a freshly built scene."""
+    def __init__(self, env: Any, n_pool: int, seed: int, draw: PointDraw) -> None:
+        self.draw = draw
 
-    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
+    def rebuild(self, env: Any, parts: list[TaskPart]) -> None:
+        """Take in a freshly built scene and its task parts."""
+
+    def points(self, env: Any, observation: Any) -> Points:
         """N points of every scene, on the env's device: xyz ``(B, N, 3)``, rgb ``(B, N, 3)`` uint8, segmentation
-        ids ``(B, N)`` int64; ``draw(n_scenes, n)`` picks N of ``n`` candidates for each of ``n_scenes`` scenes."""
+        ids ``(B, N)`` int64."""
         raise NotImplementedError
 
 
@@ -64,23 +91,26 @@ class CameraSource(PointSource):
     """The env's camera point cloud, without the ground and empty pixels.
 
     Scene by scene: each scene has its own number of valid pixels to draw from, so this source loops over the
-    scenes in Python (the mesh source does not).
+    scenes in Python (the mesh source does not). The balanced draw counts each mask's visible points in the frame.
     """
 
-    def __init__(self, env: Any, n_pool: int, seed: int) -> None:
+    def __init__(self, env: Any, n_pool: int, seed: int, draw: PointDraw) -> None:
+        super().__init__(env, n_pool, seed, draw)
         if env.obs_mode != "pointcloud":
             raise ValueError(f"the camera source needs the env made with obs_mode='pointcloud', got {env.obs_mode!r}")
         self.ground_ids: list[int] = []
+        self.scene_parts: list[list[TaskPart]] = []  # per scene, its task parts as parts of that scene alone
 
-    def rebuild(self, env: Any) -> None:
+    def rebuild(self, env: Any, parts: list[TaskPart]) -> None:
         self.ground_ids = [k for k, v in env.segmentation_id_map.items() if getattr(v, "name", "") == "ground"]
+        self.scene_parts = [[_one_scene(part, i) for part in parts] for i in range(env.num_envs)]
 
-    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
-        per_scene = [self._scene_points(env, observation, i, draw) for i in range(env.num_envs)]
+    def points(self, env: Any, observation: Any) -> Points:
+        per_scene = [self._scene_points(env, observation, i) for i in range(env.num_envs)]
         xyz, rgb, seg = (torch.stack(t) for t in zip(*per_scene))
         return xyz, rgb, seg
 
-    def _scene_points(self, env: Any, observation: Any, scene: int, draw: Draw) -> Points:
+    def _scene_points(self, env: Any, observation: Any, scene: int) -> Points:
         pc = observation["pointcloud"]
         valid = pc["xyzw"][scene, :, 3] > 0
         sid = pc["segmentation"][scene, :, 0].long()
@@ -90,29 +120,54 @@ class CameraSource(PointSource):
         pts, col, sid = pc["xyzw"][scene, valid, :3], pc["rgb"][scene, valid], sid[valid]
         if pts.shape[0] == 0:
             raise RuntimeError(f"{type(env).__name__}: no points from the camera source in scene {scene}")
-        idx = draw(1, pts.shape[0])[0].to(pts.device)
+        if self.draw.sampling == BALANCED:
+            idx = self.draw.balanced(self._groups(pts, sid, scene), len(self.scene_parts[scene])).to(pts.device)
+        else:
+            idx = self.draw.uniform(1, pts.shape[0])[0].to(pts.device)
         return pts[idx], col[idx].to(torch.uint8), sid[idx]
+
+    def _groups(self, pts: torch.Tensor, sid: torch.Tensor, scene: int) -> torch.Tensor:
+        """Each candidate's task mask in scene ``scene`` (the last mask it is on), ``K`` for none."""
+        k = len(self.scene_parts[scene])
+        masks = part_masks(self.scene_parts[scene], pts[None], sid[None])[0].bool()
+        groups = torch.full(sid.shape, k, dtype=torch.int64, device=sid.device)
+        for j in range(k):
+            groups[masks[:, j]] = j
+        return groups
 
 
 class MeshSource(PointSource):
     """Samples of the bodies' collision shapes (a :class:`MeshSampler` per scene build), at their current poses:
     every scene at once, on the env's device."""
 
-    def __init__(self, env: Any, n_pool: int, seed: int) -> None:
+    def __init__(self, env: Any, n_pool: int, seed: int, draw: PointDraw) -> None:
+        super().__init__(env, n_pool, seed, draw)
         self.n_pool, self.seed = n_pool, seed
         self.sampler: Optional[MeshSampler] = None
 
-    def rebuild(self, env: Any) -> None:
+    def rebuild(self, env: Any, parts: list[TaskPart]) -> None:
         seed = getattr(env, "_episode_seed", None)
         episode_seed = int(np.atleast_1d(seed)[0]) if seed is not None else 0
-        self.sampler = MeshSampler.from_env(env, self.n_pool, np.random.default_rng([self.seed, episode_seed]))
+        rng = np.random.default_rng([self.seed, episode_seed])
+        if self.draw.sampling == AREA:
+            self.sampler = MeshSampler.from_env(env, self.n_pool, rng)
+        else:
+            self.sampler = MeshSampler.from_env(env, self.n_pool, rng, parts=parts, n_points=self.draw.n_points)
 
-    def points(self, env: Any, observation: Any, draw: Draw) -> Points:
+    def points(self, env: Any, observation: Any) -> Points:
         assert self.sampler is not None
-        return self.sampler.points(draw(self.sampler.num_scenes, self.sampler.n_pool))
+        if self.draw.sampling == AREA:
+            return self.sampler.points(self.draw.uniform(self.sampler.num_scenes, self.sampler.n_pool))
+        return self.sampler.points(self.sampler.balanced_indices(self.draw.generator))
 
 
-POINT_SOURCES: dict[str, Callable[[Any, int, int], PointSource]] = {"camera": CameraSource, "mesh": MeshSource}
+def _one_scene(part: TaskPart, scene: int) -> TaskPart:
+    """Scene ``scene`` of a task part, as a part of one scene (for one scene's candidates)."""
+    return TaskPart([part.links[scene]], None if part.local_boxes is None else part.local_boxes[scene : scene + 1])
+
+
+POINT_SOURCES: dict[str, Callable[[Any, int, int, PointDraw], PointSource]] = {"camera": CameraSource,
+                                                                              "mesh": MeshSource}
 SOURCES = tuple(POINT_SOURCES)
 
 
@@ -137,21 +192,28 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
     :param parts: the task masks; by default :func:`~sb3_gasil.envs.maniskill.parts.default_parts`
     :param pool_factor: mesh source: samples kept per scene, as a multiple of N
     :param seed: seeds the point subsampling (the mesh pool is reseeded on every scene build)
+    :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (the earlier uniform draw);
+        see :mod:`sb3_gasil.point_sampling`
     """
 
     def __init__(self, env: gym.Env, source: str = "mesh", n_points: int = 1200,
-                 parts: Optional[Callable[[Any], list[TaskPart]]] = None, pool_factor: int = 4, seed: int = 0) -> None:
+                 parts: Optional[Callable[[Any], list[TaskPart]]] = None, pool_factor: int = 4, seed: int = 0,
+                 sampling: str = BALANCED) -> None:
         super().__init__(env)
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
+        if int(pool_factor) < 1:
+            raise ValueError(f"pool_factor: expected >= 1, got {pool_factor}")
         base: Any = env.unwrapped
         self.source = source
         self.n_points = int(n_points)
         self.pool_factor = int(pool_factor)
+        self.sampling = check_sampling(sampling)
         self._seed = int(seed)
-        self.point_source = POINT_SOURCES[source](base, self.pool_factor * self.n_points, self._seed)
-        self._parts_fn = parts or default_parts
         self._gen = torch.Generator(device=base.device).manual_seed(self._seed)
+        self.point_draw = PointDraw(self.n_points, self.sampling, self._gen)
+        self.point_source = POINT_SOURCES[source](base, self.pool_factor * self.n_points, self._seed, self.point_draw)
+        self._parts_fn = parts or default_parts
         self._parts: list[TaskPart] = []
         state_dim = int(robot_state(base).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
@@ -177,17 +239,13 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self._parts = self._parts_fn(base)
         if len(self._parts) != self.layout.n_masks:
             raise ValueError(f"{type(base).__name__}: expected {self.layout.n_masks} task parts, got {len(self._parts)}")
-        self.point_source.rebuild(base)
-
-    def _draw(self, n_scenes: int, n: int) -> torch.Tensor:
-        """:func:`draw_indices` with this wrapper's N and generator."""
-        return draw_indices(n_scenes, n, self.n_points, self._gen)
+        self.point_source.rebuild(base, self._parts)
 
     def observation(self, observation: Any) -> dict[str, torch.Tensor]:
         base = self.base_env
         if not self._parts:
             self._rebuild()
-        xyz, rgb, seg = self.point_source.points(base, observation, self._draw)
+        xyz, rgb, seg = self.point_source.points(base, observation)
         device = base.device
         return {
             XYZ_KEY: xyz.to(device),
