@@ -1,4 +1,5 @@
-"""MeshSampler: equal pools per scene, batched world points equal to a per-scene reference, no loop over scenes."""
+"""MeshSampler: equal pools per scene, batched world points equal to a per-scene reference, no loop over scenes;
+the balanced layout's pool and draw."""
 
 from types import SimpleNamespace
 
@@ -11,6 +12,7 @@ from scipy.spatial.transform import Rotation
 from sb3_gasil.envs.maniskill import make_env, mesh_sampling
 from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, pool_counts
 from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper, draw_indices
+from sb3_gasil.point_sampling import balanced_counts, mask_minimum
 
 
 class FakeObject:
@@ -127,24 +129,73 @@ class _CountTorchCalls(torch.overrides.TorchFunctionMode):
         return func(*args, **(kwargs or {}))
 
 
-def _per_step_cost(num_scenes):
+def _per_step_cost(num_scenes, balanced=False):
     env, objects = fake_env(num_scenes)
-    sampler = MeshSampler.from_env(env, 300, np.random.default_rng(0))
+    if balanced:  # the hand and the cabinet as the task masks
+        parts = [_part([2] * num_scenes), _part([3] * num_scenes)]
+        sampler = MeshSampler.from_env(env, 400, np.random.default_rng(0), parts=parts, n_points=100)
+    else:
+        sampler = MeshSampler.from_env(env, 300, np.random.default_rng(0))
     gen = torch.Generator().manual_seed(0)
     for obj in objects.values():
         obj.pose_reads = 0
     with _CountTorchCalls() as counter:
-        sampler.points(draw_indices(num_scenes, sampler.n_pool, 100, gen))
+        idx = sampler.balanced_indices(gen) if balanced else draw_indices(num_scenes, sampler.n_pool, 100, gen)
+        sampler.points(idx)
     return counter.calls, {name: obj.pose_reads for name, obj in objects.items()}
 
 
-def test_a_step_reads_each_object_once_and_does_not_loop_over_scenes(fake_meshes):
-    calls_3, reads_3 = _per_step_cost(3)
-    calls_8, reads_8 = _per_step_cost(8)
+@pytest.mark.parametrize("balanced", [False, True])
+def test_a_step_reads_each_object_once_and_does_not_loop_over_scenes(fake_meshes, balanced):
+    calls_3, reads_3 = _per_step_cost(3, balanced)
+    calls_8, reads_8 = _per_step_cost(8, balanced)
     expected = {"ground": 0, "robot_hand": 1, "cabinet": 1, "drawer": 1, "knob": 1, "handle": 1, "table": 1,
                 "marker": 0, "goal": 0}
     assert reads_3 == reads_8 == expected
     assert 0 < calls_3 == calls_8, "the torch calls of a step do not grow with the number of scenes"
+
+
+def _part(seg_ids, boxes=None):
+    """A task part as the balanced layout reads it: its segmentation id per scene, and a box per scene or none."""
+    return SimpleNamespace(seg_ids=torch.tensor(seg_ids), local_boxes=boxes)
+
+
+def test_the_balanced_layout_gives_every_mask_its_share_from_enough_distinct_candidates(fake_meshes):
+    env, objects = fake_env(3)
+    ids = {name: int(obj.per_scene_id[0]) for name, obj in objects.items()}
+    # mask 0: the drawer (the knob in scene 1); mask 1: the cabinet's +x face, narrowed to a box of the cabinet (the
+    # whole handle in scene 1, whose box holds all of it)
+    faces = []
+    for s in range(3):
+        hx = objects["cabinet"].extents[s][0] / 2
+        faces.append([[hx - 1e-3, -1, -1], [hx + 1e-3, 1, 1]] if s != 1 else [[-1e3] * 3, [1e3] * 3])
+    parts = [_part([ids["drawer"], ids["knob"], ids["drawer"]]),
+             _part([ids["cabinet"], ids["handle"], ids["cabinet"]], np.array(faces, np.float32))]
+    n_points, n_pool = 120, 480
+    sampler = MeshSampler.from_env(env, n_pool, np.random.default_rng(0), parts=parts, n_points=n_points)
+    assert sampler.local_points.shape == (3, n_pool, 3)
+    gen = torch.Generator().manual_seed(4)
+    idx = sampler.balanced_indices(gen)
+    np.testing.assert_array_equal(idx, sampler.balanced_indices(torch.Generator().manual_seed(4)))
+    assert idx.shape == (3, n_points) and all(len(set(row.tolist())) == n_points for row in idx), "no point twice"
+    for s in range(3):
+        bodies = sampler.bodies[s]
+        area = np.zeros(3)
+        for b in bodies:
+            area[b.group if b.group >= 0 else 2] += b.mesh.area
+        np.testing.assert_array_equal(sampler.draw_counts[s], balanced_counts(area[:2], area[2], n_points, finite=False))
+        group = np.array([bodies[g].group for g in sampler.body_slot[s].tolist()])
+        for k in range(2):
+            assert sampler.draw_counts[s, k] >= mask_minimum(n_points)
+            # the pool holds four times each mask's points, all distinct
+            assert (group == k).sum() == 4 * sampler.draw_counts[s, k]
+            assert np.bincount(group[idx[s].numpy()] + 1, minlength=3)[k + 1] == sampler.draw_counts[s, k]
+        face = sampler.local_points[s][torch.from_numpy(group == 1)].numpy()
+        if s != 1:  # the cabinet's points of mask 1 all lie on its +x face
+            np.testing.assert_allclose(face[:, 0], objects["cabinet"].extents[s][0] / 2, atol=1e-4)
+            assert sum(b.seg_id == ids["cabinet"] for b in bodies) == 2, "the cabinet split into its face and the rest"
+    with pytest.raises(ValueError, match="n_points"):
+        MeshSampler.from_env(env, 100, np.random.default_rng(0), parts=parts, n_points=200)
 
 
 def test_bad_bodies_are_refused(fake_meshes):

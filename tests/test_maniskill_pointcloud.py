@@ -1,7 +1,10 @@
-"""PointCloudObservationWrapper: the project's layout from cameras and from meshes, for SB3.
+"""PointCloudObservationWrapper: the project's layout from cameras and from meshes, for SB3; the balanced draw
+on every task, robot and source.
 
 Checks that hold on any robot run on the tasks' default (the mobile robots); those whose sizes are the fixed
 Panda's (state sizes, 7-D actions) pin ``robot="panda_fixed"``."""
+
+import time
 
 import numpy as np
 import pytest
@@ -12,7 +15,8 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 
 from sb3_gasil.envs import make
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper, draw_indices
+from sb3_gasil.envs.maniskill.pointcloud import CameraSource, PointCloudObservationWrapper, draw_indices
+from sb3_gasil.point_sampling import balanced_counts, mask_minimum
 from sb3_gasil.spaces import PointCloudLayout
 
 pytestmark = pytest.mark.maniskill
@@ -38,8 +42,8 @@ def test_layout_and_non_empty_masks_from_both_sources(source):
 
 @pytest.mark.parametrize("task", TASK_IDS)
 def test_masks_are_non_empty_on_every_task(task):
-    # The fixed Panda: the mesh source gives each body points by area, and beside Fetch's larger bodies a thin
-    # cabinet handle is missed in some frames even at 1200 points (README, "Supported and not (yet)").
+    # The fixed Panda at 1200 points, the balanced draw (the default); with sampling="area" a thin cabinet handle
+    # is missed in some frames (docs/pointcloud_sampling.md).
     env = make_env(task, source="mesh", n_points=1200, **FIXED)
     for seed in (0, 1):
         obs, _ = env.reset(seed=seed)
@@ -150,3 +154,112 @@ def test_state_observations_hold_the_privileged_quantities_and_serve_the_expert(
     assert demos.trajectories[0].obs[-1, 38] >= 0.9, "the last observation has the drawer open"
     with pytest.raises(ValueError, match="obs_mode"):
         make("GASIL-OpenCabinetDrawer-v0", obs_mode="rgbd")
+
+
+# --- the balanced draw (the default) on every task, robot and source ------------------------------------------
+N_BALANCED = 256
+BALANCED_CASES = [(task, robot, source) for task in TASK_IDS for robot in ("mobile", "panda_fixed")
+                  for source in ("mesh", "camera")]
+
+
+def _wrapper(env):
+    while not isinstance(env, PointCloudObservationWrapper):
+        env = env.env
+    return env
+
+
+def _rule(wrapper):
+    """What the balanced rule asks of the current frame: each mask's candidates (``None`` for the mesh source,
+    whose surfaces have as many as asked for) and its points."""
+    base, source = wrapper.base_env, wrapper.point_source
+    if isinstance(source, CameraSource):
+        pts, _, sid = source.candidates(base, base.get_obs(), 0)  # the same render as the observation's
+        sizes = torch.bincount(source.candidate_groups(pts, sid, 0), minlength=3).numpy()
+        return sizes[:2], balanced_counts(sizes[:2], int(sizes[2]), N_BALANCED)[:2]
+    sampler = source.sampler
+    area = np.zeros(3)
+    for body in sampler.bodies[0]:
+        area[body.group if body.group >= 0 else 2] += body.mesh.area
+    np.testing.assert_array_equal(sampler.draw_counts[0], balanced_counts(area[:2], area[2], N_BALANCED, finite=False))
+    return None, sampler.draw_counts[0, :2]
+
+
+@pytest.fixture(scope="module")
+def balanced_frames():
+    """``get(task, robot, source)``: an env made once for the module (balanced, 256 points), and its frames: two
+    resets (seeds 0, 1), each followed by two random steps, each frame with what the rule asks of it."""
+    made = {}
+
+    def get(task, robot, source):
+        if (task, robot, source) not in made:
+            env = make_env(task, source=source, n_points=N_BALANCED, robot=robot, camera_size=64)
+            frames = []
+            for seed in (0, 1):
+                obs, _ = env.reset(seed=seed)
+                frames.append((obs, *_rule(_wrapper(env))))
+                rng = np.random.default_rng(seed)
+                for _ in range(2):
+                    obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+                    frames.append((obs, *_rule(_wrapper(env))))
+            made[task, robot, source] = env, frames
+        return made[task, robot, source]
+
+    yield get
+    for env, _ in made.values():
+        env.close()
+
+
+@pytest.mark.parametrize("task,robot,source", BALANCED_CASES)
+def test_every_mask_holds_its_minimum_in_every_frame(balanced_frames, task, robot, source):
+    env, frames = balanced_frames(task, robot, source)
+    assert _wrapper(env).sampling == "balanced", "the default"
+    for obs, sizes, _ in frames:
+        counts = obs["mask"].sum(axis=0)
+        floor = np.full(2, mask_minimum(N_BALANCED)) if sizes is None else np.minimum(sizes, mask_minimum(N_BALANCED))
+        assert np.all(counts >= floor), (counts, sizes)
+
+
+@pytest.mark.parametrize("task,robot,source", BALANCED_CASES)
+def test_the_shares_follow_the_rule(balanced_frames, task, robot, source):
+    _, frames = balanced_frames(task, robot, source)
+    for obs, _, expected in frames:
+        np.testing.assert_array_equal(obs["mask"].sum(axis=0), expected)
+        assert obs["mask"].sum() <= 171 + 1, "2/3 of the points on the masks (more only if the rest ran short)"
+        if source == "mesh":  # (two camera pixels can see the same point)
+            assert len(np.unique(obs["xyz"], axis=0)) == N_BALANCED, "no point twice"
+
+
+@pytest.mark.parametrize("source", ["mesh", "camera"])
+def test_the_same_seed_gives_the_same_points(balanced_frames, source):
+    env, _ = balanced_frames("GASIL-OpenCabinetDrawer-v0", "panda_fixed", source)
+    action = np.full(env.action_space.shape, 0.3, np.float32)
+    runs = []
+    for seed in (5, 5, 6):
+        env.reset(seed=seed)
+        runs.append(env.step(action)[0]["xyz"])
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert not np.array_equal(runs[0], runs[2])
+
+
+def test_balanced_sampling_keeps_at_least_nine_tenths_of_the_env_speed(balanced_frames):
+    """The fixed-Panda drawer at 256 mesh points (zoo_configs/opencabinetdrawer.yml): the two draws' envs stepped by
+    turns, 15 steps at a time with the same actions; the median of the blocks' speed ratios."""
+    balanced, _ = balanced_frames("GASIL-OpenCabinetDrawer-v0", "panda_fixed", "mesh")
+    area = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=N_BALANCED, robot="panda_fixed",
+                    sampling="area")
+    try:
+        actions = np.random.default_rng(0).uniform(-1, 1, (6, 15, 7)).astype(np.float32)
+        for env in (area, balanced):
+            env.reset(seed=0)
+        ratios = []
+        for block in actions:
+            seconds = []
+            for env in (area, balanced):
+                t0 = time.perf_counter()
+                for a in block:
+                    env.step(a)
+                seconds.append(time.perf_counter() - t0)
+            ratios.append(seconds[0] / seconds[1])  # balanced steps/s over area steps/s
+        assert float(np.median(ratios)) >= 0.9, ratios
+    finally:
+        area.close()

@@ -110,7 +110,8 @@ class CameraSource(PointSource):
         xyz, rgb, seg = (torch.stack(t) for t in zip(*per_scene))
         return xyz, rgb, seg
 
-    def _scene_points(self, env: Any, observation: Any, scene: int) -> Points:
+    def candidates(self, env: Any, observation: Any, scene: int) -> Points:
+        """Scene ``scene``'s camera points less the ground and the empty pixels: xyz, rgb, segmentation ids."""
         pc = observation["pointcloud"]
         valid = pc["xyzw"][scene, :, 3] > 0
         sid = pc["segmentation"][scene, :, 0].long()
@@ -120,20 +121,25 @@ class CameraSource(PointSource):
         pts, col, sid = pc["xyzw"][scene, valid, :3], pc["rgb"][scene, valid], sid[valid]
         if pts.shape[0] == 0:
             raise RuntimeError(f"{type(env).__name__}: no points from the camera source in scene {scene}")
-        if self.draw.sampling == BALANCED:
-            idx = self.draw.balanced(self._groups(pts, sid, scene), len(self.scene_parts[scene])).to(pts.device)
-        else:
-            idx = self.draw.uniform(1, pts.shape[0])[0].to(pts.device)
-        return pts[idx], col[idx].to(torch.uint8), sid[idx]
+        return pts, col, sid
 
-    def _groups(self, pts: torch.Tensor, sid: torch.Tensor, scene: int) -> torch.Tensor:
-        """Each candidate's task mask in scene ``scene`` (the last mask it is on), ``K`` for none."""
+    def candidate_groups(self, pts: torch.Tensor, sid: torch.Tensor, scene: int) -> torch.Tensor:
+        """Each candidate's task mask in scene ``scene`` (the last mask it is on), ``K`` for none, ``(n,)``."""
         k = len(self.scene_parts[scene])
         masks = part_masks(self.scene_parts[scene], pts[None], sid[None])[0].bool()
         groups = torch.full(sid.shape, k, dtype=torch.int64, device=sid.device)
         for j in range(k):
             groups[masks[:, j]] = j
         return groups
+
+    def _scene_points(self, env: Any, observation: Any, scene: int) -> Points:
+        pts, col, sid = self.candidates(env, observation, scene)
+        if self.draw.sampling == BALANCED:
+            groups = self.candidate_groups(pts, sid, scene)
+            idx = self.draw.balanced(groups, len(self.scene_parts[scene])).to(pts.device)
+        else:
+            idx = self.draw.uniform(1, pts.shape[0])[0].to(pts.device)
+        return pts[idx], col[idx].to(torch.uint8), sid[idx]
 
 
 class MeshSource(PointSource):
