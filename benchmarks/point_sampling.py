@@ -32,7 +32,7 @@ SOURCES = ("mesh", "camera")
 RESETS = 6
 STEPS_PER_RESET = 3
 BLOCK = 25
-TIMED_STEPS = {"mesh": 300, "camera": 75}
+TIMED_STEPS = {"mesh": 300, "camera": 50}
 QUICK_STEPS = {"mesh": 50, "camera": 25}
 
 
