@@ -196,6 +196,10 @@ def test_the_balanced_layout_gives_every_mask_its_share_from_enough_distinct_can
             assert sum(b.seg_id == ids["cabinet"] for b in bodies) == 2, "the cabinet split into its face and the rest"
     with pytest.raises(ValueError, match="n_points"):
         MeshSampler.from_env(env, 100, np.random.default_rng(0), parts=parts, n_points=200)
+    # a tiny N: the other bodies' pool (2 points) is smaller than their number (3 or more); the small ones go without
+    tiny = MeshSampler.from_env(env, 8, np.random.default_rng(0), parts=parts, n_points=4)
+    np.testing.assert_array_equal(tiny.draw_counts[:, 2], [1, 1, 1])
+    assert all(len(set(row.tolist())) == 4 for row in tiny.balanced_indices(gen))
 
 
 def test_bad_bodies_are_refused(fake_meshes):

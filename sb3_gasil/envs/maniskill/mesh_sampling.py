@@ -32,7 +32,7 @@ import torch
 import trimesh
 from mani_skill.utils.geometry.trimesh_utils import get_component_meshes
 
-from sb3_gasil.point_sampling import balanced_counts
+from sb3_gasil.point_sampling import balanced_counts, proportional_counts
 
 Points = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 
@@ -170,11 +170,11 @@ class MeshSampler:
                 if pool > 0:
                     raise ValueError(f"scene {scene}: the balanced layout needs bodies outside the task masks, got none")
                 continue
-            if pool < len(members):
-                raise ValueError(f"n_pool: expected at least one point for each of the {len(members)} bodies of group "
-                                 f"{k} of scene {scene}, got {pool} of n_pool={self.n_pool}")
             order += members
-            counts.append(pool_counts(area[members], pool))
+            if pool >= len(members):
+                counts.append(pool_counts(area[members], pool))
+            else:  # a tiny N: fewer pool points than bodies, the small bodies go without
+                counts.append(proportional_counts(area[members], pool, np.full(len(members), np.inf)))
         return order, np.concatenate(counts), draw, group_pool
 
     def balanced_indices(self, generator: torch.Generator) -> torch.Tensor:
