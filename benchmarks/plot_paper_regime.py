@@ -7,7 +7,8 @@
   and the action spread of demos and pushed successes, over env steps (the self-imitation evidence);
 - ``<stem>_instance_share.png``: per-instance share of the expert batches, without and with CLIB (Fig. 5);
 - ``<stem>_per_instance.png``: per-instance train success without and with CLIB (Fig. 6);
-- ``<stem>_tsne.png``: t-SNE of D's global feature, initial demos against pushed successes (Fig. 4).
+- ``<stem>_tsne.png``: t-SNE of D's global feature, initial demos against pushed successes (Fig. 4);
+- ``<stem>_bc_loss.png``: BC's training loss and action MSE over its updates, per seed.
 """
 
 from __future__ import annotations
@@ -275,6 +276,28 @@ def plot_seed_dynamics(runs: list[dict[str, Any]], runs_dir: Path, path: Path, m
     return True
 
 
+def plot_bc_loss(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
+    """BC's ``bc/loss`` and ``bc/action_mse`` over its gradient updates, a line per run; False without BC logs."""
+    logs = [(r, cols) for r in runs if r["method"] == "BC" for cols in [_progress(runs_dir, r)]
+            if cols is not None and "bc/loss" in cols]
+    if not logs:
+        return False
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for r, cols in logs:
+        x = np.asarray(cols["time/total_timesteps"], float)
+        for ax, key in zip(axes, ("bc/loss", "bc/action_mse")):
+            y = np.asarray(cols.get(key, [np.nan] * len(x)), float)
+            ok = np.isfinite(x) & np.isfinite(y)
+            ax.plot(x[ok], y[ok], label=f"{r['reward_form']} s{r['seed']}")
+    for ax, key in zip(axes, ("bc/loss", "bc/action_mse")):
+        ax.set_xlabel("BC updates")
+        ax.set_title(key, fontsize=9)
+        ax.legend(fontsize=7)
+    axes[1].set_yscale("log")
+    _save(fig, path)
+    return True
+
+
 def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -> list[Path]:
     """Every figure the runs allow; returns the files written."""
     steps = max(r.get("env_steps", r["steps"]) for r in runs)
@@ -287,7 +310,8 @@ def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -
                      ("instance_share", lambda p: plot_instance_share(runs, runs_dir, p)),
                      ("per_instance", lambda p: plot_per_instance(runs, p)),
                      ("tsne", lambda p: plot_tsne(runs, runs_dir, p)),
-                     ("method_I_dynamics", lambda p: plot_seed_dynamics(runs, runs_dir, p))):
+                     ("method_I_dynamics", lambda p: plot_seed_dynamics(runs, runs_dir, p)),
+                     ("bc_loss", lambda p: plot_bc_loss(runs, runs_dir, p))):
         p = out / f"{stem}_{name}.png"
         if fn(p):
             written.append(p)
