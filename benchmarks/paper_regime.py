@@ -44,7 +44,7 @@ def run_name(method: str, reward_form: str, seed: int) -> str:
 def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str = str(CONFIG),
             steps: Optional[int] = None, eval_episodes: Optional[int] = None,
             overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None,
-            diagnostics: bool = False) -> dict[str, Any]:
+            diagnostics: bool = False, bc_updates: Optional[int] = None) -> dict[str, Any]:
     """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``.
 
     With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.diagnostics`' ``diag/*`` every 2000 env steps
@@ -65,6 +65,8 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     exp = base.with_method("I" if method in BASELINES else method)
     exp = exp.replace(algo=BASELINES.get(method, "gailsac"))
     exp = exp.with_hyperparams(disc_reward_form=reward_form, **(overrides or {}))
+    if method == "BC" and bc_updates:
+        exp = exp.replace(bc={**exp.bc, "n_updates": int(bc_updates)})
     # BC's budget is gradient updates (it never steps the env); the others' env steps.
     total = int(steps or exp.budget) if method != "BC" else exp.budget
     t0 = time.time()
@@ -397,6 +399,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's)")
     parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per instance and policy")
     parser.add_argument("--demos-per-instance", type=int, default=None)
+    parser.add_argument("--bc-updates", type=int, default=None, help="BC's gradient updates (default: the config's)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--tag", default="main", help="a name for a variant (runs go to runs/<tag>/)")
     parser.add_argument("--compare-with", default="noise05", metavar="TAG",
@@ -416,7 +419,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     else:
         runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,
                          steps=args.steps, eval_episodes=args.eval_episodes, overrides=_parse_overrides(args.set),
-                         demos_per_instance=args.demos_per_instance, diagnostics=args.diagnostics)
+                         demos_per_instance=args.demos_per_instance, diagnostics=args.diagnostics,
+                         bc_updates=args.bc_updates)
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
     if not runs:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
