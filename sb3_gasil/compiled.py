@@ -25,7 +25,11 @@ from torch import nn
 
 
 def policy_modules(policy: Any) -> list[nn.Module]:
-    """The modules of an SB3 SAC / TQC policy that its updates call: actor extractor and latent MLP, critic, target."""
+    """The modules of an SB3 SAC / TQC policy that its updates call: actor extractor and latent MLP, critic, target
+    (or the policy's own list, ``policy.compiled_modules()``, where it has one)."""
+    own = getattr(policy, "compiled_modules", None)
+    if callable(own):
+        return list(own())
     actor = policy.actor
     return [actor.features_extractor, actor.latent_pi, policy.critic, policy.critic_target]
 

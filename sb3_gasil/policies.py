@@ -10,16 +10,18 @@ as RLPD does; SB3's own critics have no such option.
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, Optional, cast
 
 import torch as th
 from stable_baselines3 import SAC
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.sac.policies import MultiInputPolicy, SACPolicy
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import Actor, MultiInputPolicy, SACPolicy
 from torch import nn
 
+from sb3_gasil.shared_encoder import SharedEncoder, SharedEncoderView
 from sb3_gasil.torch_layers import PointCloudExtractor
 
 
@@ -41,6 +43,32 @@ class PointCloudCritic(ContinuousCritic):
 
     def q1_forward(self, obs: Any, actions: th.Tensor) -> th.Tensor:
         return self.q_networks[0](th.cat([self._features(obs, actions), actions], dim=1))
+
+
+class SharedEncoderCritic(ContinuousCritic):
+    """Q-networks on a :class:`~sb3_gasil.shared_encoder.SharedEncoder`'s features, the action joined after pooling.
+
+    The encoder is this critic's module (so its optimizer and SB3's Polyak update of the target reach it);
+    the actor reads it through a :class:`~sb3_gasil.shared_encoder.SharedEncoderView`.
+    """
+
+    features_extractor: SharedEncoder
+
+    def forward(self, obs: Any, actions: th.Tensor) -> tuple[th.Tensor, ...]:
+        qvalue_input = th.cat([self.features_extractor.critic_features(obs), actions], dim=1)
+        return tuple(q_net(qvalue_input) for q_net in self.q_networks)
+
+    def q1_forward(self, obs: Any, actions: th.Tensor) -> th.Tensor:
+        return self.q_networks[0](th.cat([self.features_extractor.critic_features(obs), actions], dim=1))
+
+
+class SharedEncoderActor(Actor):
+    """SAC's actor on the critic's encoder, detached: features come from the view on raw observations."""
+
+    features_extractor: SharedEncoderView
+
+    def extract_features(self, obs: PyTorchObs, features_extractor: Any = None) -> th.Tensor:  # type: ignore[override]
+        return self.features_extractor(obs)
 
 
 def layer_normed(q_net: nn.Sequential) -> nn.Sequential:
@@ -103,6 +131,18 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     The critics' extractor also takes the action on every point
     (``critic_action_per_point``; impossible with a shared extractor, which the actor
     uses without an action). Every other argument is SB3's ``SACPolicy``'s.
+
+    ``shared_critic_encoder=True`` (see :mod:`sb3_gasil.shared_encoder` and ``docs/shared_encoder.md``):
+    one encoder for actor and critic, owned and trained by the critic (the critic optimizer holds its
+    parameters, the actor optimizer does not), read detached by the actor, with the target critic's own
+    copy as its Polyak average; each batch is encoded once per SAC update. The critic then takes the
+    action after pooling (``critic_action_per_point`` is off: the actor has no action to put on the
+    points). SB3's ``share_features_extractor=True`` is another thing: it encodes again on every call
+    and trains the extractor with the actor's loss only; the two cannot be combined.
+
+    :param critic_action_per_point: the critics' extractor takes the action on every point (the paper's critic)
+    :param critic_layer_norm: a LayerNorm after each hidden layer of each Q-network
+    :param shared_critic_encoder: one encoder, trained by the critic, shared with the actor (DrQ / SAC-AE style)
     """
 
     def __init__(
@@ -113,10 +153,15 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         share_features_extractor: bool = False,
         critic_action_per_point: bool = True,
         critic_layer_norm: bool = False,
+        shared_critic_encoder: bool = False,
         **kwargs: Any,
     ) -> None:
+        if shared_critic_encoder and share_features_extractor:
+            raise ValueError("shared_critic_encoder=True and share_features_extractor=True: expected at most one; "
+                             "shared_critic_encoder already shares the encoder (trained by the critic, not the actor)")
         self._init_layer_norm(critic_layer_norm)
-        self.critic_action_per_point = critic_action_per_point and not share_features_extractor
+        self.shared_critic_encoder = shared_critic_encoder
+        self.critic_action_per_point = critic_action_per_point and not share_features_extractor and not shared_critic_encoder
         super().__init__(  # type: ignore[misc]
             *args,
             features_extractor_class=features_extractor_class,
@@ -128,9 +173,52 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["critic_action_per_point"] = self.critic_action_per_point
+        data["shared_critic_encoder"] = self.shared_critic_encoder
         return data
 
+    def _build(self, lr_schedule: Schedule) -> None:
+        if not self.shared_critic_encoder:
+            super()._build(lr_schedule)
+            return
+        # The critic first: it owns the encoder the actor reads.
+        self.critic = self.make_critic()
+        self.actor = self.make_actor()
+        self.critic_target = self.make_critic()
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor.optimizer = self.optimizer_class(self.actor.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        self.critic_target.set_training_mode(False)
+        self.shared_encoder.attach(self.critic.optimizer, self.actor.optimizer)
+
+    @property
+    def shared_encoder(self) -> SharedEncoder:
+        """The online critic's encoder, which the actor reads (``shared_critic_encoder=True`` only)."""
+        if not self.shared_critic_encoder:
+            raise AttributeError("shared_encoder: this policy has shared_critic_encoder=False")
+        return cast(SharedEncoder, self.critic.features_extractor)
+
+    def make_actor(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> Actor:
+        if not self.shared_critic_encoder:
+            return super().make_actor(features_extractor)
+        view = SharedEncoderView(self.shared_encoder)
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, view)  # type: ignore[arg-type]
+        return SharedEncoderActor(**actor_kwargs).to(self.device)
+
+    def compiled_modules(self) -> list[nn.Module]:
+        """The modules ``compile=True`` compiles: with the shared encoder, the networks inside it and the
+        Q-networks (the memo around them stays eager); otherwise those of :func:`~sb3_gasil.compiled.policy_modules`."""
+        if not self.shared_critic_encoder:
+            return [self.actor.features_extractor, self.actor.latent_pi, self.critic, self.critic_target]
+        critics = [self.critic, self.critic_target]
+        return [self.actor.latent_pi, *(cast(SharedEncoder, c.features_extractor).extractor for c in critics),
+                *(q for c in critics for q in c.q_networks)]
+
     def make_critic(self, features_extractor: Optional[BaseFeaturesExtractor] = None) -> ContinuousCritic:
+        if self.shared_critic_encoder:
+            encoder = SharedEncoder(self.observation_space, self.make_features_extractor(),
+                                    normalize_images=self.normalize_images)
+            critic_kwargs = self._update_features_extractor(self.critic_kwargs, encoder)
+            return self._normed(SharedEncoderCritic(**critic_kwargs).to(self.device))
         if not self.critic_action_per_point or not issubclass(self.features_extractor_class, PointCloudExtractor):
             return super().make_critic(features_extractor)  # normed by the mixin
         extractor = self.features_extractor_class(

@@ -244,3 +244,55 @@ def test_a_checkpoint_written_on_cuda_loads_on_cpu(tmp_path, state_demos):
     assert loaded.replay_buffer.device == cpu and loaded.expert_buffer.device == cpu
     assert loaded.adversary.generated_buffer.device == cpu
     loaded.learn(20, reset_num_timesteps=False)
+
+
+CLOUD_RESUME = """
+import sys
+import numpy as np
+import sb3_gasil
+from sb3_gasil.checkpoints import load_checkpoint
+import torch
+ckpt, total, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+torch.set_num_threads(int(sys.argv[4]))
+model = load_checkpoint(ckpt, device="cpu")
+model.learn(total - model.num_timesteps, reset_num_timesteps=False)
+sys.path.insert(0, {root!r})
+from tests.test_checkpoints import _cloud_fingerprint
+np.savez(out, **_cloud_fingerprint(model))
+"""
+
+
+def _cloud_fingerprint(model) -> dict[str, np.ndarray]:
+    """Parameters (policy, target encoder included, and D), the optimizers' moments and the entropy coefficient."""
+    out = {f"policy.{k}": v.detach().cpu().numpy() for k, v in model.policy.state_dict().items()}
+    out.update({f"disc.{k}": v.detach().cpu().numpy() for k, v in model.discriminator.state_dict().items()})
+    for name, optimizer in (("actor", model.actor.optimizer), ("critic", model.critic.optimizer)):
+        for i, state in enumerate(optimizer.state_dict()["state"].values()):
+            out[f"{name}_opt.{i}"] = state["exp_avg_sq"].cpu().numpy()
+    out["log_ent_coef"] = model.log_ent_coef.detach().cpu().numpy()
+    out["n_updates"] = np.array(model._n_updates)
+    return out
+
+
+def test_resumed_run_with_the_shared_critic_encoder_equals_one_that_never_stopped(tmp_path, cloud_demos):
+    from .conftest import SMALL_CLOUD, TINY_DISC, TINY_EXTRACTOR
+
+    total, every = 96, 48
+    venv = DummyVecEnv([lambda: make_env(**SMALL_CLOUD) for _ in range(2)])
+    straight = GAILSAC("PointCloudPolicy", venv, expert_demos=cloud_demos, seed=3, device="cpu", **METHODS["I"],
+                       learning_starts=24, batch_size=16, disc_batch_size=16, buffer_size=500, expert_buffer_size=500,
+                       gradient_steps=1, disc_train_freq=4, disc_kwargs=TINY_DISC,
+                       policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+    ckpts = CheckpointCallback(every, tmp_path / "ckpt", keep=None)
+    straight.learn(total, callback=ckpts)
+    out = tmp_path / "resumed.npz"
+    import torch as th
+
+    res = subprocess.run([sys.executable, "-c", CLOUD_RESUME.format(root=str(ROOT)), str(ckpts.saved[0]), str(total), str(out),
+                          str(th.get_num_threads())], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert res.returncode == 0, res.stderr[-3000:]
+    resumed, expected = dict(np.load(out)), _cloud_fingerprint(straight)
+    assert sorted(resumed) == sorted(expected) and straight._n_updates > 0
+    assert any(k.startswith("policy.critic_target.features_extractor") for k in expected)
+    for key, value in expected.items():
+        np.testing.assert_array_equal(resumed[key], value, err_msg=key)
