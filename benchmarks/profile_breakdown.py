@@ -15,6 +15,10 @@ The parts are timed by wrapping the methods that do them on one model (no change
 - other: the rest of ``learn`` (SB3's loop, callbacks, conversions).
 
     python -m benchmarks.profile_breakdown [--steps 6400] [--method V] [--profiles pointcloud] [--cadences official]
+        [--encoders separate shared]
+
+The point-cloud profile runs once per encoder layout of its policy (``--encoders``: separate extractors,
+or ``PointCloudPolicy(shared_critic_encoder=True)``).
 """
 
 from __future__ import annotations
@@ -121,12 +125,23 @@ def timed_learn(model: Any, steps: int) -> dict[str, Any]:
             "sac_updates": int(model._n_updates) - updates0, "disc_updates": int(model.adversary.disc_updates_done) - disc0}
 
 
-def measure(profile: str, steps: int, method: str = "V", cadence: str = "official") -> dict[str, Any]:
-    """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts."""
+ENCODERS = ("separate", "shared")
+
+
+def measure(profile: str, steps: int, method: str = "V", cadence: str = "official",
+            encoder: str = "separate") -> dict[str, Any]:
+    """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts;
+    ``encoder="shared"``: the point-cloud policy with ``shared_critic_encoder=True``."""
     from sb3_gasil.zoo import ExperimentConfig
 
-    model = build(ExperimentConfig.from_yaml(PROFILES[profile]), steps, method, cadence)
-    return {"profile": profile, "method": method, "cadence": cadence, **timed_learn(model, steps)}
+    config = ExperimentConfig.from_yaml(PROFILES[profile])
+    label = profile
+    if encoder == "shared":
+        config = config.with_hyperparams(policy_kwargs={**config.hyperparams.get("policy_kwargs", {}),
+                                                        "shared_critic_encoder": True})
+        label = f"{profile}, shared encoder"
+    model = build(config, steps, method, cadence)
+    return {"profile": label, "method": method, "cadence": cadence, "encoder": encoder, **timed_learn(model, steps)}
 
 
 def plot(results: list[dict[str, Any]], path: Path) -> Path:
@@ -163,11 +178,13 @@ def table(results: list[dict[str, Any]]) -> str:
 
 
 def run(quick: bool = False, steps: int = 6400, method: str = "V", profiles: Sequence[str] = tuple(PROFILES),
-        cadences: Sequence[str] = tuple(CADENCES)) -> dict[str, Any]:
-    """Every profile at every cadence; point clouds get half the env steps of the state profile."""
+        cadences: Sequence[str] = tuple(CADENCES), encoders: Sequence[str] = ENCODERS) -> dict[str, Any]:
+    """Every profile at every cadence (the point-cloud one with each encoder layout); point clouds get
+    half the env steps of the state profile."""
     steps = 640 if quick else steps
-    results = [measure(p, steps if p == "state" else steps // 2, method, cadence)
-               for p in profiles for cadence in cadences]
+    results = [measure(p, steps if p == "state" else steps // 2, method, cadence, encoder)
+               for p in profiles for cadence in cadences
+               for encoder in (("separate",) if p == "state" else encoders)]
     return {"runs": results, "table": table(results)}
 
 
@@ -177,12 +194,15 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--method", default="V")
     parser.add_argument("--profiles", nargs="+", choices=tuple(PROFILES), default=list(PROFILES))
     parser.add_argument("--cadences", nargs="+", choices=tuple(CADENCES), default=list(CADENCES))
+    parser.add_argument("--encoders", nargs="+", choices=ENCODERS, default=list(ENCODERS),
+                        help="the point-cloud policy's encoder layouts")
     parser.add_argument("--out", default="bench_results")
     parser.add_argument("--name", default="profile_breakdown", help="file stem of the .json, .md and .png written")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = run(steps=args.steps, method=args.method, profiles=args.profiles, cadences=args.cadences)
+    res = run(steps=args.steps, method=args.method, profiles=args.profiles, cadences=args.cadences,
+              encoders=args.encoders)
     write(res, out, args.name)
     print(res["table"])
 

@@ -27,6 +27,7 @@ from benchmarks import (
     maniskill_tasks,
     profile_breakdown,
     scaling,
+    shared_encoder,
     storage_bytes,
     training_share,
 )
@@ -46,6 +47,7 @@ BENCHES: dict[str, Callable[[bool, Path], Any]] = {
     "cadence": lambda quick, out: cadence.run(quick=quick),
     "scaling": lambda quick, out: scaling.run(quick=quick, out=out),
     "compile_speed": lambda quick, out: compile_speed.run(quick=quick),
+    "shared_encoder": lambda quick, out: shared_encoder.run(quick=quick),
     "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else (1, 2)),
 }
 
@@ -56,6 +58,7 @@ WRITES_ITSELF = frozenset({"scaling", "training_share"})
 WRITERS: dict[str, Callable[[Any, Path], None]] = {
     "compile_speed": lambda result, out: write_result(out, "compile_speed", result, compile_speed.markdown(result)),
     "maniskill_tasks": maniskill_tasks.write,
+    "shared_encoder": lambda result, out: write_result(out, "shared_encoder", result, result["table"]),
     "profile_breakdown": profile_breakdown.write,
 }
 

@@ -132,16 +132,32 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             rand = sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
             out.append(_row(f"GAILSAC ({r['method']}) / random-action env steps/s, {r['task']}, {r['source']} source, "
                             f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU, "
-                            f"{r.get('torch_threads', 1)} torch thread(s)",
+                            f"{r.get('torch_threads', 1)} torch thread(s), {r.get('encoder', 'separate')} encoder(s)",
                             r["share"], f">= {t['goal']}", lambda v, g=t["goal"]: v >= g,
                             f"{r['gailsac_steps_per_s']:.0f} / {rand:.0f} env steps/s (8 envs, one process); of training's "
                             f"time: SAC update {100 * sh['SAC update']:.0f}%, env step {100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%, "
-                            f"relabelling {100 * sh['reward relabelling']:.0f}%"))
+                            f"relabelling {100 * sh['reward relabelling']:.0f}%" + _wrapper_detail(r)))
+    se = results.get("shared_encoder")
+    if se:
+        for r in se["runs"]:
+            out.append(_row(f"SAC update time, separate / shared critic encoder, {r['profile']}, batch {r['batch_size']}, "
+                            f"width {r['width']}", r["ratio"], f">= {r['goal']}", lambda v, g=r["goal"]: v >= g,
+                            f"{r['separate_ms_per_update']:.1f} / {r['shared_ms_per_update']:.1f} ms per update; "
+                            f"{r['rounds']} rounds by turns, each {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f}"))
     c = results.get("checkpoint_cost")
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
                         "report", None, f"load {c['load_seconds']} s, {c['total_mib']} MiB"))
     return out
+
+
+def _wrapper_detail(r: dict[str, Any]) -> str:
+    """``; point-cloud wrapper 0.8 ms per env step (5% of random actions)`` where it was clocked."""
+    wr = r.get("wrapper_in_random_actions")
+    if not wr:
+        return ""
+    return (f"; point-cloud wrapper {wr['ms_per_env_step']:.2f} ms per env step "
+            f"({100 * wr['share_of_random_actions']:.0f}% of random actions)")
 
 
 def _spread(r: dict[str, Any]) -> str:

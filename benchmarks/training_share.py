@@ -12,10 +12,16 @@ steps, a D phase per >= 8 episodes) with the task's id swapped in, one process t
    lands on both sides).
 
 The share is (2) / mean(1, 3): 1.0 means training costs nothing beside the env; the goal is >= 0.5.
+With ``--encoders separate shared`` step (2) is done once per encoder layout of the policy
+(separate extractors, the profile's default, and ``shared_critic_encoder=True``), by turns, between
+the same two random-action measurements. The point-cloud wrapper's own time
+(``PointCloudObservationWrapper.observation``) is clocked in the random-action runs too and
+reported per env step and as a share of the random-action time.
 ``--threads 1 2`` times each task with each torch thread count (the env steps in this one
 process either way; SB3's vector env runs the 8 scenes in turn).
 
     python -m benchmarks.training_share [--quick] [--tasks GASIL-OpenCabinetDrawer-v0 ...] [--steps 2048] [--threads 1]
+        [--encoders separate shared]
 
 Writes ``training_share.{json,md}`` and ``training_share.png`` (the parts of each task's run) to ``--out``.
 """
@@ -29,12 +35,27 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.profile_breakdown import PARTS, build, timed_learn
+from benchmarks.profile_breakdown import PARTS, Clock, build, timed_learn
 from benchmarks.profile_breakdown import plot as plot_parts
 from benchmarks.summary import write_result
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "opencabinetdrawer.yml"
 GOAL = 0.5
+#: the policy's encoder layouts: ``PointCloudPolicy``'s ``shared_critic_encoder`` off and on
+ENCODERS = {"separate": False, "shared": True}
+
+
+def wrap_pointcloud_wrappers(venv: Any, clock: Clock) -> int:
+    """Clock every ``PointCloudObservationWrapper.observation`` in ``venv``'s envs; how many were found."""
+    found = 0
+    for env in getattr(venv, "envs", []):
+        cur = env
+        while cur is not None:
+            if type(cur).__name__ == "PointCloudObservationWrapper":
+                clock.wrap(cur, "observation", "point-cloud wrapper")
+                found += 1
+            cur = getattr(cur, "env", None)
+    return found
 
 
 def random_rate(venv: Any, steps: int, seed: int = 0) -> float:
@@ -50,52 +71,75 @@ def random_rate(venv: Any, steps: int, seed: int = 0) -> float:
 
 
 def measure(task: str, steps: int, method: str = "V", learning_starts: int = 1000,
-            demos_per_instance: int = 1, threads: int = 1) -> dict[str, Any]:
+            demos_per_instance: int = 1, threads: int = 1, encoders: Sequence[str] = ("separate",),
+            reverse: bool = False) -> list[dict[str, Any]]:
+    """One task: random actions, GAILSAC with each encoder layout in turn (``reverse``: the other order),
+    random actions again; one result per encoder layout."""
     import torch as th
 
     from sb3_gasil.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(CONFIG).replace(env_id=task)
-    t0 = time.perf_counter()
-    model = build(config, steps, method, "official", learning_starts=learning_starts,
-                  demos_per_instance=demos_per_instance)
-    setup = time.perf_counter() - t0
+    models, setup = {}, {}
+    for encoder in encoders:
+        policy_kwargs = {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": ENCODERS[encoder]}
+        t0 = time.perf_counter()
+        models[encoder] = build(config.with_hyperparams(policy_kwargs=policy_kwargs), steps, method, "official",
+                                learning_starts=learning_starts, demos_per_instance=demos_per_instance)
+        setup[encoder] = time.perf_counter() - t0
     th.set_num_threads(threads)  # build() set one
     venv = config.make_train_venv(seed=1)  # its own envs: the model's episodes stay whole
     venv.reset()
+    clock = Clock()
+    n_wrappers = wrap_pointcloud_wrappers(venv, clock)
+    t0 = time.perf_counter()
     before = random_rate(venv, steps)
-    trained = timed_learn(model, steps)
+    random_seconds = time.perf_counter() - t0
+    trained = {e: timed_learn(models[e], steps) for e in (list(encoders)[::-1] if reverse else encoders)}
+    t0 = time.perf_counter()
     after = random_rate(venv, steps, seed=1)
+    random_seconds += time.perf_counter() - t0
+    wrapper_seconds = clock.seconds.get("point-cloud wrapper", 0.0)
     venv.close()
     rand = (before + after) / 2
-    return {"task": task, "method": method, "torch_threads": threads, "robot": config.env_kwargs.get("robot"),
-            "n_points": config.env_kwargs.get("n_points"), "source": config.env_kwargs.get("source"),
-            "random_steps_per_s": [before, after], "gailsac_steps_per_s": trained["env_steps_per_s"],
-            "share": trained["env_steps_per_s"] / rand, "setup_seconds": setup, "profile": trained}
+    random_steps = 2 * venv.num_envs * max(1, steps // venv.num_envs)
+    wrapper = {"wrappers": n_wrappers, "ms_per_env_step": 1e3 * wrapper_seconds / random_steps,
+               "share_of_random_actions": wrapper_seconds / random_seconds}
+    return [{"task": task, "method": method, "encoder": e, "torch_threads": threads, "robot": config.env_kwargs.get("robot"),
+             "n_points": config.env_kwargs.get("n_points"), "source": config.env_kwargs.get("source"),
+             "random_steps_per_s": [before, after], "gailsac_steps_per_s": trained[e]["env_steps_per_s"],
+             "share": trained[e]["env_steps_per_s"] / rand, "setup_seconds": setup[e], "profile": trained[e],
+             "wrapper_in_random_actions": wrapper} for e in encoders]
 
 
 def table(results: list[dict[str, Any]]) -> str:
-    lines = ["| task | torch threads | random actions, env steps/s (before / after) | GAILSAC env steps/s | share (goal >= 0.5) "
-             "| env step + wrapper | SAC update | policy inference | relabelling | D update | SAC / D updates |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| task | encoder | torch threads | random actions, env steps/s (before / after) | GAILSAC env steps/s | share (goal >= 0.5) "
+             "| env step + wrapper | SAC update | policy inference | relabelling | D update | SAC / D updates "
+             "| wrapper, ms / env step (share of random actions) |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         sh = r["profile"]["share"]
         pct = {k: f"{100 * sh[k]:.0f}%" for k in PARTS}
         env = f"{100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%"
-        lines.append(f"| {r['task']} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
+        wr = r.get("wrapper_in_random_actions")
+        wrapper = f"{wr['ms_per_env_step']:.2f} ({100 * wr['share_of_random_actions']:.0f}%)" if wr else "-"
+        lines.append(f"| {r['task']} | {r.get('encoder', 'separate')} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
                      f"| {r['gailsac_steps_per_s']:.0f} | {r['share']:.2f} | {env} | {pct['SAC update']} "
                      f"| {pct['policy inference']} | {pct['reward relabelling']} | {pct['D update']} "
-                     f"| {r['profile']['sac_updates']} / {r['profile']['disc_updates']} |")
+                     f"| {r['profile']['sac_updates']} / {r['profile']['disc_updates']} | {wrapper} |")
     return "\n".join(lines)
 
 
 def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optional[int] = None,
-        out: Optional[Path] = None, threads: Sequence[int] = (1,)) -> dict[str, Any]:
+        out: Optional[Path] = None, threads: Sequence[int] = (1,),
+        encoders: Sequence[str] = tuple(ENCODERS)) -> dict[str, Any]:
     from sb3_gasil.envs.maniskill import TASK_IDS
 
     tasks = list(tasks or (TASK_IDS[:1] if quick else TASK_IDS))
     steps = int(steps or (256 if quick else 2048))
-    results = [measure(t, steps, learning_starts=256 if quick else 1000, threads=n) for t in tasks for n in threads]
+    results = [r for i, t in enumerate(tasks) for n in threads
+               for r in measure(t, steps, learning_starts=256 if quick else 1000, threads=n, encoders=encoders,
+                                reverse=i % 2 == 1)]
     res = {"config": CONFIG.name, "steps": steps, "goal": GOAL, "runs": results, "table": table(results)}
     if out is not None:
         write(res, out)
@@ -106,7 +150,8 @@ def write(res: dict[str, Any], out: Path) -> None:
     """``training_share.{json,md,png}`` in ``out`` (the png: each run's parts as stacked bars)."""
     write_result(out, "training_share", res, res["table"])
     parts = [dict(r["profile"], profile=r["task"].replace("GASIL-", "").replace("-v0", ""),
-                  cadence=f"{r['torch_threads']} thread(s)", method=r["method"]) for r in res["runs"]]
+                  cadence=f"{r['torch_threads']} thread(s), {r.get('encoder', 'separate')}", method=r["method"])
+             for r in res["runs"]]
     plot_parts(parts, out / "training_share.png")
 
 
@@ -116,9 +161,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--tasks", nargs="+", default=None)
     parser.add_argument("--steps", type=int, default=None, help="env steps timed per side (default 2048)")
     parser.add_argument("--threads", nargs="+", type=int, default=[1], help="torch thread counts to time")
+    parser.add_argument("--encoders", nargs="+", choices=tuple(ENCODERS), default=list(ENCODERS),
+                        help="the policy's encoder layouts to time, by turns")
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args(argv)
-    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads)
+    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders)
     print(res["table"])
 
 

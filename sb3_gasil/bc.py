@@ -80,6 +80,9 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         policy_kwargs = dict(self.policy_kwargs)
+        if policy_kwargs.get("shared_critic_encoder"):
+            raise ValueError("policy_kwargs shared_critic_encoder=True: BC trains the actor alone, and that encoder is "
+                             "trained by the critic loss (the actor reads it detached); expected False for BC")
         optimizer_kwargs = {**policy_kwargs.pop("optimizer_kwargs", {}), "weight_decay": self.weight_decay}
         self.policy = self.policy_class(self.observation_space, self.action_space, self.lr_schedule,
                                         optimizer_kwargs=optimizer_kwargs, **policy_kwargs)

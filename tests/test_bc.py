@@ -41,3 +41,10 @@ def test_bc_fits_the_pointcloud_policy(cloud_demos):
     model.learn(150)
     assert model.loss(obs, actions)[1].item() < before
     assert env.action_space.contains(model.predict(env.reset(seed=0)[0])[0])
+
+
+def test_bc_refuses_the_shared_critic_encoder(cloud_demos):
+    # BC has no critic loss to train that encoder: the actor alone would fit a head on random features.
+    with pytest.raises(ValueError, match="shared_critic_encoder=True: BC trains the actor alone"):
+        BC("PointCloudPolicy", make_env(**SMALL_CLOUD), expert_demos=cloud_demos,
+           policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, shared_critic_encoder=True))

@@ -84,19 +84,36 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
     from benchmarks.summary import rows
 
     result = training_share.run(quick=True, steps=128, out=tmp_path)
-    (r,) = result["runs"]
-    assert r["task"] == "GASIL-OpenCabinetDrawer-v0" and r["n_points"] == 256 and r["source"] == "mesh"
-    assert all(rate > 0 for rate in r["random_steps_per_s"])
-    rand = sum(r["random_steps_per_s"]) / 2
-    assert r["share"] == pytest.approx(r["gailsac_steps_per_s"] / rand)
-    prof = r["profile"]
-    assert abs(sum(prof["seconds"].values()) - prof["total_seconds"]) < 1e-6
-    assert prof["seconds"]["point-cloud wrapper"] > 0 and prof["seconds"]["SAC update"] > 0
-    assert prof["sac_updates"] == 128 // 64 * 4  # the authors' cadence: 4 updates per 64 env steps
-    (row,) = [x for x in rows({"training_share": result}) if x["row"].startswith("GAILSAC (V) / random-action")]
-    assert row["goal"] == ">= 0.5" and row["met"] == (r["share"] >= 0.5)
+    assert [r["encoder"] for r in result["runs"]] == ["separate", "shared"]
+    for r in result["runs"]:
+        assert r["task"] == "GASIL-OpenCabinetDrawer-v0" and r["n_points"] == 256 and r["source"] == "mesh"
+        assert all(rate > 0 for rate in r["random_steps_per_s"])
+        rand = sum(r["random_steps_per_s"]) / 2
+        assert r["share"] == pytest.approx(r["gailsac_steps_per_s"] / rand)
+        prof = r["profile"]
+        assert abs(sum(prof["seconds"].values()) - prof["total_seconds"]) < 1e-6
+        assert prof["seconds"]["point-cloud wrapper"] > 0 and prof["seconds"]["SAC update"] > 0
+        assert prof["sac_updates"] == 128 // 64 * 4  # the authors' cadence: 4 updates per 64 env steps
+        wrapper = r["wrapper_in_random_actions"]
+        assert wrapper["wrappers"] == 8 and 0 < wrapper["share_of_random_actions"] < 1
+    share_rows = [x for x in rows({"training_share": result}) if x["row"].startswith("GAILSAC (V) / random-action")]
+    assert len(share_rows) == 2 and "shared encoder(s)" in share_rows[1]["row"]
+    for row, r in zip(share_rows, result["runs"]):
+        assert row["goal"] == ">= 0.5" and row["met"] == (r["share"] >= 0.5)
     assert (tmp_path / "training_share.png").stat().st_size > 0
-    assert "| GASIL-OpenCabinetDrawer-v0 |" in (tmp_path / "training_share.md").read_text()
+    assert "| GASIL-OpenCabinetDrawer-v0 | shared |" in (tmp_path / "training_share.md").read_text()
+
+
+def test_shared_encoder_update_timing_runs_both_layouts_by_turns():
+    from benchmarks import shared_encoder
+    from benchmarks.summary import rows
+
+    result = shared_encoder.run(quick=True)
+    (r,) = result["runs"]
+    assert r["n_points"] == 256 and r["separate_ms_per_update"] > 0 and r["shared_ms_per_update"] > 0
+    assert len(r["ratio_per_round"]) == 2
+    (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, separate / shared")]
+    assert row["value"] == r["ratio"] and row["met"] == (r["ratio"] >= 1.8)
 
 
 def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(tmp_path):

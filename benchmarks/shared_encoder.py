@@ -1,0 +1,198 @@
+"""The shared critic encoder (``PointCloudPolicy(shared_critic_encoder=True)``) beside separate extractors.
+
+Two measurements, each side by side in one process, by turns:
+
+- ``update``: the time of SB3's SAC update (``SAC.train``, one gradient step at a time, on a fixed
+  batch of the profile's own observations, so that neither sampling nor D's relabelling is in it),
+  separate / shared, on the FastDrawer point-cloud profile at 256 points and on the SAPIEN drawer
+  (``zoo_configs/opencabinetdrawer.yml``: mesh source, 256 points, batch 256); goal >= 1.8x;
+- ``learning``: Method I on ``zoo_configs/fastdrawer_pointcloud.yml``, separate and shared, one run
+  at a time (separate then shared for each seed), held-out success (deterministic and stochastic),
+  env steps and training seconds.
+
+    python -m benchmarks.shared_encoder update [--quick] [--out DIR]
+    python -m benchmarks.shared_encoder learning --seeds 0 --steps 40000 [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+from benchmarks.summary import write_result
+
+ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: the profiles of the update timing: zoo config, the env settings changed, and the batch size
+UPDATE_PROFILES: dict[str, dict[str, Any]] = {
+    "FastDrawer, 256 points": dict(config=ZOO / "fastdrawer_pointcloud.yml", env_kwargs=dict(n_points=256)),
+    "SAPIEN drawer, mesh, 256 points": dict(config=ZOO / "opencabinetdrawer.yml", env_kwargs={}),
+}
+GOAL = 1.8
+VARIANTS = ("separate", "shared")
+
+
+def _policy_kwargs(config: Any, shared: bool) -> dict[str, Any]:
+    return {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": shared}
+
+
+def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
+    """A SAC model per variant on one env of ``config``, each holding the same fixed batch of real observations."""
+    import numpy as np
+    import torch as th
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import configure
+
+    env = config.make_env()
+    models = {}
+    for variant in VARIANTS:
+        th.manual_seed(seed)
+        sac_keys = ("gamma", "tau", "learning_rate")
+        model = SAC("PointCloudPolicy", env, buffer_size=batch_size + 1, learning_starts=0, batch_size=batch_size,
+                    policy_kwargs=_policy_kwargs(config, variant == "shared"), seed=seed, device="cpu",
+                    **{k: v for k, v in config.hyperparams.items() if k in sac_keys})
+        model.set_logger(configure(None, []))
+        models[variant] = model
+    # One batch of the env's own observations (random actions), for both models.
+    rng = np.random.default_rng(seed)
+    buffer = models["separate"].replay_buffer
+    obs, _ = env.reset(seed=seed)
+    for _ in range(batch_size):
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        buffer.add({k: v[None] for k, v in obs.items()}, {k: v[None] for k, v in next_obs.items()}, action[None],
+                   np.array([reward]), np.array([terminated]), [{}])
+        obs = next_obs if not (terminated or truncated) else env.reset()[0]
+    batch = buffer.sample(batch_size)
+    env.close()
+    for model in models.values():
+        model.replay_buffer.sample = lambda *args, _batch=batch, **kwargs: _batch  # type: ignore[method-assign]
+    return models
+
+
+def _time_by_turns(fns: dict[str, Callable[[], None]], rounds: int) -> dict[str, list[float]]:
+    """Seconds of each function per round, called in turn (the order reversed every other round)."""
+    for fn in fns.values():
+        fn()  # warm-up
+    seconds: dict[str, list[float]] = {name: [] for name in fns}
+    for r in range(rounds):
+        for name in (list(fns) if r % 2 == 0 else list(fns)[::-1]):
+            t0 = time.perf_counter()
+            fns[name]()
+            seconds[name].append(time.perf_counter() - t0)
+    return seconds
+
+
+def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[str, Any]:
+    """SAC update seconds, separate and shared, on one profile (one torch thread)."""
+    import torch as th
+
+    from sb3_gasil.zoo import ExperimentConfig
+
+    th.set_num_threads(1)
+    spec = UPDATE_PROFILES[name]
+    config = ExperimentConfig.from_yaml(spec["config"])
+    config = config.replace(env_kwargs={**config.env_kwargs, **spec["env_kwargs"]})
+    batch_size = int(config.hyperparams["batch_size"])
+    models = _models(config, batch_size)
+
+    def update(model: Any) -> Callable[[], None]:
+        from stable_baselines3 import SAC
+
+        return lambda: SAC.train(model, gradient_steps=updates_per_round, batch_size=batch_size)
+
+    seconds = _time_by_turns({v: update(m) for v, m in models.items()}, rounds)
+    per_update = {v: statistics.median(s) / updates_per_round for v, s in seconds.items()}
+    ratios = [a / b for a, b in zip(seconds["separate"], seconds["shared"])]
+    return {"profile": name, "n_points": config.env_kwargs.get("n_points"), "batch_size": batch_size,
+            "width": config.hyperparams["policy_kwargs"]["features_extractor_kwargs"]["width"],
+            "rounds": rounds, "updates_per_round": updates_per_round,
+            "separate_ms_per_update": 1e3 * per_update["separate"], "shared_ms_per_update": 1e3 * per_update["shared"],
+            "ratio": per_update["separate"] / per_update["shared"], "ratio_per_round": ratios, "goal": GOAL}
+
+
+def update_table(results: list[dict[str, Any]]) -> str:
+    lines = ["| profile | batch | separate, ms / update | shared, ms / update | separate / shared (goal >= 1.8) "
+             "| per round (min-max) |", "| --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        lines.append(f"| {r['profile']} | {r['batch_size']} | {r['separate_ms_per_update']:.1f} "
+                     f"| {r['shared_ms_per_update']:.1f} | {r['ratio']:.2f} "
+                     f"| {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f} |")
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, profiles: Sequence[str] = tuple(UPDATE_PROFILES)) -> dict[str, Any]:
+    """The update timing on every profile (``quick``: FastDrawer only, two short rounds)."""
+    if quick:
+        results = [update_time(next(iter(UPDATE_PROFILES)), rounds=2, updates_per_round=1)]
+    else:
+        results = [update_time(p) for p in profiles]
+    return {"runs": results, "table": update_table(results)}
+
+
+def learning(seeds: Sequence[int], steps: int, eval_freq: Optional[int] = None,
+             out: Optional[Path] = None, name: str = "shared_encoder_learning") -> dict[str, Any]:
+    """Method I on the quick point-cloud profile, separate then shared for each seed, one run at a time."""
+    from benchmarks.learning import run_one
+    from sb3_gasil.zoo import ExperimentConfig
+
+    config = ExperimentConfig.from_yaml(ZOO / "fastdrawer_pointcloud.yml")
+    runs = []
+    t0 = time.time()
+    for seed in seeds:
+        for variant in VARIANTS:
+            extra = {"policy_kwargs": _policy_kwargs(config, variant == "shared")}
+            result = run_one("I", seed, steps, "quick", extra=extra, eval_freq=eval_freq)
+            runs.append({"variant": variant, **result})
+            print(f"{variant} seed {seed}: held-out {result['success_heldout']:.2f} / {result['success_heldout_stoch']:.2f}"
+                  f", {result['train_seconds']:.0f} s", flush=True)
+            if out is not None:  # after every run: a stopped study keeps what it did
+                _write_learning(out, name, runs, steps, seeds, time.time() - t0)
+    return _learning_summary(runs, steps, seeds, time.time() - t0)
+
+
+def _learning_summary(runs: list[dict[str, Any]], steps: int, seeds: Sequence[int], wall: float) -> dict[str, Any]:
+    rows = []
+    for r in runs:
+        rows.append(f"| {r['variant']} | {r['seed']} | {r['success_heldout']:.2f} | {r['success_heldout_stoch']:.2f} "
+                    f"| {r['success_train']:.2f} | {r['steps']} | {r['gradient_updates']} | {r['train_seconds']:.0f} "
+                    f"| {r['steps'] / r['train_seconds']:.1f} |")
+    table = "\n".join(["| encoder | seed | held-out det | held-out stoch | train det | env steps | SAC updates "
+                       "| train seconds | env steps/s |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows])
+    return {"profile": "fastdrawer_pointcloud.yml", "method": "I", "steps": steps, "seeds": list(seeds),
+            "wall_seconds": wall, "table": table, "runs": runs}
+
+
+def _write_learning(out: Path, name: str, runs: list[dict[str, Any]], steps: int, seeds: Sequence[int],
+                    wall: float) -> None:
+    summary = _learning_summary(runs, steps, seeds, wall)
+    write_result(out, name, summary, summary["table"])
+
+
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=("update", "learning"))
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--profiles", nargs="+", choices=tuple(UPDATE_PROFILES), default=list(UPDATE_PROFILES))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--eval-freq", type=int, default=None)
+    parser.add_argument("--out", default="bench_results")
+    parser.add_argument("--name", default=None)
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if args.what == "update":
+        res = run(quick=args.quick, profiles=args.profiles)
+        write_result(out, args.name or "shared_encoder_update", res, res["table"])
+    else:
+        res = learning(args.seeds, args.steps, args.eval_freq, out, args.name or "shared_encoder_learning")
+    print(res["table"])
+    print(json.dumps({k: v for k, v in res.items() if k not in ("runs", "table")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
