@@ -1,6 +1,6 @@
 """``make bench``: every benchmark, side by side, results in benchmarks/results/ (``--quick``: bench_results/).
 
-    python -m benchmarks.run_all [--quick] [--skip-learning] [--only NAME ...] [--out DIR]
+    python -m benchmarks.run_all [--quick] [--skip-learning] [--only NAME ...] [--out DIR] [--share-threads 1 2]
 
 The full run rewrites the committed tables (``benchmarks/results/summary.{json,md}`` and each
 benchmark's own files); bench-quick's tiny figures go to the git-ignored ``bench_results/``.
@@ -35,21 +35,29 @@ from benchmarks.summary import write as write_summary
 from benchmarks.summary import write_result
 from sb3_gasil.zoo import git_commit
 
-#: every benchmark, in the order ``make bench`` runs them: ``run(quick, out)``
-BENCHES: dict[str, Callable[[bool, Path], Any]] = {
-    "env_speed": lambda quick, out: env_speed.run(quick=quick),
-    "extractor_speed": lambda quick, out: extractor_speed.run(quick=quick),
-    "gail_overhead": lambda quick, out: gail_overhead.run(quick=quick),
-    "storage_bytes": lambda quick, out: storage_bytes.run(quick=quick),
-    "maniskill_tasks": lambda quick, out: maniskill_tasks.run(quick=quick),
-    "checkpoint_cost": lambda quick, out: checkpoint_cost.run(quick=quick),
-    "profile_breakdown": lambda quick, out: profile_breakdown.run(quick=quick),
-    "cadence": lambda quick, out: cadence.run(quick=quick),
-    "scaling": lambda quick, out: scaling.run(quick=quick, out=out),
-    "compile_speed": lambda quick, out: compile_speed.run(quick=quick),
-    "shared_encoder": lambda quick, out: shared_encoder.run(quick=quick),
-    "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else (1, 2)),
-}
+
+def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, Path], Any]]:
+    """Every benchmark, in the order ``make bench`` runs them: ``run(quick, out)``; ``share_threads``: the torch
+    thread counts ``training_share`` times (bench-quick: one)."""
+    threads = tuple(share_threads)
+    return {
+        "env_speed": lambda quick, out: env_speed.run(quick=quick),
+        "extractor_speed": lambda quick, out: extractor_speed.run(quick=quick),
+        "gail_overhead": lambda quick, out: gail_overhead.run(quick=quick),
+        "storage_bytes": lambda quick, out: storage_bytes.run(quick=quick),
+        "maniskill_tasks": lambda quick, out: maniskill_tasks.run(quick=quick),
+        "checkpoint_cost": lambda quick, out: checkpoint_cost.run(quick=quick),
+        "profile_breakdown": lambda quick, out: profile_breakdown.run(quick=quick),
+        "cadence": lambda quick, out: cadence.run(quick=quick),
+        "scaling": lambda quick, out: scaling.run(quick=quick, out=out),
+        "compile_speed": lambda quick, out: compile_speed.run(quick=quick),
+        "shared_encoder": lambda quick, out: shared_encoder.run(quick=quick),
+        "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else threads),
+    }
+
+
+#: every benchmark, in the order ``make bench`` runs them
+BENCHES: dict[str, Callable[[bool, Path], Any]] = benches()
 
 #: the benchmarks whose ``run(out=...)`` writes their json, tables and plots itself
 WRITES_ITSELF = frozenset({"scaling", "training_share"})
@@ -69,7 +77,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     parser.add_argument("--skip-learning", action="store_true")
     parser.add_argument("--out", default=None, help="default: benchmarks/results (bench_results with --quick)")
     parser.add_argument("--only", nargs="*", default=None, help="run only these benchmarks (by name)")
+    parser.add_argument("--share-threads", nargs="+", type=int, default=[1, 2],
+                        help="torch thread counts of training_share (default: 1 and 2)")
     args = parser.parse_args(argv)
+    all_benches = benches(args.share_threads)
     out = Path(args.out or ("bench_results" if args.quick else "benchmarks/results"))
     out.mkdir(parents=True, exist_ok=True)
     unknown = sorted(set(args.only or ()) - set(BENCHES))
@@ -77,7 +88,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"--only: no benchmark named {', '.join(unknown)}; the names: {', '.join(BENCHES)}")
     earlier = _earlier_runs(out) if args.only is not None and not args.quick else {}
     results, ran = {}, {}
-    for name, fn in BENCHES.items():
+    for name, fn in all_benches.items():
         if args.only is not None and name not in args.only:
             if name in earlier and (out / f"{name}.json").exists():
                 results[name] = json.loads((out / f"{name}.json").read_text())
