@@ -131,15 +131,15 @@ ENCODERS = ("separate", "shared")
 def measure(profile: str, steps: int, method: str = "V", cadence: str = "official",
             encoder: str = "separate") -> dict[str, Any]:
     """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts;
-    ``encoder="shared"``: the point-cloud policy with ``shared_critic_encoder=True``."""
+    ``encoder``: the point-cloud policy's ``shared_critic_encoder`` off (``"separate"``) or on (``"shared"``)."""
     from sb3_gasil.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(PROFILES[profile])
     label = profile
-    if encoder == "shared":
+    if profile != "state":  # the layout named, whatever the zoo profile's default
         config = config.with_hyperparams(policy_kwargs={**config.hyperparams.get("policy_kwargs", {}),
-                                                        "shared_critic_encoder": True})
-        label = f"{profile}, shared encoder"
+                                                        "shared_critic_encoder": encoder == "shared"})
+        label = f"{profile}, {encoder} encoder{'s' if encoder == 'separate' else ''}"
     model = build(config, steps, method, cadence)
     return {"profile": label, "method": method, "cadence": cadence, "encoder": encoder, **timed_learn(model, steps)}
 

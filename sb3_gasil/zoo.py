@@ -250,6 +250,8 @@ class ExperimentConfig:
 
         bc_cfg = {k: v for k, v in self.bc.items() if k != "n_updates"}
         bc_shared: dict[str, Any] = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
+        if "policy_kwargs" in bc_shared:  # no critic in BC to train a shared encoder: the actor keeps its own
+            bc_shared["policy_kwargs"] = {k: v for k, v in bc_shared["policy_kwargs"].items() if k != "shared_critic_encoder"}
         return BC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
 
     def write_run_files(self, out: Union[str, Path], **run: Any) -> dict[str, Any]:

@@ -26,6 +26,9 @@ GASIL-FastDrawer-v0:
       growth_steps: 3000
     policy_kwargs:
       net_arch: [128, 128]
+      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates
+      # about 2x cheaper; the critic takes the action after pooling. The paper's critic: false.
+      shared_critic_encoder: true
       features_extractor_kwargs:
         width: 32
         pointnet_hidden: [32]

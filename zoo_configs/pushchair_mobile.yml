@@ -40,6 +40,9 @@ GASIL-PushChair-v0:
     disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
     policy_kwargs:
       net_arch: [128, 128]
+      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates
+      # about 2x cheaper; the critic takes the action after pooling. The paper's critic: false.
+      shared_critic_encoder: true
       optimizer_kwargs:
         weight_decay: 5.0e-6
       features_extractor_kwargs:
