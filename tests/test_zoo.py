@@ -103,13 +103,18 @@ def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, ac
     assert model.num_timesteps >= 120 and model.action_space.shape == (action_dim,) and model._n_updates > 0
 
 
-def test_pointcloud_profiles_share_the_critic_encoder_and_bc_keeps_its_own():
+def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
     from sb3_gasil.torch_layers import PointCloudExtractor
 
-    config = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
-    assert config.hyperparams["policy_kwargs"]["shared_critic_encoder"] is True
-    paper = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "paper.yml")
-    assert paper.hyperparams["policy_kwargs"]["shared_critic_encoder"] is False  # the paper's per-point critic
+    def shared(name):
+        return ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"]["shared_critic_encoder"]
+
+    # The configs of committed rows keep their separate extractors; paper.yml the paper's per-point critic.
+    assert shared("fastdrawer_pointcloud.yml") is False and shared("opencabinetdrawer.yml") is False
+    assert shared("paper.yml") is False
+    assert shared("opencabinetdrawer_balanced.yml") is True and shared("pushchair_mobile.yml") is True
+    base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
+    config = base.with_hyperparams(policy_kwargs={**base.hyperparams["policy_kwargs"], "shared_critic_encoder": True})
     # BC has no critic to train that encoder: the zoo builds it with the actor's own extractor.
     bc = config.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
     assert isinstance(bc.policy.actor.features_extractor, PointCloudExtractor)

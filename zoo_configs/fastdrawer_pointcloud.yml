@@ -26,9 +26,9 @@ GASIL-FastDrawer-v0:
       growth_steps: 3000
     policy_kwargs:
       net_arch: [128, 128]
-      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates
-      # about 2x cheaper; the critic takes the action after pooling. The paper's critic: false.
-      shared_critic_encoder: true
+      # Separate extractors, as the committed rows made with this config had. shared_critic_encoder: true
+      # (docs/shared_encoder.md) makes SAC updates about 2x cheaper; its learning evidence is one seed so far.
+      shared_critic_encoder: false
       features_extractor_kwargs:
         width: 32
         pointnet_hidden: [32]

@@ -39,6 +39,9 @@ GASIL-OpenCabinetDrawer-v0:
       growth_steps: 64000
     policy_kwargs:
       net_arch: [128, 128]
+      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
+      # 2x cheaper; the critic takes the action after pooling (BC keeps its own extractor).
+      shared_critic_encoder: true
       optimizer_kwargs:
         weight_decay: 5.0e-6
       features_extractor_kwargs:
