@@ -111,11 +111,12 @@ class BehaviourCloningTerm:
         return self.coef + (self.coef_final - self.coef) * min(max(done, 0.0), 1.0)
 
     def attach(self, actor: Any, critic: th.nn.Module) -> None:
-        """Hook the actor's optimizer (the term's gradient before each step) and the critic (its ``|Q|``)."""
+        """Hook the actor's optimizer (the term's gradient before each step) and, for ``q_scaled``, the critic."""
         self.detach()
         self._actor = actor
-        self._handles = [actor.optimizer.register_step_pre_hook(self._before_actor_step),
-                         critic.register_forward_hook(self._after_critic_forward)]
+        self._handles = [actor.optimizer.register_step_pre_hook(self._before_actor_step)]
+        if self.weighting == "q_scaled":  # only that weighting reads |Q|: no work per critic call otherwise
+            self._handles.append(critic.register_forward_hook(self._after_critic_forward))
 
     def detach(self) -> None:
         for handle in self._handles:
