@@ -30,6 +30,7 @@ from benchmarks import (
     shared_encoder,
     storage_bytes,
     training_share,
+    wrapper_cost,
 )
 from benchmarks.summary import write as write_summary
 from benchmarks.summary import write_result
@@ -52,6 +53,7 @@ def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, 
         "scaling": lambda quick, out: scaling.run(quick=quick, out=out),
         "compile_speed": lambda quick, out: compile_speed.run(quick=quick),
         "shared_encoder": lambda quick, out: shared_encoder.run(quick=quick),
+        "wrapper_cost": lambda quick, out: wrapper_cost.run(quick=quick),
         "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else threads),
     }
 
@@ -67,6 +69,7 @@ WRITERS: dict[str, Callable[[Any, Path], None]] = {
     "compile_speed": lambda result, out: write_result(out, "compile_speed", result, compile_speed.markdown(result)),
     "maniskill_tasks": maniskill_tasks.write,
     "shared_encoder": lambda result, out: write_result(out, "shared_encoder", result, result["table"]),
+    "wrapper_cost": lambda result, out: write_result(out, "wrapper_cost", result, wrapper_cost.markdown(result)),
     "profile_breakdown": profile_breakdown.write,
 }
 

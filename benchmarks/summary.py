@@ -144,6 +144,14 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                             f"width {r['width']}", r["ratio"], f">= {r['goal']}", lambda v, g=r["goal"]: v >= g,
                             f"{r['separate_ms_per_update']:.1f} / {r['shared_ms_per_update']:.1f} ms per update; "
                             f"{r['rounds']} rounds by turns, each {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f}"))
+    w = results.get("wrapper_cost")
+    if w:
+        for r in w["rows"]:
+            ms = r["ms"]
+            out.append(_row(f"point-cloud wrapper / env step, {r['task']}, mesh source, {r['n_points']} points, "
+                            f"{r['robot']}", r["share"], f"<= {w['goal']}", lambda v, g=w["goal"]: v <= g,
+                            f"{ms['direct']:.2f} of {ms['step']:.2f} ms; with ManiSkill's batched poses "
+                            f"{ms['maniskill']:.2f} ms ({r['saving']:.1f}x), {100 * r['share_before']:.0f}% of a step"))
     c = results.get("checkpoint_cost")
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],

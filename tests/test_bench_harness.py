@@ -146,3 +146,18 @@ def test_rollout_windows_tell_a_run_that_holds_from_one_that_falls(tmp_path):
     holds = [0.1] * 49 + [0.6] * 10 + [0.3] * 20 + [0.55] * 21
     assert rollout_windows(progress("holds.csv", holds))["holds"]
     assert rollout_windows(tmp_path / "missing.csv") is None
+
+
+@pytest.mark.maniskill
+def test_wrapper_cost_times_the_wrapper_with_and_without_its_pose_reader_by_turns():
+    from benchmarks import wrapper_cost
+    from benchmarks.summary import rows
+
+    result = wrapper_cost.run(quick=True)
+    (r,) = result["rows"]
+    assert r["robot"] == "panda_fixed" and r["pose_rows"] > 10
+    assert 0 < r["ms"]["direct"] < r["ms"]["step"] and r["ms"]["maniskill"] > 0
+    assert 0 < r["share"] < 1 and 0 < r["share_before"] < 1
+    (row,) = [x for x in rows({"wrapper_cost": result}) if x["row"].startswith("point-cloud wrapper / env step")]
+    assert row["value"] == r["share"] and row["met"] == (r["share"] <= wrapper_cost.GOAL)
+    assert "| GASIL-OpenCabinetDrawer-v0 | panda_fixed |" in wrapper_cost.markdown(result)

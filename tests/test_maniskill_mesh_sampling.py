@@ -231,6 +231,10 @@ def test_a_sapien_env_builds_steps_and_reproduces_a_seeded_reset():
         for _ in range(3):
             obs, *_ = env.step(rng.uniform(-1, 1, 7).astype(np.float32))
             assert env.observation_space.contains(obs)
+        # the CPU simulation reads SAPIEN's entities directly: the same values as ManiSkill's batched poses
+        assert sampler.cpu_poses is not None
+        raw = torch.cat([obj.pose.raw_pose for obj in sampler.objects]).float()[sampler._pose_rows]
+        assert torch.equal(sampler.body_poses(), raw)
         # every pool point at its body's pose, against ManiSkill's own transform of each actor or link
         world = sampler.world_points(torch.arange(sampler.n_pool)[None])[0].numpy()
         local = sampler.local_points[0].numpy()

@@ -105,6 +105,8 @@ class MeshSampler:
         rows = [int(obj.pose.raw_pose.shape[0]) for obj in self.objects]
         offsets = np.concatenate([[0], np.cumsum(rows, dtype=np.int64)])
         self._n_pose_rows = int(offsets[-1])
+        #: the CPU simulation's direct pose reader (:class:`CpuPoseReader`), ``None`` where each step reads ``pose.raw_pose``
+        self.cpu_poses = CpuPoseReader.of(self.objects, self._n_pose_rows)
         # slots of scenes with fewer bodies than G_max read row 0: no point rides on them
         pose_rows = np.zeros((self.num_scenes, self.n_slots), np.int64)
         local = np.empty((self.num_scenes, self.n_pool, 3), np.float32)
@@ -231,6 +233,8 @@ class MeshSampler:
 
     def body_poses(self) -> torch.Tensor:
         """Current pose of every body slot of every scene, ``(B, G_max, 7)``: one read per object, one gather."""
+        if self.cpu_poses is not None:
+            return self.cpu_poses.read().to(self.device)[self._pose_rows]
         raw = torch.cat([obj.pose.raw_pose for obj in self.objects])
         if raw.shape[0] != self._n_pose_rows:
             raise RuntimeError(f"MeshSampler: expected {self._n_pose_rows} pose rows from its {len(self.objects)} "
@@ -248,6 +252,50 @@ class MeshSampler:
         """Pool points ``idx`` ``(B, N)``: world xyz ``(B, N, 3)``, rgb ``(B, N, 3)`` uint8, segmentation ids ``(B, N)``."""
         rgb = self.rgb.gather(1, idx.unsqueeze(-1).expand(-1, -1, 3))
         return self.world_points(idx), rgb, self.seg.gather(1, idx)
+
+
+class CpuPoseReader:
+    """Every pose row of a sampler's objects on the CPU simulation, read straight from SAPIEN's entities.
+
+    On ``physx_cpu`` a ManiSkill object's ``pose`` builds a batched ``Pose`` from a list of ``sapien.Pose`` (two
+    tensors made and stacked per object, about 45 us each); the mesh source reads every body each step, so that is
+    most of the wrapper's time. This reader keeps the entities of all rows, in the order of the objects' ``raw_pose``
+    rows, and copies their poses into one preallocated array: the same float32 values, one tensor per step. Every
+    row is read every step, static actors too (a task may place one at reset).
+
+    :param entities: per pose row, the entity whose ``pose`` (a ``sapien.Pose``) it is
+    """
+
+    def __init__(self, entities: Sequence[Any]) -> None:
+        self._entities = list(entities)
+        self._buffer = np.zeros((len(self._entities), 7), np.float32)
+        self._tensor = torch.from_numpy(self._buffer)  # shares the buffer's memory
+
+    @classmethod
+    def of(cls, objects: Sequence[Any], n_rows: int) -> Optional[CpuPoseReader]:
+        """A reader for ManiSkill ``objects`` (actors and links) on a CPU scene; ``None`` where it does not apply (the
+        GPU simulation, or objects that are not ManiSkill's), and those keep reading ``pose.raw_pose``."""
+        entities: list[Any] = []
+        for obj in objects:
+            scene = getattr(obj, "scene", None)
+            if scene is None or getattr(scene, "gpu_sim_enabled", True) or not hasattr(obj, "_objs"):
+                return None
+            for item in obj._objs:  # an actor's items are entities, a link's are components of one
+                entities.append(item.entity if hasattr(item, "entity") else item)
+        return cls(entities) if len(entities) == n_rows else None
+
+    def __len__(self) -> int:
+        """Pose rows read per step."""
+        return len(self._entities)
+
+    def read(self) -> torch.Tensor:
+        """The current poses, ``(rows, 7)`` float32 (positions, then (w, x, y, z) quaternions); a fresh tensor."""
+        buffer = self._buffer
+        for r, entity in enumerate(self._entities):
+            pose = entity.pose
+            buffer[r, :3] = pose.p
+            buffer[r, 3:] = pose.q
+        return self._tensor.clone()
 
 
 def pool_counts(areas: np.ndarray, n_pool: int) -> np.ndarray:
