@@ -22,24 +22,29 @@ import numpy as np
 from benchmarks.paper_regime import bootstrap_difference, load_runs, rollout_windows, run_name
 
 RESULTS = Path(__file__).resolve().parent / "results"
-#: (label, tag, method, what the tag's overrides are)
+#: (label, tag, method, what the tag's overrides are, reward form)
 VARIANTS = (
-    ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100"),
-    ("BC term, MSE, coef 300", "bc_mse300", "I", "bc_coef=300"),
-    ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_coef=10 bc_weighting=q_scaled"),
-    ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_coef=5 bc_loss=log_likelihood"),
-    ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_coef=100 bc_coef_final=10"),
-    ("II + BC term (coef 100)", "bc_mse100", "II", "bc_coef=100"),
-    ("III + BC term (coef 100)", "bc_mse100", "III", "bc_coef=100"),
-    ("IV + BC term (coef 100)", "bc_mse100", "IV", "bc_coef=100"),
-    ("V + BC term (coef 100)", "bc_mse100", "V", "bc_coef=100"),
+    ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100", "logit"),
+    ("BC term, MSE, coef 300", "bc_mse300", "I", "bc_coef=300", "logit"),
+    ("BC term, MSE, coef 300 -> 30", "bc_anneal300_30", "I", "bc_coef=300 bc_coef_final=30", "logit"),
+    ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_coef=10 bc_weighting=q_scaled", "logit"),
+    ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_coef=5 bc_loss=log_likelihood", "logit"),
+    ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_coef=100 bc_coef_final=10", "logit"),
+    *((f"{m} + BC term (coef 100)", "bc_mse100", m, "bc_coef=100", "logit") for m in ("II", "III", "IV", "V")),
+    *((f"{m} + BC term (coef 300)", "bc_mse300", m, "bc_coef=300", "logit") for m in ("II", "III", "IV", "V")),
+    *((f"{m} + BC term (coef 300), -log D reward", "bc_mse300", m, "bc_coef=300", "neg_log_d")
+      for m in ("I", "II", "III", "IV", "V")),
 )
+#: the chosen learner's rows (Methods I-V with the term at coef 300) and the form they are compared within
+CHOSEN = {"logit": ("BC term, MSE, coef 300", *(f"{m} + BC term (coef 300)" for m in ("II", "III", "IV", "V"))),
+          "neg_log_d": tuple(f"{m} + BC term (coef 300), -log D reward" for m in ("I", "II", "III", "IV", "V"))}
 KEYS = ("heldout_det", "heldout_stoch", "train_det", "train_stoch")
 
 
 def _row(label: str, runs: list[dict[str, Any]], runs_dir: Optional[Path], overrides: str) -> dict[str, Any]:
     runs = sorted(runs, key=lambda r: r["seed"])
-    row: dict[str, Any] = {"label": label, "method": runs[0]["method"], "overrides": overrides, "seeds": [r["seed"] for r in runs],
+    row: dict[str, Any] = {"label": label, "method": runs[0]["method"], "reward_form": runs[0]["reward_form"],
+                           "overrides": overrides, "seeds": [r["seed"] for r in runs],
                            "train_seconds": float(np.mean([r["train_seconds"] for r in runs])),
                            "env_steps": int(np.mean([r.get("env_steps", r["steps"]) for r in runs])),
                            "gradient_updates": int(np.mean([r.get("gradient_updates", 0) for r in runs]))}
@@ -64,32 +69,61 @@ def build(results: Path = RESULTS, seeds: Sequence[int] = (0, 1, 2, 3, 4)) -> di
     rows = [_row("BC (committed study)", base["BC"], None, ""),
             *[_row(f"{m} without the term (committed study)", base[m], None, "") for m in ("I", "II", "III", "IV", "V")
               if base[m]]]
-    for label, tag, method, overrides in VARIANTS:
+    for label, tag, method, overrides, form in VARIANTS:
         runs_dir = results / "runs" / tag
-        runs = [r for r in load_runs(runs_dir) if r["method"] == method and r["seed"] in seeds] if runs_dir.is_dir() else []
+        runs = ([r for r in load_runs(runs_dir) if r["method"] == method and r["reward_form"] == form and r["seed"] in seeds]
+                if runs_dir.is_dir() else [])
         if runs:
             rows.append(_row(label, runs, runs_dir, overrides))
     bc = next(r for r in rows if r["label"].startswith("BC ("))
     for row in rows:
-        same = [s for s in row["seeds"] if s in bc["seeds"]]
-        if row is bc or len(same) < 2:
+        if row is not bc:
+            _difference(row, bc, "BC")
+    by_label = {row["label"]: row for row in rows}
+    chosen: dict[str, Any] = {}
+    for form, labels in CHOSEN.items():
+        present = [by_label[label] for label in labels if label in by_label]
+        ref = next((r for r in present if r["method"] == "I"), None)
+        if ref is None:
             continue
-        for policy in ("det", "stoch"):
-            key = f"heldout_{policy}"
-            mine = [v for s, v in zip(row["seeds"], row[key]["per_seed"]) if s in same]
-            theirs = [v for s, v in zip(bc["seeds"], bc[key]["per_seed"]) if s in same]
-            row[f"{key}_minus_BC"] = float(np.mean(mine) - np.mean(theirs))
-            row[f"{key}_minus_BC_ci95"] = bootstrap_difference(mine, theirs)
-    return {"rows": rows}
+        for row in present:
+            if row is not ref:
+                _difference(row, ref, "I")
+            without = by_label.get(f"{row['method']} without the term (committed study)")
+            if without is not None and form == without["reward_form"]:
+                _difference(row, without, "without")
+        chosen[form] = [row["label"] for row in present]
+    return {"rows": rows, "chosen": chosen}
+
+
+def _difference(row: dict[str, Any], other: dict[str, Any], name: str) -> None:
+    """``row``'s held-out det and stoch minus ``other``'s on the seeds both have (two at least), with a 95%
+    bootstrap interval: ``heldout_<policy>_minus_<name>`` and ``..._ci95``."""
+    same = [s for s in row["seeds"] if s in other["seeds"]]
+    if len(same) < 2:
+        return
+    for policy in ("det", "stoch"):
+        key = f"heldout_{policy}"
+        mine = [v for s, v in zip(row["seeds"], row[key]["per_seed"]) if s in same]
+        theirs = [v for s, v in zip(other["seeds"], other[key]["per_seed"]) if s in same]
+        row[f"{key}_minus_{name}"] = float(np.mean(mine) - np.mean(theirs))
+        row[f"{key}_minus_{name}_ci95"] = bootstrap_difference(mine, theirs)
 
 
 def _cell(row: dict[str, Any], key: str) -> str:
     return f"{row[key]['mean']:.2f} +/- {row[key]['std']:.2f}"
 
 
+def _diff(row: dict[str, Any], key: str) -> str:
+    if key not in row:
+        return ""
+    lo, hi = row[f"{key}_ci95"]
+    return f"{row[key]:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
 def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
-    lines = ["# The behaviour-cloning term in the paper regime (FastDrawer, half expert noise, logit reward, "
-             "100k env steps, 1 SAC update per 16 env steps)", "",
+    lines = ["# The behaviour-cloning term in the paper regime (FastDrawer, half expert noise, "
+             "100k env steps, 1 SAC update per 16 env steps; logit reward unless a row says otherwise)", "",
              "Success, mean +/- std over seeds (10 episodes per instance and policy). Held-out - BC: the difference "
              "from BC's row on the same seeds, with a 95% bootstrap interval over seeds. Holds: rollout success over "
              "the last 20% of training >= 0.8 x its best 10k-step window (runs with a progress file).", "",
@@ -97,19 +131,30 @@ def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
              "held-out stoch - BC | holds | env steps | SAC updates | training s |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in study["rows"]:
-        diffs = []
-        for policy in ("det", "stoch"):
-            key = f"heldout_{policy}_minus_BC"
-            if key in row:
-                lo, hi = row[f"{key}_ci95"]
-                diffs.append(f"{row[key]:+.2f} [{lo:+.2f}, {hi:+.2f}]")
-            else:
-                diffs.append("")
+        diffs = [_diff(row, f"heldout_{policy}_minus_BC") for policy in ("det", "stoch")]
         w = row["windows"]
         holds = f"{sum(x['holds'] for x in w)} of {len(w)}" if w else ""
         lines.append(f"| {row['label']} | {len(row['seeds'])} | {_cell(row, 'heldout_det')} | {_cell(row, 'heldout_stoch')} "
                      f"| {_cell(row, 'train_det')} | {_cell(row, 'train_stoch')} | {diffs[0]} | {diffs[1]} | {holds} "
                      f"| {row['env_steps']} | {row['gradient_updates']} | {row['train_seconds']:.0f} |")
+    by_label = {row["label"]: row for row in study["rows"]}
+    for form, labels in study.get("chosen", {}).items():
+        reward = "logit reward" if form == "logit" else "-log D reward (the paper's)"
+        lines += ["", f"## Methods I-V on the chosen learner (BC term, MSE, coef 300), {reward}", "",
+                  "Does the progressive D (II), self-imitation (III), CLIB (IV) or all of them (V) add anything over "
+                  "GAIL + BC (I)? Difference from I on the same seeds, 95% bootstrap interval over seeds.", "",
+                  "| method | seeds | held-out det | held-out stoch | - I, det | - I, stoch | - without the term, det "
+                  "| - BC, det | holds | training s |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for label in labels:
+            row = by_label[label]
+            w = row["windows"]
+            holds = f"{sum(x['holds'] for x in w)} of {len(w)}" if w else ""
+            lines.append(f"| {row['method']} | {len(row['seeds'])} | {_cell(row, 'heldout_det')} | "
+                         f"{_cell(row, 'heldout_stoch')} | {_diff(row, 'heldout_det_minus_I')} | "
+                         f"{_diff(row, 'heldout_stoch_minus_I')} | {_diff(row, 'heldout_det_minus_without')} | "
+                         f"{_diff(row, 'heldout_det_minus_BC')} | {holds} | "
+                         f"{row['train_seconds']:.0f} |")
     lines += ["", "Per seed, held-out det: "]
     for row in study["rows"]:
         w = row["windows"]
@@ -128,7 +173,7 @@ def _plot(study: dict[str, Any], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(14, 5), sharey=True)
+    fig, axes = plt.subplots(1, 3, figsize=(20, 5.5), sharey=True)
     for row in study["rows"]:
         curves = [c for c in row["curves"] if c]
         if row["label"].startswith("BC ("):
@@ -140,10 +185,11 @@ def _plot(study: dict[str, Any], out: Path) -> None:
         steps = np.asarray([s for s, _ in curves[0]])
         n = min(len(c) for c in curves)
         mean = np.mean([[v for _, v in c[:n]] for c in curves], axis=0)
-        ax = axes[0] if row["method"] == "I" else axes[1]
+        ax = axes[2] if row.get("reward_form") == "neg_log_d" else axes[0] if row["method"] == "I" else axes[1]
         ax.plot(steps[:n], mean, label=f"{row['label']} ({len(curves)} seeds)")
     axes[0].set_title("Method I: without the term, and its variants")
     axes[1].set_title("Methods II-V with and without the term")
+    axes[2].set_title("Methods I-V with the term (coef 300), -log D reward")
     for ax in axes:
         ax.set_xlabel("env steps")
         ax.set_ylabel("held-out success (det, 1 episode per instance)")

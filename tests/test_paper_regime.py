@@ -79,3 +79,38 @@ def test_summary_orders_methods_and_reports_every_split_and_policy():
     row = table["logit"]["V"]
     assert row["heldout_stoch"]["mean"] == pytest.approx(0.6) and row["heldout_det"]["per_seed"] == [0.6, 0.6]
     assert np.allclose(row["heldout_det_minus_I_ci95"], (0.4, 0.4))
+
+
+def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_with_i_bc_and_no_term(tmp_path):
+
+    from benchmarks import bc_term_study
+
+    def run(method, form, seed, det):
+        return {"method": method, "reward_form": form, "seed": seed, "steps": 100, "env_steps": 100,
+                "gradient_updates": 7, "train_seconds": 1.0, "heldout_det": det, "heldout_stoch": det,
+                "train_det": det, "train_stoch": det, "heldout_det_curve": [[50, det / 2], [100, det]]}
+
+    committed = [run(m, "logit", s, v) for s in (0, 1, 2) for m, v in (("BC", 0.5), ("I", 0.2), ("V", 0.1))]
+    (tmp_path / "paper_regime_noise05.json").write_text(json.dumps({"runs": committed}))
+    runs = [run(m, form, s, v + 0.01 * s) for s in (0, 1, 2)
+            for m, form, v in (("I", "logit", 0.8), ("V", "logit", 0.6), ("I", "neg_log_d", 0.3))]
+    for r in runs:
+        d = tmp_path / "runs" / "bc_mse300" / f"{r['method']}_{r['reward_form']}_s{r['seed']}"
+        d.mkdir(parents=True)
+        (d / "result.json").write_text(json.dumps(r))
+    study = bc_term_study.build(tmp_path, seeds=(0, 1, 2))
+    rows = {row["label"]: row for row in study["rows"]}
+    i_logit, v_logit = rows["BC term, MSE, coef 300"], rows["V + BC term (coef 300)"]
+    i_neg = rows["I + BC term (coef 300), -log D reward"]
+    # the tag holds both reward forms: each row takes its own
+    assert i_logit["heldout_det"]["mean"] == pytest.approx(0.81) and i_neg["heldout_det"]["mean"] == pytest.approx(0.31)
+    assert v_logit["heldout_det_minus_I"] == pytest.approx(-0.2)
+    assert v_logit["heldout_det_minus_without"] == pytest.approx(0.51)
+    assert i_logit["heldout_det_minus_BC"] == pytest.approx(0.31)
+    lo, hi = v_logit["heldout_det_minus_I_ci95"]
+    assert lo <= -0.2 <= hi
+    assert study["chosen"] == {"logit": ["BC term, MSE, coef 300", "V + BC term (coef 300)"],
+                               "neg_log_d": ["I + BC term (coef 300), -log D reward"]}
+    text = bc_term_study.write(study, tmp_path).read_text()
+    assert "## Methods I-V on the chosen learner (BC term, MSE, coef 300), logit reward" in text
+    assert (tmp_path / "bc_term_study_heldout_curves.png").stat().st_size > 0
