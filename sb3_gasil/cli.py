@@ -26,15 +26,19 @@ import yaml
 from sb3_gasil.zoo import ConfigError, ExperimentConfig
 
 
-def _parse_env_kwargs(items: Sequence[str]) -> dict[str, Any]:
+def _parse_pairs(items: Sequence[str], flag: str = "--env-kwargs") -> dict[str, Any]:
     """``key=value`` pairs, values parsed as YAML (so numbers and booleans keep their type)."""
     out: dict[str, Any] = {}
     for item in items:
         if "=" not in item:
-            raise SystemExit(f"--env-kwargs: expected key=value, got {item!r}")
+            raise SystemExit(f"{flag}: expected key=value, got {item!r}")
         key, value = item.split("=", 1)
         out[key] = yaml.safe_load(value)
     return out
+
+
+def _parse_env_kwargs(items: Sequence[str]) -> dict[str, Any]:
+    return _parse_pairs(items, "--env-kwargs")
 
 
 def _progress_bar(total: int, desc: str):
@@ -115,6 +119,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         config = ExperimentConfig.from_yaml(args.config)
         if args.method:
             config = config.with_method(args.method)
+        if args.set:
+            try:
+                config = config.with_overrides(**_parse_pairs(args.set, "--set"))
+            except ConfigError as err:
+                raise SystemExit(f"--set: {err}") from err
         seed = args.seed
         out = Path(args.out or f"runs/{config.env_id}_{config.label}_seed{seed}")
     if args.checkpoint_freq and config.algo == "bc":
@@ -302,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="go on from RUN_DIR's newest checkpoint, with its config (other options are ignored)")
     p.add_argument("--no-best-model", action="store_true",
                    help="do not keep OUT/best_model.zip (the model of the best held-out evaluation during training)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="override the config's hyperparameters (YAML values), e.g. --set bc_coef=0 for the paper's "
+                        "method without the behaviour-cloning term; the run's config.yml keeps them")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("tune", help="Optuna sweep (GAILSAC: the discriminator settings; sacfd / bc: their own), "

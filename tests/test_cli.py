@@ -56,6 +56,28 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
     assert [e.step for e in acc.Scalars("eval/heldout_success")] == [s for s, _ in results["heldout_curve"]]
 
 
+def test_train_set_overrides_the_configs_hyperparameters_and_the_run_keeps_them(tmp_path):
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 120\n  method: I\n  policy: MlpPolicy\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 1000, bc_coef: 300}\n"
+        "  eval: {episodes_per_instance: 1}\n"
+    )
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--set", "bc_coef=50", "bc_loss=mse"]) == 0
+    kept = yaml.safe_load((out / "config.yml").read_text())
+    assert kept["GASIL-FastDrawer-v0"]["hyperparams"]["bc_coef"] == 50
+    header = (out / "progress.csv").read_text().splitlines()[0].split(",")
+    assert "train/bc_weight" in header
+    with pytest.raises(SystemExit, match="--set: .*no_such_argument"):
+        main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "no_such_argument=1"])
+    with pytest.raises(SystemExit, match="--set: expected key=value, got 'bc_coef'"):
+        main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "bc_coef"])
+
+
 def test_bad_config_is_refused_with_exit_status_2(tmp_path, capsys):
     cfg = tmp_path / "bad.yml"
     cfg.write_text("GASIL-FastDrawer-v0:\n  n_envz: 2\n")
