@@ -3,7 +3,7 @@ PY := .venv/bin/python
 PIP := .venv/bin/pip
 PKG := sb3_gasil
 
-.PHONY: install test test-slow test-maniskill lint format type docs bench bench-quick bench-paper train clean
+.PHONY: install test test-slow test-maniskill lint format type docs bench bench-quick bench-paper bench-paper-noterm train clean
 
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
@@ -49,9 +49,14 @@ bench-quick:
 
 # Methods I-V and the baselines in the paper's regime (hard FastDrawer at half expert noise, the
 # authors' cadence), 5 seeds, both reward forms: about an hour per form on 2 cores; resumable
-# (finished runs are kept in benchmarks/results/runs/noise05/; runs/main/ is the full-noise study).
+# (finished runs are kept in benchmarks/results/runs/<tag>/). bench-paper: the shipped learner, with
+# the config's BC term (runs/bc_mse300/); bench-paper-noterm: the paper's method without it, as the
+# committed study ran it (runs/noise05/; runs/main/ is the full-noise study).
 bench-paper:
-	$(PY) -m benchmarks.paper_regime --workers 2 --tag noise05
+	$(PY) -m benchmarks.paper_regime --workers 2 --tag bc_mse300 --set bc_coef=300
+
+bench-paper-noterm:
+	$(PY) -m benchmarks.paper_regime --workers 2 --tag noise05 --set bc_coef=0
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:

@@ -1,14 +1,15 @@
 """Methods I-V in the paper's regime: the authors' cadence, demo-filled expert buffers, a hard category.
 
 The regime is ``zoo_configs/fastdrawer_paper_regime.yml`` (hard FastDrawer, state observations,
-1 SAC update per 16 env steps, one D phase per >= 8 episodes, 50 demos per instance). Each run is
+1 SAC update per 16 env steps, one D phase per >= 8 episodes, 50 demos per instance; the GAIL learner
+with the config's behaviour-cloning term, ``--set bc_coef=0`` for the paper's method without it). Each run is
 its own process with one torch thread, writes SB3's ``progress.csv`` and a ``result.json`` to
 ``<out>/runs/<tag>/<method>_<form>_s<seed>/``, and is skipped when its ``result.json`` exists, so
 a study can be stopped and resumed. Success is measured with the deterministic *and* the
 stochastic policy on every train and held-out instance.
 
     python -m benchmarks.paper_regime --methods I II III IV V --seeds 0 1 2 3 4 \\
-        --reward-forms logit neg_log_d --workers 2          # make bench-paper
+        --reward-forms logit neg_log_d --workers 2 --tag bc_mse300 --set bc_coef=300   # make bench-paper
     python -m benchmarks.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
     python -m benchmarks.paper_regime --report-only          # tables and plots from the runs on disk
 

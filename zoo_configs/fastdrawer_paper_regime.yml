@@ -11,7 +11,8 @@
 # env steps so that it keeps its official place in the budget (about 2000 of 9400 D updates at
 # alpha = 0, full at about 5000: 21% and 53% of the run). SB3 gives actor and critic one learning
 # rate (3e-4); the authors' critic uses 5e-4.
-# python -m benchmarks.paper_regime runs Methods I-V on it (make bench-paper).
+# python -m benchmarks.paper_regime runs Methods I-V on it (make bench-paper: with the BC term below;
+# make bench-paper-noterm: the paper's method, without it).
 GASIL-FastDrawer-v0:
   env_kwargs:
     obs_mode: state
@@ -44,6 +45,11 @@ GASIL-FastDrawer-v0:
     disc_learning_rate: 5.0e-4
     disc_weight_decay: 5.0e-6
     disc_reward_form: logit     # the study runs neg_log_d (the paper's) too
+    # The learner that holds its peak: a behaviour-cloning term in the actor's loss (MSE to the demos'
+    # actions, weight 300, fixed). Method I, 5 seeds: 0.77 / 0.80 held-out det / stoch, no seed falls back,
+    # against 0.38 / 0.35 without it and BC's 0.58 / 0.64 (docs/bc_regularizer.md). --set bc_coef=0 gives the
+    # paper's method, as the committed study without the term (runs/noise05) ran it.
+    bc_coef: 300
     progressive_schedule:
       unit: env_steps
       stable_steps: 21000

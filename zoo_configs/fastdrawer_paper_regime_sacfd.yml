@@ -37,6 +37,7 @@ GASIL-FastDrawer-v0:
     disc_learning_rate: 5.0e-4
     disc_weight_decay: 5.0e-6
     disc_reward_form: logit     # the study runs neg_log_d (the paper's) too
+    bc_coef: 300                # the regime's GAIL learner; not a setting of this baseline
     policy_kwargs:
       net_arch: [256, 256]
       optimizer_kwargs:
