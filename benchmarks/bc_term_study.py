@@ -22,6 +22,13 @@ import numpy as np
 from benchmarks.paper_regime import bootstrap_difference, load_runs, rollout_windows, run_name
 
 RESULTS = Path(__file__).resolve().parent / "results"
+#: the processor of the committed study's runs (their result files predate the ``machine`` record)
+COMMITTED_CPU = "Intel Xeon"
+#: the processor of the tags' first runs, made before result files recorded it (the BC term's first session)
+TAG_CPU = "AMD EPYC"
+#: BC rerun on another processor (runs/<tag>/): the bar for the rows that ran there, since runs part where float
+#: rounding differs between processor families
+BC_RERUNS = ("amd_baselines",)
 #: (label, tag, method, what the tag's overrides are, reward form)
 VARIANTS = (
     ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100", "logit"),
@@ -41,10 +48,13 @@ CHOSEN = {"logit": ("BC term, MSE, coef 300", *(f"{m} + BC term (coef 300)" for 
 KEYS = ("heldout_det", "heldout_stoch", "train_det", "train_stoch")
 
 
-def _row(label: str, runs: list[dict[str, Any]], runs_dir: Optional[Path], overrides: str) -> dict[str, Any]:
+def _row(label: str, runs: list[dict[str, Any]], runs_dir: Optional[Path], overrides: str,
+         cpu: str = TAG_CPU) -> dict[str, Any]:
+    """One table row; ``cpu``: the processor of runs whose result file does not record it."""
     runs = sorted(runs, key=lambda r: r["seed"])
+    cpus = sorted({r.get("machine", {}).get("cpu") or cpu for r in runs})
     row: dict[str, Any] = {"label": label, "method": runs[0]["method"], "reward_form": runs[0]["reward_form"],
-                           "overrides": overrides, "seeds": [r["seed"] for r in runs],
+                           "overrides": overrides, "seeds": [r["seed"] for r in runs], "cpu": " + ".join(cpus),
                            "train_seconds": float(np.mean([r["train_seconds"] for r in runs])),
                            "env_steps": int(np.mean([r.get("env_steps", r["steps"]) for r in runs])),
                            "gradient_updates": int(np.mean([r.get("gradient_updates", 0) for r in runs]))}
@@ -66,18 +76,27 @@ def build(results: Path = RESULTS, seeds: Sequence[int] = (0, 1, 2, 3, 4)) -> di
     committed = json.loads((results / "paper_regime_noise05.json").read_text())["runs"]
     base = {m: [r for r in committed if r["method"] == m and r["reward_form"] == "logit" and r["seed"] in seeds]
             for m in ("BC", "I", "II", "III", "IV", "V")}
-    rows = [_row("BC (committed study)", base["BC"], None, ""),
-            *[_row(f"{m} without the term (committed study)", base[m], None, "") for m in ("I", "II", "III", "IV", "V")
-              if base[m]]]
+    rows = [_row("BC (committed study)", base["BC"], None, "", COMMITTED_CPU),
+            *[_row(f"{m} without the term (committed study)", base[m], None, "", COMMITTED_CPU)
+              for m in ("I", "II", "III", "IV", "V") if base[m]]]
     for label, tag, method, overrides, form in VARIANTS:
         runs_dir = results / "runs" / tag
         runs = ([r for r in load_runs(runs_dir) if r["method"] == method and r["reward_form"] == form and r["seed"] in seeds]
                 if runs_dir.is_dir() else [])
         if runs:
             rows.append(_row(label, runs, runs_dir, overrides))
-    bc = next(r for r in rows if r["label"].startswith("BC ("))
+    bcs = [r for r in rows if r["label"].startswith("BC (")]
+    for tag in BC_RERUNS:
+        runs_dir = results / "runs" / tag
+        runs = [r for r in load_runs(runs_dir) if r["method"] == "BC" and r["seed"] in seeds] if runs_dir.is_dir() else []
+        if runs:
+            bcs.append(_row(f"BC (rerun, {tag})", runs, None, ""))
+            rows.insert(len(bcs) - 1, bcs[-1])
     for row in rows:
+        # the bar is BC on the same processor where there is one, else the committed study's
+        bc = next((b for b in bcs if b["cpu"] == row["cpu"]), bcs[0])
         if row is not bc:
+            row["bc_label"] = bc["label"]
             _difference(row, bc, "BC")
     by_label = {row["label"]: row for row in rows}
     chosen: dict[str, Any] = {}
@@ -125,25 +144,27 @@ def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
     lines = ["# The behaviour-cloning term in the paper regime (FastDrawer, half expert noise, "
              "100k env steps, 1 SAC update per 16 env steps; logit reward unless a row says otherwise)", "",
              "Success, mean +/- std over seeds (10 episodes per instance and policy). Held-out - BC: the difference "
-             "from BC's row on the same seeds, with a 95% bootstrap interval over seeds. Holds: rollout success over "
+             "from BC's row on the same seeds and the same processor (runs part where float rounding differs), with a "
+             "95% bootstrap interval over seeds. Holds: rollout success over "
              "the last 20% of training >= 0.8 x its best 10k-step window (runs with a progress file).", "",
              "| row | seeds | held-out det | held-out stoch | train det | train stoch | held-out det - BC | "
-             "held-out stoch - BC | holds | env steps | SAC updates | training s |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "held-out stoch - BC | holds | env steps | SAC updates | training s | processor |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for row in study["rows"]:
         diffs = [_diff(row, f"heldout_{policy}_minus_BC") for policy in ("det", "stoch")]
         w = row["windows"]
         holds = f"{sum(x['holds'] for x in w)} of {len(w)}" if w else ""
         lines.append(f"| {row['label']} | {len(row['seeds'])} | {_cell(row, 'heldout_det')} | {_cell(row, 'heldout_stoch')} "
                      f"| {_cell(row, 'train_det')} | {_cell(row, 'train_stoch')} | {diffs[0]} | {diffs[1]} | {holds} "
-                     f"| {row['env_steps']} | {row['gradient_updates']} | {row['train_seconds']:.0f} |")
+                     f"| {row['env_steps']} | {row['gradient_updates']} | {row['train_seconds']:.0f} | {row['cpu']} |")
     by_label = {row["label"]: row for row in study["rows"]}
     for form, labels in study.get("chosen", {}).items():
         reward = "logit reward" if form == "logit" else "-log D reward (the paper's)"
         lines += ["", f"## Methods I-V on the chosen learner (BC term, MSE, coef 300), {reward}", "",
                   "Does the progressive D (II), self-imitation (III), CLIB (IV) or all of them (V) add anything over "
-                  "GAIL + BC (I)? Difference from I on the same seeds, 95% bootstrap interval over seeds.", "",
-                  "| method | seeds | held-out det | held-out stoch | - I, det | - I, stoch | - without the term, det "
+                  "GAIL + BC (I)? Difference from I on the same seeds, 95% bootstrap interval over seeds; the rows "
+                  "without the term ran on another processor (see the table above), BC's on the same one.", "",
+                  "| method | seeds | held-out det | held-out stoch | - I, det | - I, stoch | - without the term (committed study), det "
                   "| - BC, det | holds | training s |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
         for label in labels:
