@@ -113,4 +113,13 @@ def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_
                                "neg_log_d": ["I + BC term (coef 300), -log D reward"]}
     text = bc_term_study.write(study, tmp_path).read_text()
     assert "## Methods I-V on the chosen learner (BC term, MSE, coef 300), logit reward" in text
+    # a BC rerun on the tag runs' processor becomes their bar; the committed rows keep the committed BC
+    for s in (0, 1, 2):
+        d = tmp_path / "runs" / "amd_baselines" / f"BC_logit_s{s}"
+        d.mkdir(parents=True)
+        (d / "result.json").write_text(json.dumps({**run("BC", "logit", s, 0.7), "machine": {"cpu": "AMD EPYC"}}))
+    rows = {row["label"]: row for row in bc_term_study.build(tmp_path, seeds=(0, 1, 2))["rows"]}
+    assert rows["BC term, MSE, coef 300"]["bc_label"] == "BC (rerun, amd_baselines)"
+    assert rows["BC term, MSE, coef 300"]["heldout_det_minus_BC"] == pytest.approx(0.11)
+    assert rows["I without the term (committed study)"]["bc_label"] == "BC (committed study)"
     assert (tmp_path / "bc_term_study_heldout_curves.png").stat().st_size > 0
