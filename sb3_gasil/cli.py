@@ -37,10 +37,6 @@ def _parse_pairs(items: Sequence[str], flag: str = "--env-kwargs") -> dict[str, 
     return out
 
 
-def _parse_env_kwargs(items: Sequence[str]) -> dict[str, Any]:
-    return _parse_pairs(items, "--env-kwargs")
-
-
 def _progress_bar(total: int, desc: str):
     from tqdm import tqdm
 
@@ -51,7 +47,7 @@ def cmd_demos(args: argparse.Namespace) -> int:
     from sb3_gasil.demos import load_demos, record_expert_demos, save_demos
     from sb3_gasil.envs import has_instances, is_maniskill_id
 
-    env_kwargs = _parse_env_kwargs(args.env_kwargs)
+    env_kwargs = _parse_pairs(args.env_kwargs)
     if not has_instances(args.env):
         raise SystemExit(f"demos: {args.env} has no scripted expert of this project (it is not one of its categories); "
                          "for ManiSkill's own tasks use its motion planner: python -m "
@@ -205,7 +201,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from sb3_gasil.envs import make
     from sb3_gasil.evaluation import evaluate_success, model_policy
 
-    env = make(args.env, **{**_parse_env_kwargs(args.env_kwargs), "split": args.split})
+    env = make(args.env, **{**_parse_pairs(args.env_kwargs), "split": args.split})
     ids = env.get_wrapper_attr("instance_ids")(args.split)
     per_model: dict[str, Any] = {}
     for path in map(Path, args.model):
@@ -244,7 +240,7 @@ def cmd_convert_demos(args: argparse.Namespace) -> int:
     t0 = time.time()
     out = convert_demos(args.traj, args.out, env_id=args.env, source=args.source, n_points=args.n_points,
                         default_instance_id=args.default_instance_id, success_cut=args.success_cut, progress=progress,
-                        **_parse_env_kwargs(args.env_kwargs))
+                        **_parse_pairs(args.env_kwargs))
     bar.close()
     back = load_demos(out)
     mode = back.env_info.get("env_kwargs", {}).get("control_mode")  # type: ignore[attr-defined]

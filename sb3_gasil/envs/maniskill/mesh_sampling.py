@@ -289,13 +289,14 @@ class CpuPoseReader:
         return len(self._entities)
 
     def read(self) -> torch.Tensor:
-        """The current poses, ``(rows, 7)`` float32 (positions, then (w, x, y, z) quaternions); a fresh tensor."""
+        """The current poses, ``(rows, 7)`` float32 (positions, then (w, x, y, z) quaternions), in the reader's own
+        buffer: valid until the next read (the sampler's gather copies it)."""
         buffer = self._buffer
         for r, entity in enumerate(self._entities):
             pose = entity.pose
             buffer[r, :3] = pose.p
             buffer[r, 3:] = pose.q
-        return self._tensor.clone()
+        return self._tensor
 
 
 def pool_counts(areas: np.ndarray, n_pool: int) -> np.ndarray:
