@@ -257,6 +257,9 @@ class SuccessEvalCallback(BaseCallback):
     :param instance_ids: the instances to run (e.g. ``env.unwrapped.instance_ids("heldout")``)
     :param eval_freq: steps between evaluations
     :param episodes_per_instance: episodes per instance and evaluation
+    :param min_episodes: the fewest episodes of one evaluation: with few instances, each runs
+        ``ceil(min_episodes / len(instance_ids))`` episodes instead (a one-task env such as PushCube-v1
+        would otherwise keep its best model on a single episode's outcome)
     :param name: the split's name in the logged key
     :param seed: episode seeds start here, the same at every evaluation
     :param best_model_save_path: where to keep the model of the best evaluation so far (a ``.zip`` path, as
@@ -268,10 +271,15 @@ class SuccessEvalCallback(BaseCallback):
 
     def __init__(self, eval_env: Any, instance_ids: list[int], eval_freq: int, episodes_per_instance: int = 1,
                  name: str = "heldout", seed: int = 900_000, verbose: int = 0,
-                 best_model_save_path: Optional[Union[str, Path]] = None) -> None:
+                 best_model_save_path: Optional[Union[str, Path]] = None, min_episodes: int = 1) -> None:
         super().__init__(verbose)
         if eval_freq < 1:
             raise ValueError(f"eval_freq: expected >= 1, got {eval_freq}")
+        for key, value in (("episodes_per_instance", episodes_per_instance), ("min_episodes", min_episodes)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+        if len(instance_ids) == 0:
+            raise ValueError(f"instance_ids: no instances to evaluate on the {name!r} split")
         self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
         if self.best_model_save_path is not None and self.best_model_save_path.suffix != ".zip":
             raise ValueError(f"best_model_save_path: expected a .zip path, got {best_model_save_path}")
@@ -280,7 +288,8 @@ class SuccessEvalCallback(BaseCallback):
         self.eval_env = eval_env
         self.instance_ids = list(instance_ids)
         self.eval_freq = int(eval_freq)
-        self.episodes_per_instance = int(episodes_per_instance)
+        #: episodes per instance at each evaluation: ``episodes_per_instance``, raised to reach ``min_episodes``
+        self.episodes_per_instance = max(int(episodes_per_instance), -(-int(min_episodes) // len(self.instance_ids)))
         self.name = name
         self.seed = seed
         self.curve: list[tuple[int, float]] = []

@@ -28,6 +28,8 @@ from sb3_gasil.zoo import ExperimentConfig
 
 RESULTS = "results.json"
 BEST_MODEL = "best_model.zip"
+#: the fewest episodes of an evaluation during training, unless a config's ``eval.min_episodes`` says otherwise
+DEFAULT_MIN_EVAL_EPISODES = 10
 
 
 class Interrupted(RuntimeError):
@@ -109,8 +111,12 @@ def run_experiment(
 
     freq = int(eval_freq or config.eval.get("freq", 0) or max(1, total // 10))
     best_path = out / BEST_MODEL if keep_best_model else None
+    # At least eval.min_episodes episodes an evaluation (10 by default): one per instance on the category tasks,
+    # ten on a one-task env, whose best model would otherwise be picked on single episodes.
+    min_episodes = int(config.eval.get("min_episodes", DEFAULT_MIN_EVAL_EPISODES))
     evals = [SuccessEvalCallback(env, env.get_wrapper_attr("instance_ids")(split), freq, name=split,
-                                 best_model_save_path=best_path if split == "heldout" else None)
+                                 best_model_save_path=best_path if split == "heldout" else None,
+                                 min_episodes=min_episodes)
              for split, env in (("heldout", config.make_env("heldout")), ("train", config.make_env("train")))]
     callbacks: list[Any] = list(evals)
     if checkpoint_freq:

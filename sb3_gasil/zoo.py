@@ -31,7 +31,7 @@ import yaml
 ALGOS = ("gailsac", "sacfd", "bc")
 VEC_ENVS = ("dummy", "subproc")
 _DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
-_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance", "freq"}}
+_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
 
 
 class ConfigError(ValueError):
@@ -116,9 +116,11 @@ class ExperimentConfig:
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise self._fail(key, f"expected a positive integer, got {value!r}")
-        for key, n in (("demos", self.demos.get("episodes_per_instance", 5)), ("eval", self.eval.get("episodes_per_instance", 3))):
+        for key, n in (("demos.episodes_per_instance", self.demos.get("episodes_per_instance", 5)),
+                       ("eval.episodes_per_instance", self.eval.get("episodes_per_instance", 3)),
+                       ("eval.min_episodes", self.eval.get("min_episodes", 1))):
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-                raise self._fail(f"{key}.episodes_per_instance", f"expected a positive integer, got {n!r}")
+                raise self._fail(key, f"expected a positive integer, got {n!r}")
         methods = _methods()
         if self.method not in methods:
             raise self._fail("method", f"expected one of {sorted(methods)}, got {self.method!r}")

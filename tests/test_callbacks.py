@@ -234,3 +234,32 @@ def test_best_model_is_the_best_evaluation_not_the_last(state_demos, tmp_path, m
     assert again.best == (80, 0.6)
     with pytest.raises(ValueError, match="expected a .zip path"):
         SuccessEvalCallback(ev, [0], eval_freq=40, best_model_save_path=tmp_path / "best.pt")
+
+
+def test_evaluation_runs_at_least_min_episodes(monkeypatch):
+    import sb3_gasil.evaluation
+    from sb3_gasil.callbacks import SuccessEvalCallback
+
+    asked = []
+
+    def counted(policy, env, ids, episodes, seed=0):
+        asked.append((list(ids), episodes))
+        return {i: 0.5 for i in ids}
+
+    monkeypatch.setattr(sb3_gasil.evaluation, "evaluate_success", counted)
+    # one task: ten episodes of it; three instances: four each (12 >= 10); many instances: one each
+    assert SuccessEvalCallback(None, [0], 10, min_episodes=10).episodes_per_instance == 10
+    assert SuccessEvalCallback(None, [0, 1, 2], 10, min_episodes=10).episodes_per_instance == 4
+    assert SuccessEvalCallback(None, list(range(12)), 10, min_episodes=10).episodes_per_instance == 1
+    assert SuccessEvalCallback(None, [0, 1], 10, episodes_per_instance=3, min_episodes=4).episodes_per_instance == 3
+    cb = SuccessEvalCallback(None, [7], 10, min_episodes=10)
+    from types import SimpleNamespace
+
+    cb.model = SimpleNamespace(logger=SimpleNamespace(record=lambda *a, **k: None, dump=lambda *a, **k: None))
+    monkeypatch.setattr(sb3_gasil.evaluation, "model_policy", lambda model, deterministic: None)
+    assert cb.evaluate() == 0.5 and asked == [([7], 10)]
+    for bad in (dict(min_episodes=0), dict(episodes_per_instance=0), dict(min_episodes=2.5)):
+        with pytest.raises(ValueError, match="expected a positive integer"):
+            SuccessEvalCallback(None, [0], 10, **bad)
+    with pytest.raises(ValueError, match="no instances"):
+        SuccessEvalCallback(None, [], 10)

@@ -42,6 +42,8 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
     assert 0.0 <= results["success_heldout_stoch"] <= 1.0 and len(results["heldout_curve"]) == 10
     assert (tmp_path / "run" / "model.zip").is_file()
     assert (tmp_path / "run" / "progress.csv").is_file()
+    # One held-out instance: each evaluation during training runs eval.min_episodes (10) episodes of it.
+    assert json.loads((tmp_path / "run" / "best_model.json").read_text())["episodes_per_instance"] == 10
     # TensorBoard: the event file holds the discriminator's, CLIB's and the evaluations' scalars.
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 

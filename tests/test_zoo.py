@@ -34,6 +34,7 @@ def _write(tmp_path: Path, settings: dict, env_id: str = "GASIL-FastDrawer-v0") 
     ({"env_kwargs": [1, 2]}, r"GASIL-FastDrawer-v0.env_kwargs: expected a mapping, got list"),
     ({"demos": {"episodes": 3}}, r"GASIL-FastDrawer-v0.demos: unknown keys \['episodes'\]"),
     ({"eval": {"episodes_per_instance": -1}}, r"eval.episodes_per_instance: expected a positive integer, got -1"),
+    ({"eval": {"min_episodes": 0}}, r"eval.min_episodes: expected a positive integer, got 0"),
     ({"hyperparams": {"n_disc_updatez": 3}}, r"hyperparams.n_disc_updatez: not an argument of GAILSAC"),
     ({"hyperparams": {"self_imitation": True}}, r"hyperparams.self_imitation: is set by `method`"),
     ({"method": "I", "hyperparams": {"progressive_schedule": {"stable_steps": 5}}},
