@@ -84,7 +84,7 @@ def test_pushcube_config_trains_a_few_hundred_steps_through_the_cli(pushcube_fil
     assert env_id == "PushCube-v1" and settings["env_kwargs"]["max_episode_steps"] == 100
     # As shipped, but updates start within the few hundred steps, and one evaluation episode per split.
     settings["hyperparams"].update(learning_starts=100, batch_size=64, disc_batch_size=64)
-    settings["eval"] = {"episodes_per_instance": 1}
+    settings["eval"] = {"episodes_per_instance": 1, "min_episodes": 1}
     tiny = tmp_path / "pushcube.yml"
     tiny.write_text(yaml.safe_dump({env_id: settings}))
     run = tmp_path / "run"
