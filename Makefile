@@ -50,8 +50,9 @@ bench-quick:
 # Methods I-V and the baselines in the paper's regime (hard FastDrawer at half expert noise, the
 # authors' cadence), 5 seeds, both reward forms: about an hour per form on 2 cores; resumable
 # (finished runs are kept in benchmarks/results/runs/<tag>/). bench-paper: the shipped learner, with
-# the config's BC term (runs/bc_mse300/); bench-paper-noterm: the paper's method without it, as the
-# committed study ran it (runs/noise05/; runs/main/ is the full-noise study).
+# the config's BC term (runs/bc_mse300/; its SACfD rows get the same term: SAC + BC, the control);
+# bench-paper-noterm: the paper's method without it, as the committed study ran it (runs/noise05/;
+# runs/main/ is the full-noise study).
 bench-paper:
 	$(PY) -m benchmarks.paper_regime --workers 2 --tag bc_mse300 --set bc_coef=300
 

@@ -65,7 +65,8 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     base = ExperimentConfig.from_yaml(config)
     exp = base.with_method("I" if method in BASELINES else method)
     exp = exp.replace(algo=BASELINES.get(method, "gailsac"))
-    exp = exp.with_hyperparams(disc_reward_form=reward_form, **(overrides or {}))
+    # Each override where the algorithm reads it: SACfD's own (demo_ratio, its BC term's bc_*) in its block.
+    exp = exp.with_hyperparams(disc_reward_form=reward_form).with_overrides(**(overrides or {}))
     if method == "BC" and bc_updates:
         exp = exp.replace(bc={**exp.bc, "n_updates": int(bc_updates)})
     # BC's budget is gradient updates (it never steps the env); the others' env steps.

@@ -19,12 +19,16 @@ and the policy stays near uniform (a 4-D tanh-Gaussian has at most 4 log 2 = 2.8
 auto-tunes alpha down at its learning rate, slowly: on FastDrawer (state, 40k env steps, 9,500
 updates) alpha was still 0.06 at the end from 1.0 and no rollout succeeded; from 0.01 the
 rollouts did. Pass ``ent_coef`` to choose otherwise.
+
+With ``bc_coef > 0`` the actor's loss gets the same behaviour-cloning term as GAILSAC's
+(:mod:`sb3_gasil.bc_term`), on pairs drawn from the demo part of the replay buffer: SAC + BC on the
+sparse reward, the control that tells what GAIL's reward adds to a GAILSAC run with the term.
 """
 
 from __future__ import annotations
 
 import pathlib
-from typing import Any, ClassVar, Union
+from typing import Any, ClassVar, Optional, Union
 
 import numpy as np
 from gymnasium import spaces
@@ -33,6 +37,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_gasil.atomic import AtomicSaveMixin
+from sb3_gasil.bc_term import BehaviourCloningTerm, check_bc_args
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
@@ -51,6 +56,9 @@ class SACfD(AtomicSaveMixin, SAC):
     :param demo_ratio: share of every batch drawn from the demonstrations (RLPD: 0.5)
     :param ent_coef: SAC's entropy coefficient; ``"auto_0.01"`` auto-tunes it from 0.01 (see the module's
         docstring for why not from SAC's 1.0)
+    :param bc_coef: weight of the behaviour-cloning term in the actor's loss (0: none, plain SACfD); the
+        term and ``bc_coef_final``, ``bc_loss``, ``bc_weighting`` and ``bc_batch_size`` are GAILSAC's
+        (:mod:`sb3_gasil.bc_term`), its pairs drawn from the demonstrations
     :param kwargs: SAC's arguments, with SAC's defaults
     """
 
@@ -68,13 +76,24 @@ class SACfD(AtomicSaveMixin, SAC):
         expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
         demo_ratio: float = 0.5,
         ent_coef: Union[str, float] = "auto_0.01",
+        bc_coef: float = 0.0,
+        bc_coef_final: Optional[float] = None,
+        bc_loss: str = "mse",
+        bc_weighting: str = "fixed",
+        bc_batch_size: Optional[int] = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         if not 0.0 <= demo_ratio <= 1.0:
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
+        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size)
         self.expert_demos = expert_demos
         self.demo_ratio = demo_ratio
+        self.bc_coef = bc_coef
+        self.bc_coef_final = bc_coef_final
+        self.bc_loss = bc_loss
+        self.bc_weighting = bc_weighting
+        self.bc_batch_size = bc_batch_size
         super().__init__(policy, env, ent_coef=ent_coef, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()
@@ -92,6 +111,34 @@ class SACfD(AtomicSaveMixin, SAC):
             self.expert_demos = load_demos(self.expert_demos)
         if self.expert_demos is not None:
             self.set_expert_demos(self.expert_demos)
+        self._setup_bc_term()
+
+    def _setup_bc_term(self) -> None:
+        """The behaviour-cloning term of the actor's loss, when its weight is not 0 (as GAILSAC's)."""
+        old = getattr(self, "bc_term", None)
+        if old is not None:
+            old.detach()
+        self.bc_term: Optional[BehaviourCloningTerm] = None
+        if self.bc_coef == 0 and not self.bc_coef_final:
+            return
+        self.bc_term = BehaviourCloningTerm(
+            self.bc_coef, self.bc_coef_final, self.bc_loss, self.bc_weighting, int(self.bc_batch_size or self.batch_size),
+            self._sample_demo_pairs, lambda: self._current_progress_remaining,
+        )
+        self.bc_term.attach(self.actor, self.critic)
+
+    def _sample_demo_pairs(self, n: int) -> Any:
+        """``n`` demonstration pairs from the replay buffer's demo part (numpy's global generator, as SB3's)."""
+        demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)
+        if demo_buffer is None:
+            raise ValueError("bc_coef > 0 needs the demonstrations: pass expert_demos= (to load() too) "
+                             "or call set_expert_demos()")
+        return demo_buffer.sample(n)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        super().train(gradient_steps, batch_size)
+        if self.bc_term is not None:
+            self.bc_term.record(self.logger)
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
         """Put these demonstrations in the replay buffer's demo part (replacing any there)."""
@@ -110,7 +157,7 @@ class SACfD(AtomicSaveMixin, SAC):
         return super().learn(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "expert_demos"]
+        return [*super()._excluded_save_params(), "expert_demos", "bc_term"]
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
         demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)

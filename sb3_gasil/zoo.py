@@ -168,14 +168,15 @@ class ExperimentConfig:
 
     #: keys that belong in the ``sacfd`` / ``bc`` blocks rather than the shared ``hyperparams``
     _ALGO_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {
-        "sacfd": ("demo_ratio",),
+        "sacfd": ("demo_ratio", "bc_coef", "bc_coef_final", "bc_loss", "bc_weighting", "bc_batch_size"),
         "bc": ("weight_decay", "std_loss_coef", "n_updates"),
     }
 
     def with_overrides(self, **values: Any) -> ExperimentConfig:
-        """These values over the config's, each where the algorithm reads it: ``demo_ratio`` in the
-        ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in ``hyperparams`` (a tuned
-        value thus wins over the block's)."""
+        """These values over the config's, each where the algorithm reads it: SACfD's own (``demo_ratio``,
+        its BC term's ``bc_*``) in the ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in
+        ``hyperparams`` (a tuned value thus wins over the block's). ``hyperparams``' ``bc_*`` are GAILSAC's:
+        SACfD takes its term from its own block only, so a config shared by both sets them apart."""
         own = self._ALGO_KEYS.get(self.algo, ())
         block = {k: v for k, v in values.items() if k in own}
         config = self.with_hyperparams(**{k: v for k, v in values.items() if k not in own})

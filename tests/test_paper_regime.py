@@ -123,3 +123,19 @@ def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_
     assert rows["BC term, MSE, coef 300"]["heldout_det_minus_BC"] == pytest.approx(0.11)
     assert rows["I without the term (committed study)"]["bc_label"] == "BC (committed study)"
     assert (tmp_path / "bc_term_study_heldout_curves.png").stat().st_size > 0
+
+
+def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_path):
+    """--set bc_coef=... gives SACfD the term (SAC + BC, the control of GAILSAC + BC); the config's
+    hyperparams.bc_coef (GAILSAC's) does not."""
+    import csv
+
+    def columns(run_dir):
+        with open(run_dir / "progress.csv") as f:
+            return set(next(csv.reader(f)))
+
+    plain = paper_regime.run_one("SACfD", "logit", 0, str(tmp_path / "plain"), config=str(tiny_config), steps=400)
+    with_term = paper_regime.run_one("SACfD", "logit", 0, str(tmp_path / "term"), config=str(tiny_config), steps=400,
+                                     overrides={"bc_coef": 5.0})
+    assert with_term["overrides"] == {"bc_coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
+    assert "train/bc_loss" in columns(tmp_path / "term") and "train/bc_loss" not in columns(tmp_path / "plain")

@@ -125,3 +125,52 @@ def test_sacfd_learns_a_sparse_task_from_demos_with_its_default_temperature():
     assert float(model.log_ent_coef.exp()) == pytest.approx(0.01)
     model.learn(800)
     assert _success_rate(lambda o: model.predict(o, deterministic=True)[0], env, 10) == 1.0
+
+
+def test_sacfd_with_the_bc_term_fits_the_demos_saves_loads_and_resumes_exactly(state_demos, tmp_path):
+    """SAC + BC on the sparse reward: GAILSAC's term, on pairs from the demo part of the replay buffer."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_gasil.bc_term import bc_loss
+    from sb3_gasil.checkpoints import CheckpointCallback, load_checkpoint
+    from sb3_gasil.demos import scale_demo_actions
+
+    def model(**kw):
+        venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(2)])
+        return SACfD("MlpPolicy", venv, expert_demos=state_demos, seed=0, learning_starts=40, batch_size=32,
+                     buffer_size=2000, device="cpu", policy_kwargs=dict(net_arch=[32]), **kw)
+
+    assert model().bc_term is None, "off by default: plain SACfD"
+    scaled = scale_demo_actions(state_demos, model().action_space)
+    obs = th.as_tensor(np.concatenate([t.obs[:-1] for t in scaled.trajectories]))
+    act = th.as_tensor(np.concatenate([t.actions for t in scaled.trajectories]))
+    straight = model(bc_coef=50.0, learning_rate=1e-3)
+    with th.no_grad():
+        before = float(bc_loss(straight.actor, obs, act))
+    ckpts = CheckpointCallback(100, tmp_path / "ckpt", keep=None)
+    straight.learn(200, callback=ckpts)
+    with th.no_grad():
+        after = float(bc_loss(straight.actor, obs, act))
+    assert after < 0.5 * before, (before, after)
+    assert straight.logger.name_to_value["train/bc_weight"] == 50.0
+    assert straight.logger.name_to_value["train/bc_loss"] > 0
+    # Without the term, the same run leaves the actor farther from the demos' actions.
+    plain = model(learning_rate=1e-3)
+    plain.learn(200)
+    with th.no_grad():
+        assert float(bc_loss(plain.actor, obs, act)) > after
+    # save / load keep the term; a checkpoint resumes to the very same parameters.
+    straight.save(tmp_path / "m.zip")
+    loaded = SACfD.load(tmp_path / "m.zip", env=model().get_env(), expert_demos=state_demos)
+    assert loaded.bc_term is not None and loaded.bc_coef == 50.0
+    resumed = load_checkpoint(ckpts.saved[0], device="cpu")
+    assert resumed.num_timesteps == 100 and resumed.bc_term is not None
+    resumed.learn(200 - resumed.num_timesteps, reset_num_timesteps=False)
+    assert resumed._n_updates == straight._n_updates > 0
+    for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
+        th.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+    with pytest.raises(ValueError, match="bc_coef"):
+        model(bc_coef=-1.0)
+    bare = SACfD("MlpPolicy", make_env(**SMALL_STATE), learning_starts=0, bc_coef=1.0)
+    with pytest.raises(ValueError, match="needs the demonstrations"):
+        bare._sample_demo_pairs(4)

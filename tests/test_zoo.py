@@ -119,3 +119,16 @@ def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
     # BC has no critic to train that encoder: the zoo builds it with the actor's own extractor.
     bc = config.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
     assert isinstance(bc.policy.actor.features_extractor, PointCloudExtractor)
+
+
+def test_overrides_go_where_the_algorithm_reads_them(tmp_path, state_demos):
+    """hyperparams' bc_* are GAILSAC's; SACfD's term is set in its own block, where --set puts it."""
+    config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "algo": "sacfd",
+                                                          "hyperparams": {**TINY["hyperparams"], "bc_coef": 300.0}}))
+    assert config.build_model(0, state_demos, verbose=0).bc_term is None, "GAILSAC's bc_coef is not SACfD's"
+    tuned = config.with_overrides(bc_coef=30.0, demo_ratio=0.25, gamma=0.9)
+    assert tuned.sacfd == {"bc_coef": 30.0, "demo_ratio": 0.25} and tuned.hyperparams["gamma"] == 0.9
+    model = tuned.build_model(0, state_demos, verbose=0)
+    assert model.bc_coef == 30.0 and model.bc_term is not None and model.demo_ratio == 0.25
+    gail = ExperimentConfig.from_yaml(_write(tmp_path, TINY)).with_overrides(bc_coef=30.0)
+    assert gail.hyperparams["bc_coef"] == 30.0 and "bc_coef" not in gail.sacfd
