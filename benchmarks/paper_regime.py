@@ -23,6 +23,7 @@ import argparse
 import csv
 import json
 import multiprocessing as mp
+import signal
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
@@ -210,6 +211,10 @@ def run_study(methods: Sequence[str], seeds: Sequence[int], reward_forms: Sequen
                       f"train det {res['train_det']:.2f} stoch {res['train_stoch']:.2f} "
                       f"({res['train_seconds']:.0f} s training)", flush=True)
     return load_runs(runs_dir)
+
+
+def _exit_on_signal(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
 
 
 def load_runs(runs_dir: Path) -> list[dict[str, Any]]:
@@ -415,6 +420,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    # `kill` (SIGTERM) ends the study as Ctrl-C does: the pool's exit stops its workers, which would
+    # otherwise go on training runs whose results nobody collects.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     if args.report_only:
         compact_runs(out / "runs" / args.tag)
         runs = load_runs(out / "runs" / args.tag)
