@@ -4,7 +4,7 @@ The regime is ``zoo_configs/fastdrawer_paper_regime.yml`` (hard FastDrawer, stat
 1 SAC update per 16 env steps, one D phase per >= 8 episodes, 50 demos per instance; the GAIL learner
 with the config's behaviour-cloning term, ``--set bc_coef=0`` for the paper's method without it). Each run is
 its own process with one torch thread, writes SB3's ``progress.csv`` and a ``result.json`` to
-``<out>/runs/<tag>/<method>_<form>_s<seed>/``, and is skipped when its ``result.json`` exists, so
+``<out>/runs/<tag>/<method>_<form>_s<seed>/`` (with the final ``model.zip``), and is skipped when its ``result.json`` exists, so
 a study can be stopped and resumed. Success is measured with the deterministic *and* the
 stochastic policy on every train and held-out instance.
 
@@ -89,6 +89,8 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     t0 = time.time()
     model.learn(total, callback=callbacks, log_interval=500 if method == "BC" else exp.log_interval)
     train_seconds = time.time() - t0 - sum(curve.seconds)
+    # Kept beside result.json for later looks at the trained policy (not committed: *.zip is ignored).
+    model.save(out / "model.zip")
 
     episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
     result: dict[str, Any] = {

@@ -44,6 +44,9 @@ def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
     iv = next(r for r in runs if r["method"] == "IV")
     assert "pushed_episodes" in iv and "tsne" not in iv
     iv_dir = out / "runs" / "tiny" / "IV_logit_s0"
+    from sb3_gasil import GAILSAC
+
+    assert GAILSAC.load(iv_dir / "model.zip").num_timesteps >= 900, "the final model is kept beside result.json"
     if iv["pushed_episodes"]:
         assert (iv_dir / "tsne.npz").is_file(), "D's t-SNE input sits beside result.json"
     # A second call finds every result on disk and runs nothing.
