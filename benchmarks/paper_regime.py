@@ -46,11 +46,17 @@ def run_name(method: str, reward_form: str, seed: int) -> str:
 def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str = str(CONFIG),
             steps: Optional[int] = None, eval_episodes: Optional[int] = None,
             overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None,
-            diagnostics: bool = False, bc_updates: Optional[int] = None) -> dict[str, Any]:
+            diagnostics: bool = False, bc_updates: Optional[int] = None,
+            validation_demos: int = 0) -> dict[str, Any]:
     """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``.
 
     With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.diagnostics`' ``diag/*`` every 2000 env steps
-    (it draws no random numbers, so the run is the same as without).
+    (it draws no random numbers, so the run is the same as without). With ``validation_demos`` = n, n fresh
+    expert episodes per instance are recorded on the held-out and on the training instances (seeds apart from
+    the training demos'), and the policy's action error on each is logged 20 times over the run
+    (``eval/heldout_demos_action_mse``, ``eval/train_demos_action_mse``: a validation loss, see
+    :class:`~sb3_gasil.callbacks.DemoActionErrorCallback`); recorded before the model is built, they leave the
+    run as it would be without them.
     """
     import torch as th
     from stable_baselines3.common.logger import configure
@@ -75,6 +81,13 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     t0 = time.time()
     demos = exp.record_demos(seed=1_000_000 + 10_000 * seed, episodes_per_instance=demos_per_instance)
     demo_seconds = time.time() - t0
+    validation: dict[str, Any] = {}
+    if validation_demos:  # before the model: building it seeds the global generators afresh
+        from sb3_gasil.demos import record_expert_demos
+
+        for split, offset in (("heldout", 3_000_000), ("train", 4_000_000)):
+            validation[split] = record_expert_demos(exp.make_env(split), int(validation_demos), split=split,
+                                                    seed=offset + 10_000 * seed)
     model = exp.build_model(seed, demos, verbose=0)
     model.set_logger(configure(str(out), ["csv"]))
     heldout_env = exp.make_env("heldout")
@@ -82,6 +95,11 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     curve = SuccessEvalCallback(heldout_env, heldout_env.unwrapped.instance_ids("heldout"),  # type: ignore[attr-defined]
                                 eval_freq=max(1, total // 10), episodes_per_instance=1)
     callbacks: list[Any] = [curve]
+    if validation_demos:
+        from sb3_gasil.callbacks import DemoActionErrorCallback
+
+        callbacks += [DemoActionErrorCallback(fresh, eval_freq=max(1, total // 20), name=f"{split}_demos")
+                      for split, fresh in validation.items()]
     if diagnostics and method not in BASELINES:
         from sb3_gasil.diagnostics import AdversarialDiagnosticsCallback
 
@@ -96,6 +114,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     result: dict[str, Any] = {
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
         "overrides": overrides or {}, "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
+        "validation_demos": {split: len(d) for split, d in validation.items()},
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
         "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),
         "heldout_det_curve": curve.curve,
@@ -417,6 +436,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="GAILSAC argument overrides")
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("--validation-demos", type=int, default=0, metavar="N",
+                        help="N fresh expert episodes per held-out and per training instance, and the policy's "
+                             "action error on them over the run (a validation loss)")
     parser.add_argument("--diagnostics", action="store_true",
                         help="log sb3_gasil.diagnostics' diag/* (Q and D's reward on demos and policy, ...) in each run")
     args = parser.parse_args(argv)
@@ -432,6 +454,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,
                          steps=args.steps, eval_episodes=args.eval_episodes, overrides=_parse_overrides(args.set),
                          demos_per_instance=args.demos_per_instance, diagnostics=args.diagnostics,
+                         validation_demos=args.validation_demos,
                          bc_updates=args.bc_updates)
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
     if not runs:

@@ -9,6 +9,8 @@
 - ``<stem>_per_instance.png``: per-instance train success without and with CLIB (Fig. 6);
 - ``<stem>_tsne.png``: t-SNE of D's global feature, initial demos against pushed successes (Fig. 4);
 - ``<stem>_bc_loss.png``: BC's training loss and action MSE over its updates, per seed.
+- ``<stem>_validation.png``: the action error on fresh expert episodes of the training and held-out
+  instances over training, beside BC's training error (runs made with ``--validation-demos``).
 """
 
 from __future__ import annotations
@@ -298,6 +300,31 @@ def plot_bc_loss(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool
     return True
 
 
+def plot_validation(runs: list[dict[str, Any]], runs_dir: Path, path: Path) -> bool:
+    """The policy's action error on its training batches (BC) and on fresh expert episodes of the training and
+    the held-out instances (``--validation-demos``), over training, a panel per run; False without them."""
+    logs = [(r, cols) for r in runs for cols in [_progress(runs_dir, r)]
+            if cols is not None and "eval/heldout_demos_action_mse" in cols]
+    if not logs:
+        return False
+    fig, axes = plt.subplots(1, len(logs), figsize=(4.2 * len(logs), 3.2), squeeze=False)
+    for ax, (r, cols) in zip(axes[0], logs):
+        x = np.asarray(cols["time/total_timesteps"], float)
+        for key, label in (("bc/action_mse", "training batches"), ("eval/train_demos_action_mse", "fresh, train instances"),
+                           ("eval/heldout_demos_action_mse", "fresh, held-out instances")):
+            y = np.asarray(cols.get(key, [np.nan] * len(x)), float)
+            ok = np.isfinite(x) & np.isfinite(y)
+            if ok.any():
+                ax.plot(x[ok], y[ok], marker="." if key.startswith("eval") else None, label=label)
+        ax.set_yscale("log")
+        ax.set_xlabel("BC updates" if r["method"] == "BC" else "env steps")
+        ax.set_title(f"{r['method']} {r['reward_form']} s{r['seed']}: held-out det {r['heldout_det']:.2f}", fontsize=9)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("action MSE (deterministic, [-1, 1] scale)")
+    _save(fig, path)
+    return True
+
+
 def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -> list[Path]:
     """Every figure the runs allow; returns the files written."""
     steps = max(r.get("env_steps", r["steps"]) for r in runs)
@@ -311,7 +338,8 @@ def plot_all(runs: list[dict[str, Any]], runs_dir: Path, out: Path, stem: str) -
                      ("per_instance", lambda p: plot_per_instance(runs, p)),
                      ("tsne", lambda p: plot_tsne(runs, runs_dir, p)),
                      ("method_I_dynamics", lambda p: plot_seed_dynamics(runs, runs_dir, p)),
-                     ("bc_loss", lambda p: plot_bc_loss(runs, runs_dir, p))):
+                     ("bc_loss", lambda p: plot_bc_loss(runs, runs_dir, p)),
+                     ("validation", lambda p: plot_validation(runs, runs_dir, p))):
         p = out / f"{stem}_{name}.png"
         if fn(p):
             written.append(p)

@@ -353,3 +353,89 @@ class SuccessEvalCallback(BaseCallback):
              "episodes_per_instance": self.episodes_per_instance, "deterministic": True}, indent=1))
         if self.verbose:
             print(f"new best {self.name} success {success:.3f} at {self.num_timesteps} steps: {self.best_model_save_path}")
+
+
+class DemoActionErrorCallback(BaseCallback):
+    """How far the policy's deterministic action is from demonstrations it is not trained on, every
+    ``eval_freq`` steps: a validation loss for behaviour cloning, and a measure of drift for GAILSAC.
+
+    Logged as ``eval/<name>_action_mse`` (the mean squared error in the policy's [-1, 1] action scale,
+    over the demo steps and the action dimensions, as :class:`~sb3_gasil.bc.BC`'s ``bc/action_mse`` on its
+    training batches) and, per action dimension, ``eval/<name>_action_mse/<d>`` (csv and TensorBoard, not
+    stdout). Demos of held-out instances tell overfitting to the training instances from underfitting:
+    a training loss that keeps falling while this one rises. Steps are env steps for the RL algorithms
+    and gradient updates for BC; no random number is drawn, so training runs as it would without it.
+
+    :param demos: the demonstrations to measure on (a :class:`~sb3_gasil.demos.DemoDataset` or ``.h5`` path)
+    :param eval_freq: steps between measurements
+    :param name: the key's name
+    :param max_transitions: measure on at most this many demo steps (a fixed, seeded subset)
+    :param batch_size: demo steps per forward pass
+    :param seed: picks the subset
+    """
+
+    def __init__(self, demos: Any, eval_freq: int, name: str = "val", max_transitions: int = 4096,
+                 batch_size: int = 512, seed: int = 0, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        for key, value in (("eval_freq", eval_freq), ("max_transitions", max_transitions), ("batch_size", batch_size)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+        self.demos = demos
+        self.eval_freq = int(eval_freq)
+        self.name = name
+        self.max_transitions = int(max_transitions)
+        self.batch_size = int(batch_size)
+        self.seed = seed
+        #: ``(step, mse)`` of each measurement
+        self.curve: list[tuple[int, float]] = []
+        self._data: Optional[tuple[Any, np.ndarray]] = None
+        self._next = self.eval_freq
+
+    def _init_callback(self) -> None:
+        from sb3_gasil.demos import demos_for, scale_demo_actions
+
+        demos = demos_for(self.demos, self.model.observation_space, self.model.action_space)  # type: ignore[arg-type]
+        if len(demos) == 0:
+            raise ValueError(f"{self.name}: no demonstrations to measure the policy's action error on")
+        data = scale_demo_actions(demos, self.model.action_space).transitions()  # type: ignore[arg-type]
+        n = len(data["actions"])
+        idx = np.sort(np.random.default_rng(self.seed).choice(n, size=min(n, self.max_transitions), replace=False))
+        obs = data["obs"]
+        self._data = ({k: v[idx] for k, v in obs.items()} if isinstance(obs, dict) else obs[idx],
+                      data["actions"][idx].astype(np.float32))
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.measure()
+        return True
+
+    def action_errors(self) -> np.ndarray:
+        """The squared error of each action dimension, averaged over the demo steps, ``(action_dim,)``."""
+        from sb3_gasil.storage import to_torch_obs
+
+        assert self._data is not None, "the callback is not initialised (init_callback(model) first)"
+        obs, actions = self._data
+        actor = self.model.policy.actor  # type: ignore[union-attr]
+        was_training = actor.training
+        actor.set_training_mode(False)
+        total = np.zeros(actions.shape[1])
+        try:
+            with th.no_grad():
+                for start in range(0, len(actions), self.batch_size):
+                    sl = slice(start, start + self.batch_size)
+                    batch = {k: v[sl] for k, v in obs.items()} if isinstance(obs, dict) else obs[sl]
+                    pred = actor(to_torch_obs(batch, self.model.device), deterministic=True).cpu().numpy()
+                    total += ((pred - actions[sl]) ** 2).sum(axis=0)
+        finally:
+            actor.set_training_mode(was_training)
+        return total / len(actions)
+
+    def measure(self) -> float:
+        per_dim = self.action_errors()
+        mse = float(per_dim.mean())
+        self.curve.append((int(self.num_timesteps), mse))
+        self.logger.record(f"eval/{self.name}_action_mse", mse)
+        for d, value in enumerate(per_dim):
+            self.logger.record(f"eval/{self.name}_action_mse/{d}", float(value), exclude="stdout")
+        return mse

@@ -263,3 +263,41 @@ def test_evaluation_runs_at_least_min_episodes(monkeypatch):
             SuccessEvalCallback(None, [0], 10, **bad)
     with pytest.raises(ValueError, match="no instances"):
         SuccessEvalCallback(None, [], 10)
+
+
+def test_demo_action_error_is_a_validation_loss_that_leaves_training_alone(state_demos, tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil.bc import BC
+    from sb3_gasil.callbacks import DemoActionErrorCallback
+    from sb3_gasil.demos import record_expert_demos, scale_demo_actions
+
+    from .conftest import SMALL_STATE, make_env
+
+    held_out = record_expert_demos(make_env(**SMALL_STATE, split="heldout"), 2, split="heldout", seed=7)
+
+    def bc(folder):
+        model = BC("MlpPolicy", make_env(**SMALL_STATE), expert_demos=state_demos, seed=0, batch_size=32,
+                   policy_kwargs=dict(net_arch=[32]))
+        model.set_logger(configure(str(folder), ["csv"]))
+        return model
+
+    watched, plain = bc(tmp_path / "watched"), bc(tmp_path / "plain")
+    cb = DemoActionErrorCallback(held_out, eval_freq=50, name="heldout_demos")
+    watched.learn(200, callback=cb, log_interval=50)
+    plain.learn(200, log_interval=50)
+    for a, b in zip(watched.policy.parameters(), plain.policy.parameters()):
+        assert th.equal(a, b), "measuring draws nothing and trains nothing"
+    assert [step for step, _ in cb.curve] == [50, 100, 150, 200]
+    assert cb.curve[-1][1] < cb.curve[0][1], "BC on these demos brings the policy nearer held-out demos too"
+    # The value is the deterministic action's squared error in the policy's action scale.
+    scaled = scale_demo_actions(held_out, watched.action_space)
+    obs = np.concatenate([t.obs[:-1] for t in scaled.trajectories])
+    act = np.concatenate([t.actions for t in scaled.trajectories])
+    pred, _ = watched.predict(obs, deterministic=True)
+    pred = (pred - watched.action_space.low) / (watched.action_space.high - watched.action_space.low) * 2 - 1
+    assert cb.curve[-1][1] == pytest.approx(float(np.mean((pred - act) ** 2)), rel=1e-4)
+    header = (tmp_path / "watched" / "progress.csv").read_text().splitlines()[0].split(",")
+    assert "eval/heldout_demos_action_mse" in header and "eval/heldout_demos_action_mse/0" in header
+    with pytest.raises(ValueError, match="eval_freq"):
+        DemoActionErrorCallback(held_out, eval_freq=0)

@@ -142,3 +142,15 @@ def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_
                                      overrides={"bc_coef": 5.0})
     assert with_term["overrides"] == {"bc_coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
     assert "train/bc_loss" in columns(tmp_path / "term") and "train/bc_loss" not in columns(tmp_path / "plain")
+
+
+def test_validation_demos_give_a_validation_loss_and_its_plot(tiny_config, tmp_path):
+    from benchmarks.plot_paper_regime import plot_validation
+
+    runs_dir = tmp_path / "runs" / "val"
+    r = paper_regime.run_one("BC", "logit", 0, str(runs_dir / "BC_logit_s0"), config=str(tiny_config),
+                             validation_demos=1)
+    assert r["validation_demos"] == {"heldout": 2, "train": 4}
+    header = (runs_dir / "BC_logit_s0" / "progress.csv").read_text().splitlines()[0].split(",")
+    assert {"eval/heldout_demos_action_mse", "eval/train_demos_action_mse"} <= set(header), header
+    assert plot_validation([r], runs_dir, tmp_path / "v.png") and (tmp_path / "v.png").stat().st_size > 1000
