@@ -148,3 +148,22 @@ class BehaviourCloningTerm:
             logger.record("train/bc_loss", float(np.mean(self._losses)))
             logger.record("train/bc_weight", float(np.mean(self._weights)))
         self._losses, self._weights = [], []
+
+
+def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]]) -> Optional[BehaviourCloningTerm]:
+    """The term of an SB3 SAC-family ``model``'s ``bc_*`` attributes, attached to its actor and critic.
+
+    Detaches the model's earlier term first (a rebuilt model, new demonstrations); ``None`` when the weight is 0.
+
+    :param sample: makes the function that draws the term's expert pairs (called only when there is a term)
+    """
+    old = getattr(model, "bc_term", None)
+    if old is not None:
+        old.detach()
+    if model.bc_coef == 0 and not model.bc_coef_final:
+        return None
+    term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
+                                int(model.bc_batch_size or model.batch_size), sample(),
+                                lambda: model._current_progress_remaining)
+    term.attach(model.actor, model.critic)
+    return term

@@ -36,7 +36,7 @@ from stable_baselines3.common.type_aliases import MaybeCallback
 
 from sb3_gasil.adversarial import DiscriminatorTrainer
 from sb3_gasil.atomic import AtomicSaveMixin
-from sb3_gasil.bc_term import BehaviourCloningTerm, check_bc_args
+from sb3_gasil.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
 from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILDictReplayBuffer, GAILReplayBuffer, is_relabelling_buffer
 from sb3_gasil.callbacks import SelfImitationCallback
 from sb3_gasil.compiled import check_can_compile, compile_in_place, discriminator_modules, policy_modules
@@ -327,18 +327,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     def _setup_bc_term(self) -> None:
         """The behaviour-cloning term of the actor's loss (:mod:`sb3_gasil.bc_term`), when its weight is not 0."""
-        old = getattr(self, "bc_term", None)
-        if old is not None:
-            old.detach()
-        self.bc_term: Optional[BehaviourCloningTerm] = None
-        if self.bc_coef == 0 and not self.bc_coef_final:
-            return
-        sample = self._bc_sampler()
-        self.bc_term = BehaviourCloningTerm(
-            self.bc_coef, self.bc_coef_final, self.bc_loss, self.bc_weighting,
-            int(self.bc_batch_size or self.batch_size), sample, lambda: self._current_progress_remaining,
-        )
-        self.bc_term.attach(self.actor, self.critic)  # type: ignore[attr-defined]
+        self.bc_term: Optional[BehaviourCloningTerm] = attach_bc_term(self, self._bc_sampler)
 
     def _bc_sampler(self) -> Any:
         """Draws the BC term's expert pairs: from B_E, or from :attr:`bc_demo_store` (the demonstrations alone).

@@ -37,7 +37,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_gasil.atomic import AtomicSaveMixin
-from sb3_gasil.bc_term import BehaviourCloningTerm, check_bc_args
+from sb3_gasil.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
@@ -115,17 +115,7 @@ class SACfD(AtomicSaveMixin, SAC):
 
     def _setup_bc_term(self) -> None:
         """The behaviour-cloning term of the actor's loss, when its weight is not 0 (as GAILSAC's)."""
-        old = getattr(self, "bc_term", None)
-        if old is not None:
-            old.detach()
-        self.bc_term: Optional[BehaviourCloningTerm] = None
-        if self.bc_coef == 0 and not self.bc_coef_final:
-            return
-        self.bc_term = BehaviourCloningTerm(
-            self.bc_coef, self.bc_coef_final, self.bc_loss, self.bc_weighting, int(self.bc_batch_size or self.batch_size),
-            self._sample_demo_pairs, lambda: self._current_progress_remaining,
-        )
-        self.bc_term.attach(self.actor, self.critic)
+        self.bc_term: Optional[BehaviourCloningTerm] = attach_bc_term(self, lambda: self._sample_demo_pairs)
 
     def _sample_demo_pairs(self, n: int) -> Any:
         """``n`` demonstration pairs from the replay buffer's demo part (numpy's global generator, as SB3's)."""
