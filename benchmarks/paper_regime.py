@@ -62,7 +62,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     from stable_baselines3.common.logger import configure
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.callbacks import SuccessEvalCallback
+    from sb3_gasil.callbacks import DemoActionErrorCallback, SuccessEvalCallback
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.zoo import ExperimentConfig
 
@@ -95,11 +95,8 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     curve = SuccessEvalCallback(heldout_env, heldout_env.unwrapped.instance_ids("heldout"),  # type: ignore[attr-defined]
                                 eval_freq=max(1, total // 10), episodes_per_instance=1)
     callbacks: list[Any] = [curve]
-    if validation_demos:
-        from sb3_gasil.callbacks import DemoActionErrorCallback
-
-        callbacks += [DemoActionErrorCallback(fresh, eval_freq=max(1, total // 20), name=f"{split}_demos")
-                      for split, fresh in validation.items()]
+    callbacks += [DemoActionErrorCallback(fresh, eval_freq=max(1, total // 20), name=f"{split}_demos")
+                  for split, fresh in validation.items()]
     if diagnostics and method not in BASELINES:
         from sb3_gasil.diagnostics import AdversarialDiagnosticsCallback
 

@@ -26,7 +26,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_gasil.expert_buffers import AnyExpertBuffer, InstanceBalancedExpertBuffer
-from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs
+from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, index_obs, stack_obs, to_torch_obs
 from sb3_gasil.type_aliases import NpObs
 
 
@@ -244,6 +244,12 @@ class SelfImitationCallback(BaseCallback):
         self._last_seen_timesteps = None
 
 
+def _check_positive_ints(**values: Any) -> None:
+    for key, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+
+
 class SuccessEvalCallback(BaseCallback):
     """Success rate on a split's instances every ``eval_freq`` steps, logged as ``eval/<name>_success``.
 
@@ -275,9 +281,7 @@ class SuccessEvalCallback(BaseCallback):
         super().__init__(verbose)
         if eval_freq < 1:
             raise ValueError(f"eval_freq: expected >= 1, got {eval_freq}")
-        for key, value in (("episodes_per_instance", episodes_per_instance), ("min_episodes", min_episodes)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+        _check_positive_ints(episodes_per_instance=episodes_per_instance, min_episodes=min_episodes)
         if len(instance_ids) == 0:
             raise ValueError(f"instance_ids: no instances to evaluate on the {name!r} split")
         self.best_model_save_path = None if best_model_save_path is None else Path(best_model_save_path)
@@ -377,9 +381,7 @@ class DemoActionErrorCallback(BaseCallback):
     def __init__(self, demos: Any, eval_freq: int, name: str = "val", max_transitions: int = 4096,
                  batch_size: int = 512, seed: int = 0, verbose: int = 0) -> None:
         super().__init__(verbose)
-        for key, value in (("eval_freq", eval_freq), ("max_transitions", max_transitions), ("batch_size", batch_size)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{key}: expected a positive integer, got {value!r}")
+        _check_positive_ints(eval_freq=eval_freq, max_transitions=max_transitions, batch_size=batch_size)
         self.demos = demos
         self.eval_freq = int(eval_freq)
         self.name = name
@@ -400,9 +402,7 @@ class DemoActionErrorCallback(BaseCallback):
         data = scale_demo_actions(demos, self.model.action_space).transitions()  # type: ignore[arg-type]
         n = len(data["actions"])
         idx = np.sort(np.random.default_rng(self.seed).choice(n, size=min(n, self.max_transitions), replace=False))
-        obs = data["obs"]
-        self._data = ({k: v[idx] for k, v in obs.items()} if isinstance(obs, dict) else obs[idx],
-                      data["actions"][idx].astype(np.float32))
+        self._data = (index_obs(data["obs"], idx), data["actions"][idx].astype(np.float32))
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
@@ -412,8 +412,6 @@ class DemoActionErrorCallback(BaseCallback):
 
     def action_errors(self) -> np.ndarray:
         """The squared error of each action dimension, averaged over the demo steps, ``(action_dim,)``."""
-        from sb3_gasil.storage import to_torch_obs
-
         assert self._data is not None, "the callback is not initialised (init_callback(model) first)"
         obs, actions = self._data
         actor = self.model.policy.actor  # type: ignore[union-attr]
@@ -424,8 +422,7 @@ class DemoActionErrorCallback(BaseCallback):
             with th.no_grad():
                 for start in range(0, len(actions), self.batch_size):
                     sl = slice(start, start + self.batch_size)
-                    batch = {k: v[sl] for k, v in obs.items()} if isinstance(obs, dict) else obs[sl]
-                    pred = actor(to_torch_obs(batch, self.model.device), deterministic=True).cpu().numpy()
+                    pred = actor(to_torch_obs(index_obs(obs, sl), self.model.device), deterministic=True).cpu().numpy()
                     total += ((pred - actions[sl]) ** 2).sum(axis=0)
         finally:
             actor.set_training_mode(was_training)
