@@ -414,7 +414,7 @@ class DemoActionErrorCallback(BaseCallback):
         """The squared error of each action dimension, averaged over the demo steps, ``(action_dim,)``."""
         assert self._data is not None, "the callback is not initialised (init_callback(model) first)"
         obs, actions = self._data
-        actor = self.model.policy.actor  # type: ignore[union-attr]
+        actor: Any = self.model.policy.actor  # type: ignore[union-attr]
         was_training = actor.training
         actor.set_training_mode(False)
         total = np.zeros(actions.shape[1])

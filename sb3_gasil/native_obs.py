@@ -21,6 +21,8 @@ The points of a frame are kept by the same rule as the live point sources
 agree: ``sampling="balanced"`` (the default) gives the task masks 2/3 of the
 points, each mask at least ceil(N / 24) or all of its points; ``"area"`` draws
 uniformly over the valid points (the earlier draw; the same when there are no masks).
+``origin="tcp"`` measures the points from the gripper as the live wrapper's
+``point_origin="tcp"`` does, reading the TCP from ``obs/extra/tcp_pose``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from sb3_gasil.point_sampling import AREA, BALANCED, balanced_choice, check_samp
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY
 
 NATIVE_GROUPS = ("agent", "extra", "pointcloud")
+ORIGINS = ("world", "tcp")  # as the live wrapper's (sb3_gasil.envs.maniskill.pointcloud, which needs SAPIEN)
 STATE_GROUPS = ("agent", "extra")
 
 
@@ -53,6 +56,8 @@ class NativeLayout:
     :param seed: seeds the point draw; frame ``t`` of episode ``e`` draws with ``(seed, e, t)``
     :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (uniform over the valid
         points), see :mod:`sb3_gasil.point_sampling`; a point in several masks' ids counts for the last of them
+    :param origin: ``"world"`` (the file's frame) or ``"tcp"`` (each point minus the TCP position of its frame,
+        ``obs/extra/tcp_pose[:, :3]``, as the live wrapper's ``point_origin="tcp"``)
     """
 
     n_points: int = 1200
@@ -60,11 +65,14 @@ class NativeLayout:
     exclude_ids: tuple[int, ...] = ()
     seed: int = 0
     sampling: str = BALANCED
+    origin: str = "world"
 
     def __post_init__(self) -> None:
         if self.n_points < 1:
             raise ValueError(f"n_points: expected >= 1, got {self.n_points}")
         check_sampling(self.sampling)
+        if self.origin not in ORIGINS:
+            raise ValueError(f"origin: expected one of {ORIGINS}, got {self.origin!r}")
         object.__setattr__(self, "part_ids", tuple(tuple(int(i) for i in ids) for ids in self.part_ids))
         object.__setattr__(self, "exclude_ids", tuple(int(i) for i in self.exclude_ids))
 
@@ -87,6 +95,7 @@ class NativeLayout:
         if len(rgb) != frames or len(seg) != frames or len(state) != frames:
             raise DemoFormatError(source, f"expected {frames} frames in every observation key, got rgb {len(rgb)}, "
                                   f"segmentation {len(seg)}, state {len(state)}", episode, "obs")
+        shift = self._tcp(obs, source, episode, frames) if self.origin == "tcp" else np.zeros((frames, 3), np.float32)
         n, k = self.n_points, len(self.part_ids)
         out: dict[str, np.ndarray] = {XYZ_KEY: np.zeros((frames, n, 3), np.float32), RGB_KEY: np.zeros((frames, n, 3), np.uint8),
                MASK_KEY: np.zeros((frames, n, k), bool), STATE_KEY: state}
@@ -100,11 +109,23 @@ class NativeLayout:
                 idx = rng.choice(keep, n, replace=len(keep) < n)
             else:
                 idx = keep[balanced_choice(self._groups(seg[t, keep]), k, n, rng)]
-            out[XYZ_KEY][t] = xyzw[t, idx, :3]
+            out[XYZ_KEY][t] = xyzw[t, idx, :3] - shift[t]
             out[RGB_KEY][t] = rgb[t, idx]
             for j, ids in enumerate(self.part_ids):
                 out[MASK_KEY][t, :, j] = np.isin(seg[t, idx], ids)
         return out
+
+    @staticmethod
+    def _tcp(obs: h5py.Group, source: str, episode: int, frames: int) -> np.ndarray:
+        """Each frame's TCP position, ``(frames, 3)``, for ``origin="tcp"``."""
+        node = obs.get("extra/tcp_pose")
+        if not isinstance(node, h5py.Dataset):
+            raise DemoFormatError(source, "origin='tcp' reads the TCP from obs/extra/tcp_pose, which this file lacks "
+                                  "(use origin='world')", episode, "obs/extra/tcp_pose")
+        pose = node[()]
+        if pose.shape != (frames, 7):
+            raise DemoFormatError(source, f"expected shape ({frames}, 7), got {pose.shape}", episode, "obs/extra/tcp_pose")
+        return pose[:, :3].astype(np.float32)
 
     def _groups(self, seg: np.ndarray) -> np.ndarray:
         """Each point's task mask (the last whose ids hold its segmentation id), ``K`` for none."""
@@ -115,7 +136,7 @@ class NativeLayout:
 
     @staticmethod
     def _state(obs: h5py.Group, source: str, episode: int) -> np.ndarray:
-        parts = []
+        parts: list[np.ndarray] = []
         for group_name in STATE_GROUPS:
             group = obs.get(group_name)
             if group is None:
@@ -125,6 +146,9 @@ class NativeLayout:
                 if not isinstance(node, h5py.Dataset):
                     raise DemoFormatError(source, "expected a dataset, got a group", episode, f"obs/{group_name}/{key}")
                 value = node[()]
+                if parts and len(value) != len(parts[0]):
+                    raise DemoFormatError(source, f"expected {len(parts[0])} frames as the state's first key, got "
+                                          f"{len(value)}", episode, f"obs/{group_name}/{key}")
                 parts.append(value.reshape(len(value), -1).astype(np.float32))
         if not parts:
             raise DemoFormatError(source, f"expected robot state under obs/agent or obs/extra, found {sorted(obs.keys())}",

@@ -108,9 +108,31 @@ def test_the_subsampling_draws_every_scene_at_once_and_is_seeded():
     assert few.shape == (2, 20) and int(few.max()) < 5, "with replacement when there are fewer candidates than N"
 
 
+@pytest.mark.parametrize("task,robot", [("GASIL-OpenCabinetDrawer-v0", "panda_fixed"), ("GASIL-PushChair-v0", "mobile")])
+def test_the_tcp_origin_moves_every_point_by_minus_the_tcp_and_keeps_the_masks(task, robot):
+    frames = {}
+    for origin in ("world", "tcp"):
+        env = make_env(task, source="mesh", n_points=256, robot=robot, point_origin=origin)
+        obs, _ = env.reset(seed=4)
+        obs, *_ = env.step(env.action_space.sample() * 0 + 0.3)
+        base = env.unwrapped
+        links = base.tcp_links() if hasattr(base, "tcp_links") else [base.agent.tcp]
+        tcp = np.mean([link.pose.p[0].numpy() for link in links], axis=0)
+        assert len(links) == (2 if "Chair" in task else 1)
+        frames[origin] = (obs, tcp)
+        env.close()
+    (world, tcp), (moved, tcp_again) = frames["world"], frames["tcp"]
+    np.testing.assert_allclose(tcp, tcp_again, atol=1e-6)
+    np.testing.assert_allclose(moved["xyz"], world["xyz"] - tcp, atol=1e-5)
+    for key in ("mask", "rgb", "state"):
+        np.testing.assert_array_equal(moved[key], world[key])
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="source"):
         make_env("GASIL-OpenCabinetDrawer-v0", source="lidar")
+    with pytest.raises(ValueError, match="origin.*'base'"):
+        make_env("GASIL-OpenCabinetDrawer-v0", point_origin="base")
     import gymnasium as gym
 
     raw = gym.make("GASIL-OpenCabinetDrawer-v0", obs_mode="none", num_envs=1)

@@ -63,3 +63,25 @@ def test_the_area_draw_is_the_earlier_uniform_one(native_obs):
         np.testing.assert_array_equal(out["xyz"][t], xyzw[t, idx, :3])
     with pytest.raises(ValueError, match="sampling"):
         NativeLayout(sampling="even")
+
+
+def test_the_tcp_origin_moves_each_frame_by_its_tcp_and_needs_one(native_obs):
+    path, _, _ = native_obs
+    world = NativeLayout(n_points=256, part_ids=((DRAWER,), (HANDLE,)), exclude_ids=(GROUND,), seed=2)
+    tcp = NativeLayout(n_points=256, part_ids=((DRAWER,), (HANDLE,)), exclude_ids=(GROUND,), seed=2, origin="tcp")
+    with h5py.File(path, "r+") as f:
+        with pytest.raises(Exception, match="obs/extra/tcp_pose"):
+            tcp.read(f["obs"], str(path), 0)
+        pose = np.zeros((3, 7), np.float32)
+        pose[:, :3] = [[0.1, 0.2, 0.3], [0.0, -0.5, 1.0], [2.0, 0.0, 0.0]]
+        pose[:, 3] = 1.0
+        f["obs"].create_dataset("extra/tcp_pose", data=pose)
+        a, b = world.read(f["obs"], str(path), 0), tcp.read(f["obs"], str(path), 0)
+        del f["obs/extra/tcp_pose"]
+        f["obs"].create_dataset("extra/tcp_pose", data=pose[:2])
+        with pytest.raises(Exception, match=r"obs/extra/tcp_pose.*expected 3 frames|expected 3 frames.*obs/extra/tcp_pose"):
+            tcp.read(f["obs"], str(path), 0)
+    np.testing.assert_allclose(b["xyz"], a["xyz"] - pose[:, None, :3], atol=1e-6)
+    np.testing.assert_array_equal(b["mask"], a["mask"])
+    with pytest.raises(ValueError, match="origin"):
+        NativeLayout(origin="hand")

@@ -154,3 +154,22 @@ def test_validation_demos_give_a_validation_loss_and_its_plot(tiny_config, tmp_p
     header = (runs_dir / "BC_logit_s0" / "progress.csv").read_text().splitlines()[0].split(",")
     assert {"eval/heldout_demos_action_mse", "eval/train_demos_action_mse"} <= set(header), header
     assert plot_validation([r], runs_dir, tmp_path / "v.png") and (tmp_path / "v.png").stat().st_size > 1000
+
+
+def test_expert_gap_reruns_a_runs_evaluation_and_asks_the_expert_on_both_drives(tiny_config, tmp_path):
+    from benchmarks import expert_gap
+
+    run_dir = tmp_path / "runs" / "gap" / "BC_logit_s0"
+    r = paper_regime.run_one("BC", "logit", 0, str(run_dir), config=str(tiny_config))
+    out = tmp_path / "gap"
+    expert_gap.main(["--run-dir", str(run_dir), "--episodes", "1", "--out", str(out)])
+    rows = json.loads(out.with_suffix(".json").read_text())
+    assert [row["drive"] for row in rows] == ["policy", "expert"]
+    own, shown = rows
+    assert own["matches_run_evaluation"], "the policy's episodes are the run's own evaluation"
+    assert own["success"] == r["train_det"] and own["episodes"] == 4
+    assert shown["success"] == 1.0 and "matches_run_evaluation" not in shown
+    for row in rows:
+        assert sum(b["steps"] for b in row["by_phase"].values()) == row["steps"] > 0
+        assert row["closing"] is None, "FastDrawer has no handle probe"
+    assert out.with_suffix(".png").stat().st_size > 1000 and "| policy | train |" in out.with_suffix(".md").read_text()

@@ -91,6 +91,11 @@ class _Expert:
     def reset(self) -> None:
         self.state = _Waypoints(self.FIRST_PHASE)
 
+    @property
+    def phase(self) -> str:
+        """The step of the episode's plan the expert is at (``"align"``, ``"approach"``, ...)."""
+        return self.state.phase
+
 
 class CabinetExpert(_Expert):
     """Opens the target drawer or door of a :class:`~sb3_gasil.envs.maniskill.cabinet._CabinetEnv`.

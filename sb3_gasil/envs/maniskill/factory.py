@@ -14,7 +14,7 @@ from mani_skill.utils.wrappers.record import RecordEpisode
 import sb3_gasil.envs.maniskill.bimanual  # noqa: F401  (registers the GASIL tasks)
 import sb3_gasil.envs.maniskill.cabinet  # noqa: F401
 from sb3_gasil.envs.maniskill.base import MOBILE, CategoryTaskEnv
-from sb3_gasil.envs.maniskill.pointcloud import SOURCES, PointCloudObservationWrapper
+from sb3_gasil.envs.maniskill.pointcloud import SOURCES, WORLD, PointCloudObservationWrapper, check_origin
 from sb3_gasil.point_sampling import BALANCED, check_sampling
 
 OBS_MODES = ("pointcloud", "state")
@@ -72,24 +72,27 @@ def task_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs_mode: str, pointcloud_seed: int,
-                     sampling: str = BALANCED, **env_kwargs: Any) -> gym.Env:
+                     sampling: str = BALANCED, point_origin: str = WORLD, **env_kwargs: Any) -> gym.Env:
     """``gym.make(env_id)`` with ``num_envs`` scenes -> (flattened actions for several arms) ->
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out.
 
-    ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`)."""
+    ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`), ``point_origin`` its
+    ``origin`` (``"world"`` or ``"tcp"``)."""
     check_sampling(sampling)
+    check_origin(point_origin)
     sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
     env = gym.make(env_id, obs_mode=sim_obs_mode, num_envs=num_envs, **task_env_kwargs(env_id, env_kwargs))
     if isinstance(env.unwrapped.single_action_space, gym.spaces.Dict):  # type: ignore[attr-defined]
         env = FlattenActionSpaceWrapper(env)
     if obs_mode == "pointcloud":
-        env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed, sampling=sampling)
+        env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed, sampling=sampling,
+                                           origin=point_origin)
     return env
 
 
 def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir: Optional[str] = None,
              trajectory_name: Optional[str] = None, pointcloud_seed: int = 0, obs_mode: str = "pointcloud",
-             sampling: str = BALANCED, **env_kwargs: Any) -> gym.Env:
+             sampling: str = BALANCED, point_origin: str = WORLD, **env_kwargs: Any) -> gym.Env:
     """A ManiSkill task with point-cloud (or flat privileged-state) observations, ready for Stable-Baselines3.
 
     Chain: :func:`make_batched_env` with one scene -> (``RecordEpisode`` when ``record_dir`` is given)
@@ -101,6 +104,8 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     :param sampling: which points are kept: ``"balanced"`` (the default: 2/3 of them on the task masks, each mask
         at least ceil(N / 24)) or ``"area"`` (the earlier uniform draw, by surface area for the mesh source), see
         :mod:`sb3_gasil.point_sampling`
+    :param point_origin: ``"world"`` (the default: points in the world frame) or ``"tcp"`` (each point minus the
+        gripper's TCP position, the mean of the TCPs for two arms; the axes stay the world's)
     :param obs_mode: ``"pointcloud"`` (the project's layout) or ``"state"``: ManiSkill's flat state
         vector (robot qpos, qvel, TCP pose and the task's privileged extras: for the cabinets the
         target part's pose, the handle position, the TCP-to-handle vector and the open fraction),
@@ -115,7 +120,7 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     if obs_mode not in OBS_MODES:
         raise ValueError(f"obs_mode: expected one of {OBS_MODES}, got {obs_mode!r}")
     env_kwargs.setdefault("sim_backend", "physx_cpu")
-    env = make_batched_env(env_id, 1, source, n_points, obs_mode, pointcloud_seed, sampling, **env_kwargs)
+    env = make_batched_env(env_id, 1, source, n_points, obs_mode, pointcloud_seed, sampling, point_origin, **env_kwargs)
     if record_dir is not None:
         env = RecordEpisode(
             env, output_dir=record_dir, save_trajectory=True, trajectory_name=trajectory_name, save_video=False,

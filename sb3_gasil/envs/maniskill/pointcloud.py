@@ -15,6 +15,11 @@ Its masks come from :mod:`~sb3_gasil.envs.maniskill.parts`. Which N points are k
 (:mod:`sb3_gasil.point_sampling`): ``"balanced"`` (the default) gives the task masks 2/3 of the points, each mask
 at least ceil(N / 24) (or all it has), the rest to everything else; ``"area"`` is the earlier uniform draw (by
 surface area for the mesh source), kept so that results made with it can be reproduced.
+
+Where the points are measured from follows ``origin``: ``"world"`` (the default) keeps the world frame;
+``"tcp"`` moves every point by minus the gripper's TCP position (the mean of the arms' TCPs on two-arm
+robots), the axes unturned, so that the handle's points say directly where it is from the hand
+(docs/pointcloud_sampling.md, "Points from the hand"). The masks are taken before the shift.
 """
 
 from __future__ import annotations
@@ -43,6 +48,29 @@ def robot_state(env: Any) -> torch.Tensor:
         if hasattr(agent, "tcp"):
             parts.append(agent.tcp.pose.raw_pose)
     return torch.cat(parts, dim=-1).float()
+
+
+WORLD, TCP = "world", "tcp"
+ORIGINS = (WORLD, TCP)
+
+
+def check_origin(origin: str) -> str:
+    """``origin`` if it is one of :data:`ORIGINS`, else a ``ValueError`` naming them."""
+    if origin not in ORIGINS:
+        raise ValueError(f"origin: expected one of {ORIGINS}, got {origin!r}")
+    return origin
+
+
+def tcp_origin(env: Any) -> torch.Tensor:
+    """The point the ``"tcp"`` origin measures from, ``(B, 3)``: the TCP's position, averaged over the arms."""
+    if hasattr(env, "tcp_links"):  # the two-arm tasks name their TCPs, on either robot
+        links = env.tcp_links()
+    else:
+        links = [agent.tcp for agent in getattr(env.agent, "agents", [env.agent]) if hasattr(agent, "tcp")]
+    tcps = [link.pose.p for link in links]
+    if not tcps:
+        raise ValueError(f"{type(env).__name__}: origin='tcp' needs a robot with a TCP, this one has none")
+    return torch.stack(tcps, dim=0).mean(dim=0).float()
 
 
 class PointDraw:
@@ -200,11 +228,12 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
     :param seed: seeds the point subsampling (the mesh pool is reseeded on every scene build)
     :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (the earlier uniform draw);
         see :mod:`sb3_gasil.point_sampling`
+    :param origin: ``"world"`` (points in the world frame) or ``"tcp"`` (each point minus the TCP's position)
     """
 
     def __init__(self, env: gym.Env, source: str = "mesh", n_points: int = 1200,
                  parts: Optional[Callable[[Any], list[TaskPart]]] = None, pool_factor: int = 4, seed: int = 0,
-                 sampling: str = BALANCED) -> None:
+                 sampling: str = BALANCED, origin: str = WORLD) -> None:
         super().__init__(env)
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
@@ -215,12 +244,15 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self.n_points = int(n_points)
         self.pool_factor = int(pool_factor)
         self.sampling = check_sampling(sampling)
+        self.origin = check_origin(origin)
         self._seed = int(seed)
         self._gen = torch.Generator(device=base.device).manual_seed(self._seed)
         self.point_draw = PointDraw(self.n_points, self.sampling, self._gen)
         self.point_source = POINT_SOURCES[source](base, self.pool_factor * self.n_points, self._seed, self.point_draw)
         self._parts_fn = parts or default_parts
         self._parts: list[TaskPart] = []
+        if self.origin == TCP:
+            tcp_origin(base)  # fails now, not at the first step, for a robot without a TCP
         state_dim = int(robot_state(base).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
         self.layout = PointCloudLayout(self.n_points, n_masks, state_dim)
@@ -253,9 +285,13 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             self._rebuild()
         xyz, rgb, seg = self.point_source.points(base, observation)
         device = base.device
+        masks = part_masks(self._parts, xyz, seg).to(device)
+        xyz = xyz.to(device)
+        if self.origin == TCP:
+            xyz = xyz - tcp_origin(base).to(device).unsqueeze(1)
         return {
-            XYZ_KEY: xyz.to(device),
+            XYZ_KEY: xyz,
             RGB_KEY: rgb.to(device),
-            MASK_KEY: part_masks(self._parts, xyz, seg).to(device),
+            MASK_KEY: masks,
             STATE_KEY: robot_state(base).to(device),
         }
