@@ -504,6 +504,34 @@ def save_demos(dataset: Union[DemoDataset, Sequence[Trajectory]], path: Union[st
 
 
 # --- recording an expert ----------------------------------------------------------------
+def _execution_noise(noise: Union[float, Sequence[float]], space: gym.Space) -> Optional[np.ndarray]:
+    """``noise`` as one standard deviation per action dimension, ``None`` for no noise; a ``ValueError`` else."""
+    arr = np.asarray(noise, dtype=np.float64)
+    dim = int(np.prod(space.shape)) if space.shape else 0
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape[0] != dim):
+        raise ValueError(f"execution_noise: expected one number or {dim} (one per action dimension), got {noise!r}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise ValueError(f"execution_noise: expected standard deviations >= 0, got {noise!r}")
+    if not np.any(arr > 0):
+        return None
+    if not isinstance(space, gym.spaces.Box):
+        raise ValueError(f"execution_noise: needs a Box action space, got {space}")
+    return np.broadcast_to(arr, space.shape).astype(np.float32)
+
+
+def _noisy(expert: Any, noise: np.ndarray, space: gym.spaces.Box, labels: list[np.ndarray],
+           episode_seed: int) -> Callable[[Any], np.ndarray]:
+    """The expert's action as the label (appended to ``labels``), the action plus seeded noise as the step."""
+    rng = np.random.default_rng(episode_seed)
+
+    def act(obs: Any) -> np.ndarray:
+        action = np.asarray(expert.act(), np.float32)
+        labels.append(action)
+        return np.clip(action + rng.normal(size=action.shape) * noise, space.low, space.high).astype(np.float32)
+
+    return act
+
+
 def record_expert_demos(
     env: gym.Env,
     episodes_per_instance: int,
@@ -512,8 +540,15 @@ def record_expert_demos(
     max_attempts_per_episode: int = 5,
     progress: Optional[Callable[[int, int], None]] = None,
     instance_ids: Optional[Sequence[int]] = None,
+    execution_noise: Union[float, Sequence[float]] = 0.0,
 ) -> DemoDataset:
     """Run the env's scripted expert and keep its successful episodes.
+
+    With ``execution_noise`` the env is stepped with the expert's action plus Gaussian noise (clipped to the
+    action box) while the demo keeps the expert's own action as its label: the episodes wander off the
+    expert's narrow path and show how the expert comes back to it, the states a policy that imitates it
+    reaches once its own small errors add up (noise injection into the demonstrator, "DART"). A demo's
+    next state is then the noisy action's, not its label's.
 
     :param env: a project env (``env.unwrapped`` offers ``instance_ids`` and ``make_expert``),
         wrapped in a time limit
@@ -523,7 +558,11 @@ def record_expert_demos(
     :param max_attempts_per_episode: failed tries allowed per wanted episode before giving up on it
     :param progress: called with (episodes done, episodes wanted)
     :param instance_ids: only these instances (default: every instance of ``split``)
+    :param execution_noise: standard deviation of the noise added to each executed action: one number, or one
+        per action dimension (0 for a dimension to keep clean, say a gripper's); episode ``k``'s noise is
+        seeded with its episode seed
     """
+    noise = _execution_noise(execution_noise, env.action_space)
     base = env.unwrapped
     if not callable(getattr(base, "make_expert", None)):
         raise TypeError(f"{type(base).__name__} has no scripted expert (no make_expert()): record demos another way "
@@ -537,9 +576,11 @@ def record_expert_demos(
         got, tries = 0, 0
         while got < episodes_per_instance and tries < episodes_per_instance * max_attempts_per_episode:
             tries += 1
-            ep = run_episode(env, expert_actor(expert), instance_id=iid, seed=episode_seed, on_reset=expert.reset, keep=True)
+            labels: list[np.ndarray] = []
+            act = expert_actor(expert) if noise is None else _noisy(expert, noise, env.action_space, labels, episode_seed)
+            ep = run_episode(env, act, instance_id=iid, seed=episode_seed, on_reset=expert.reset, keep=True)
             traj = Trajectory(
-                obs=stack_obs(ep.observations), actions=np.stack(ep.actions), terminated=np.array(ep.terminated),
+                obs=stack_obs(ep.observations), actions=np.stack(labels if noise is not None else ep.actions), terminated=np.array(ep.terminated),
                 truncated=np.array(ep.truncated), success=np.array(ep.successes), instance_id=iid,
                 episode_id=len(trajs), extra={"episode_seed": episode_seed},
             )

@@ -31,7 +31,7 @@ import yaml
 ALGOS = ("gailsac", "sacfd", "bc")
 VEC_ENVS = ("dummy", "subproc")
 _DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
-_SUB_KEYS = {"demos": {"episodes_per_instance"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
+_SUB_KEYS = {"demos": {"episodes_per_instance", "execution_noise"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
 
 
 class ConfigError(ValueError):
@@ -121,6 +121,10 @@ class ExperimentConfig:
                        ("eval.min_episodes", self.eval.get("min_episodes", 1))):
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise self._fail(key, f"expected a positive integer, got {n!r}")
+        noise = self.demos.get("execution_noise", 0.0)
+        values = noise if isinstance(noise, list) else [noise]
+        if not values or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 for v in values):
+            raise self._fail("demos.execution_noise", f"expected a standard deviation >= 0 or a list of them, got {noise!r}")
         methods = _methods()
         if self.method not in methods:
             raise self._fail("method", f"expected one of {sorted(methods)}, got {self.method!r}")
@@ -239,7 +243,8 @@ class ExperimentConfig:
                               "with: pass a demo file (sb3-gasil train --demos FILE.h5; for ManiSkill's own tasks see "
                               "the docs' ManiSkill tasks page)")
 
-        return record_expert_demos(self.make_env(), int(episodes_per_instance or self.demos_per_instance), seed=seed)
+        return record_expert_demos(self.make_env(), int(episodes_per_instance or self.demos_per_instance), seed=seed,
+                                   execution_noise=self.demos.get("execution_noise", 0.0))
 
     def build_model(self, seed: int, demos: Any, verbose: int = 1, env: Any = None) -> Any:
         """The model: GAILSAC with the method's switches, or a baseline on the same env, demos and SAC settings."""
