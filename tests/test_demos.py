@@ -236,3 +236,41 @@ def test_a_single_task_file_without_instance_ids_loads_as_instance_0(state_demo_
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(DemoFormatError, match="instance_id"):
         load_demos(state_demo_file)
+
+
+def test_execution_noise_steps_the_label_plus_seeded_noise_and_keeps_the_label():
+    from sb3_gasil.demos import record_expert_demos
+    from tests.conftest import SMALL_STATE, make_env
+
+    env = make_env(**SMALL_STATE)
+    ids = env.unwrapped.instance_ids("train")[:2]
+    clean = record_expert_demos(env, 2, seed=5, instance_ids=ids)
+    again = record_expert_demos(env, 2, seed=5, instance_ids=ids, execution_noise=0.0)
+    for a, b in zip(again.trajectories, clean.trajectories):
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.obs, b.obs)
+    sigma = np.array([0.3, 0.3, 0.3, 0.0], np.float32)
+    noisy = record_expert_demos(env, 2, seed=5, instance_ids=ids, execution_noise=sigma)
+    assert len(noisy) == 4
+    for traj in noisy:
+        # the same episode again from its seed, stepped with label + the episode's noise, gives the recorded states
+        seed = traj.extra["episode_seed"]
+        obs, _ = env.reset(seed=seed, options={"instance_id": traj.instance_id})
+        rng = np.random.default_rng(seed)
+        executed = []
+        for t, label in enumerate(traj.actions):
+            np.testing.assert_allclose(obs, traj.obs[t], atol=1e-6)
+            executed.append(np.clip(label + rng.normal(size=label.shape) * sigma, -1, 1))
+            obs, *_ = env.step(executed[-1].astype(np.float32))
+        executed = np.array(executed)
+        np.testing.assert_array_equal(executed[:, 3], traj.actions[:, 3])  # a dimension with no noise steps the label
+        assert np.abs(executed[:, :3] - traj.actions[:, :3]).mean() > 0.05, "the labels are not the noisy steps"
+
+
+@pytest.mark.parametrize("noise", [-0.1, [0.1, 0.1], float("nan"), [[0.1]]])
+def test_bad_execution_noise_is_refused(noise):
+    from sb3_gasil.demos import record_expert_demos
+    from tests.conftest import SMALL_STATE, make_env
+
+    with pytest.raises(ValueError, match="execution_noise"):
+        record_expert_demos(make_env(**SMALL_STATE), 1, execution_noise=noise)

@@ -35,6 +35,8 @@ def _write(tmp_path: Path, settings: dict, env_id: str = "GASIL-FastDrawer-v0") 
     ({"demos": {"episodes": 3}}, r"GASIL-FastDrawer-v0.demos: unknown keys \['episodes'\]"),
     ({"eval": {"episodes_per_instance": -1}}, r"eval.episodes_per_instance: expected a positive integer, got -1"),
     ({"eval": {"min_episodes": 0}}, r"eval.min_episodes: expected a positive integer, got 0"),
+    ({"demos": {"execution_noise": -0.1}}, r"demos.execution_noise: expected a standard deviation >= 0"),
+    ({"demos": {"execution_noise": [0.1, "x"]}}, r"demos.execution_noise: expected a standard deviation >= 0"),
     ({"hyperparams": {"n_disc_updatez": 3}}, r"hyperparams.n_disc_updatez: not an argument of GAILSAC"),
     ({"hyperparams": {"self_imitation": True}}, r"hyperparams.self_imitation: is set by `method`"),
     ({"method": "I", "hyperparams": {"progressive_schedule": {"stable_steps": 5}}},
