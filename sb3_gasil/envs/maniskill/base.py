@@ -192,12 +192,14 @@ class CategoryTaskEnv(BaseEnv):
         return qpos + noise
 
     # --- observations ------------------------------------------------------
-    def robot_state(self) -> torch.Tensor:
-        """Proprioception of every arm: joint positions, joint velocities, TCP pose; ``(B, D)``."""
+    def robot_state(self, velocities: bool = True) -> torch.Tensor:
+        """Proprioception of every arm: joint positions, joint velocities (unless ``velocities=False``), TCP
+        pose; ``(B, D)``."""
         agents = getattr(self.agent, "agents", [self.agent])
         parts = []
         for agent in agents:
-            parts += [agent.robot.get_qpos(), agent.robot.get_qvel(), agent.tcp.pose.raw_pose]
+            qvel = [agent.robot.get_qvel()] if velocities else []
+            parts += [agent.robot.get_qpos(), *qvel, agent.tcp.pose.raw_pose]
         return torch.cat(parts, dim=-1).float()
 
     @property

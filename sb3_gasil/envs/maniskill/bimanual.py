@@ -145,11 +145,12 @@ class _TwoArmEnv(CategoryTaskEnv):
         """``(B, 3)``: the mobile base's ``(x, y, yaw)``."""
         return self.agent.robot.get_qpos()[:, :3]
 
-    def robot_state(self) -> torch.Tensor:
+    def robot_state(self, velocities: bool = True) -> torch.Tensor:
         if not self.mobile:
-            return super().robot_state()
+            return super().robot_state(velocities)
         robot = self.agent.robot
-        return torch.cat([robot.get_qpos(), robot.get_qvel(), *[link.pose.raw_pose for link in self.tcp_links()]], dim=-1).float()
+        qvel = [robot.get_qvel()] if velocities else []
+        return torch.cat([robot.get_qpos(), *qvel, *[link.pose.raw_pose for link in self.tcp_links()]], dim=-1).float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / 5.0
@@ -192,8 +193,8 @@ class PushChairEnv(_TwoArmEnv):
             _place_at_rest(self.chair, env_idx, ps, qs)
             self._reset_arms(len(env_idx), [self._batched_episode_rng[i] for i in env_idx.tolist()])
 
-    def robot_state(self) -> torch.Tensor:
-        return torch.cat([super().robot_state(), self.goal[:, :2]], dim=-1)
+    def robot_state(self, velocities: bool = True) -> torch.Tensor:
+        return torch.cat([super().robot_state(velocities), self.goal[:, :2]], dim=-1)
 
     def chair_xy(self) -> torch.Tensor:
         return self.chair.pose.p[:, :2]

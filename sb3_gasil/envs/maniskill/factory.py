@@ -72,12 +72,13 @@ def task_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs_mode: str, pointcloud_seed: int,
-                     sampling: str = BALANCED, point_origin: str = WORLD, **env_kwargs: Any) -> gym.Env:
+                     sampling: str = BALANCED, point_origin: str = WORLD, robot_velocities: bool = True,
+                     **env_kwargs: Any) -> gym.Env:
     """``gym.make(env_id)`` with ``num_envs`` scenes -> (flattened actions for several arms) ->
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out.
 
     ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`), ``point_origin`` its
-    ``origin`` (``"world"`` or ``"tcp"``)."""
+    ``origin`` (``"world"`` or ``"tcp"``), ``robot_velocities`` its ``velocities``."""
     check_sampling(sampling)
     check_origin(point_origin)
     sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
@@ -86,13 +87,14 @@ def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs
         env = FlattenActionSpaceWrapper(env)
     if obs_mode == "pointcloud":
         env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed, sampling=sampling,
-                                           origin=point_origin)
+                                           origin=point_origin, velocities=robot_velocities)
     return env
 
 
 def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir: Optional[str] = None,
              trajectory_name: Optional[str] = None, pointcloud_seed: int = 0, obs_mode: str = "pointcloud",
-             sampling: str = BALANCED, point_origin: str = WORLD, **env_kwargs: Any) -> gym.Env:
+             sampling: str = BALANCED, point_origin: str = WORLD, robot_velocities: bool = True,
+             **env_kwargs: Any) -> gym.Env:
     """A ManiSkill task with point-cloud (or flat privileged-state) observations, ready for Stable-Baselines3.
 
     Chain: :func:`make_batched_env` with one scene -> (``RecordEpisode`` when ``record_dir`` is given)
@@ -106,6 +108,9 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
         :mod:`sb3_gasil.point_sampling`
     :param point_origin: ``"world"`` (the default: points in the world frame) or ``"tcp"`` (each point minus the
         gripper's TCP position, the mean of the TCPs for two arms; the axes stay the world's)
+    :param robot_velocities: the point-cloud observation's ``state`` holds the joint velocities (the default);
+        ``False`` leaves them out (joint positions and TCP poses, plus a task's goal), so that a policy cannot
+        copy its own last motion from them (docs/pointcloud_sampling.md, "The copycat")
     :param obs_mode: ``"pointcloud"`` (the project's layout) or ``"state"``: ManiSkill's flat state
         vector (robot qpos, qvel, TCP pose and the task's privileged extras: for the cabinets the
         target part's pose, the handle position, the TCP-to-handle vector and the open fraction),
@@ -120,7 +125,8 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     if obs_mode not in OBS_MODES:
         raise ValueError(f"obs_mode: expected one of {OBS_MODES}, got {obs_mode!r}")
     env_kwargs.setdefault("sim_backend", "physx_cpu")
-    env = make_batched_env(env_id, 1, source, n_points, obs_mode, pointcloud_seed, sampling, point_origin, **env_kwargs)
+    env = make_batched_env(env_id, 1, source, n_points, obs_mode, pointcloud_seed, sampling, point_origin,
+                           robot_velocities, **env_kwargs)
     if record_dir is not None:
         env = RecordEpisode(
             env, output_dir=record_dir, save_trajectory=True, trajectory_name=trajectory_name, save_video=False,

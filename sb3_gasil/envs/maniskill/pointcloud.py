@@ -37,14 +37,15 @@ from sb3_gasil.point_sampling import AREA, BALANCED, balanced_indices, check_sam
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
 
-def robot_state(env: Any) -> torch.Tensor:
-    """Proprioception ``(B, D)``: the env's ``robot_state()`` if it has one, else qpos, qvel and TCP pose of each arm."""
+def robot_state(env: Any, velocities: bool = True) -> torch.Tensor:
+    """Proprioception ``(B, D)``: the env's ``robot_state()`` if it has one, else qpos, qvel and TCP pose of each arm;
+    with ``velocities=False`` no joint velocities."""
     if hasattr(env, "robot_state"):
-        return env.robot_state()
+        return env.robot_state(velocities=velocities)
     agents = getattr(env.agent, "agents", [env.agent])
     parts = []
     for agent in agents:
-        parts += [agent.robot.get_qpos(), agent.robot.get_qvel()]
+        parts += [agent.robot.get_qpos(), *([agent.robot.get_qvel()] if velocities else [])]
         if hasattr(agent, "tcp"):
             parts.append(agent.tcp.pose.raw_pose)
     return torch.cat(parts, dim=-1).float()
@@ -229,11 +230,13 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
     :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (the earlier uniform draw);
         see :mod:`sb3_gasil.point_sampling`
     :param origin: ``"world"`` (points in the world frame) or ``"tcp"`` (each point minus the TCP's position)
+    :param velocities: the state holds the joint velocities (``False``: joint positions and TCP poses only; a
+        policy that sees its own last motion in them can copy it instead of reading the scene)
     """
 
     def __init__(self, env: gym.Env, source: str = "mesh", n_points: int = 1200,
                  parts: Optional[Callable[[Any], list[TaskPart]]] = None, pool_factor: int = 4, seed: int = 0,
-                 sampling: str = BALANCED, origin: str = WORLD) -> None:
+                 sampling: str = BALANCED, origin: str = WORLD, velocities: bool = True) -> None:
         super().__init__(env)
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
@@ -245,6 +248,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self.pool_factor = int(pool_factor)
         self.sampling = check_sampling(sampling)
         self.origin = check_origin(origin)
+        self.velocities = bool(velocities)
         self._seed = int(seed)
         self._gen = torch.Generator(device=base.device).manual_seed(self._seed)
         self.point_draw = PointDraw(self.n_points, self.sampling, self._gen)
@@ -253,7 +257,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self._parts: list[TaskPart] = []
         if self.origin == TCP:
             tcp_origin(base)  # fails now, not at the first step, for a robot without a TCP
-        state_dim = int(robot_state(base).shape[-1])
+        state_dim = int(robot_state(base, self.velocities).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
         self.layout = PointCloudLayout(self.n_points, n_masks, state_dim)
         self.single_observation_space = self.layout.space()
@@ -293,5 +297,5 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             XYZ_KEY: xyz,
             RGB_KEY: rgb.to(device),
             MASK_KEY: masks,
-            STATE_KEY: robot_state(base).to(device),
+            STATE_KEY: robot_state(base, self.velocities).to(device),
         }
