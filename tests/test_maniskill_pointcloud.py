@@ -128,6 +128,23 @@ def test_the_tcp_origin_moves_every_point_by_minus_the_tcp_and_keeps_the_masks(t
         np.testing.assert_array_equal(moved[key], world[key])
 
 
+@pytest.mark.parametrize("task,robot,qvel", [("GASIL-OpenCabinetDrawer-v0", "panda_fixed", 9), ("GASIL-PushChair-v0", "mobile", 21)])
+def test_without_velocities_the_state_is_the_same_less_the_joint_velocities(task, robot, qvel):
+    states = {}
+    for velocities in (True, False):
+        env = make_env(task, source="mesh", n_points=64, robot=robot, robot_velocities=velocities)
+        env.reset(seed=2)
+        obs, *_ = env.step(env.action_space.sample() * 0 + 0.5)  # moving: the velocities are not zero
+        states[velocities] = (obs["state"], env.observation_space["state"].shape, env.unwrapped.agent.robot.get_qvel()[0].numpy())
+        env.close()
+    (full, full_shape, qvel_now), (short, short_shape, _) = states[True], states[False]
+    assert full_shape[0] - short_shape[0] == qvel == len(qvel_now) and short.shape == short_shape
+    n_qpos = qvel  # every joint has one position and one velocity
+    np.testing.assert_allclose(full[n_qpos : 2 * n_qpos], qvel_now, atol=1e-5)
+    assert np.abs(qvel_now).max() > 1e-3
+    np.testing.assert_allclose(short, np.concatenate([full[:n_qpos], full[2 * n_qpos :]]), atol=1e-5)
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(ValueError, match="source"):
         make_env("GASIL-OpenCabinetDrawer-v0", source="lidar")
