@@ -97,7 +97,7 @@ def fit(config_path: str, obs: dict[str, np.ndarray], labels: np.ndarray, cabine
             with th.no_grad():
                 err = th.cat([predict({k: v[test_idx[i:i + 512]] for k, v in x.items()}) - y[test_idx[i:i + 512]]
                               for i in range(0, len(test_idx), 512)])
-            rows.append({"updates": u, "train_rmse_cm": 100 * float(loss.sqrt()), "unseen_rmse_cm": 100 * float(err.pow(2).sum(1).mean().sqrt()),
+            rows.append({"updates": u, "train_rmse_cm": 100 * float(loss.detach().sqrt()), "unseen_rmse_cm": 100 * float(err.pow(2).sum(1).mean().sqrt()),
                          "seconds": time.time() - t0})
     return rows
 

@@ -519,9 +519,10 @@ def _execution_noise(noise: Union[float, Sequence[float]], space: gym.Space) -> 
     return np.broadcast_to(arr, space.shape).astype(np.float32)
 
 
-def _noisy(expert: Any, noise: np.ndarray, space: gym.spaces.Box, labels: list[np.ndarray],
+def _noisy(expert: Any, noise: np.ndarray, space: Any, labels: list[np.ndarray],
            episode_seed: int) -> Callable[[Any], np.ndarray]:
-    """The expert's action as the label (appended to ``labels``), the action plus seeded noise as the step."""
+    """The expert's action as the label (appended to ``labels``), the action plus seeded noise as the step
+    (``space``: the Box :func:`_execution_noise` checked)."""
     rng = np.random.default_rng(episode_seed)
 
     def act(obs: Any) -> np.ndarray:

@@ -58,6 +58,8 @@ class NativeLayout:
         points), see :mod:`sb3_gasil.point_sampling`; a point in several masks' ids counts for the last of them
     :param origin: ``"world"`` (the file's frame) or ``"tcp"`` (each point minus the TCP position of its frame,
         ``obs/extra/tcp_pose[:, :3]``, as the live wrapper's ``point_origin="tcp"``)
+    :param velocities: keep ``obs/agent/qvel`` in the state (``False``: leave it out, as the live wrapper's
+        ``robot_velocities=False``)
     """
 
     n_points: int = 1200
@@ -66,6 +68,7 @@ class NativeLayout:
     seed: int = 0
     sampling: str = BALANCED
     origin: str = "world"
+    velocities: bool = True
 
     def __post_init__(self) -> None:
         if self.n_points < 1:
@@ -78,7 +81,7 @@ class NativeLayout:
 
     def read(self, obs: h5py.Group, source: str, episode: int) -> dict[str, np.ndarray]:
         """The project's observation arrays of one episode (leading axis: frames)."""
-        state = self._state(obs, source, episode)
+        state = self._state(obs, source, episode, self.velocities)
         cloud = obs.get("pointcloud")
         if not isinstance(cloud, h5py.Group):
             raise DemoFormatError(source, "expected a 'pointcloud' group (ManiSkill's obs_mode='pointcloud'); for "
@@ -135,13 +138,15 @@ class NativeLayout:
         return groups
 
     @staticmethod
-    def _state(obs: h5py.Group, source: str, episode: int) -> np.ndarray:
+    def _state(obs: h5py.Group, source: str, episode: int, velocities: bool = True) -> np.ndarray:
         parts: list[np.ndarray] = []
         for group_name in STATE_GROUPS:
             group = obs.get(group_name)
             if group is None:
                 continue
             for key in sorted(group.keys()):
+                if not velocities and group_name == "agent" and key == "qvel":
+                    continue
                 node = group[key]
                 if not isinstance(node, h5py.Dataset):
                     raise DemoFormatError(source, "expected a dataset, got a group", episode, f"obs/{group_name}/{key}")

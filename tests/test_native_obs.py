@@ -85,3 +85,14 @@ def test_the_tcp_origin_moves_each_frame_by_its_tcp_and_needs_one(native_obs):
     np.testing.assert_array_equal(b["mask"], a["mask"])
     with pytest.raises(ValueError, match="origin"):
         NativeLayout(origin="hand")
+
+
+def test_without_velocities_the_state_leaves_out_agent_qvel(native_obs):
+    path, _, _ = native_obs
+    with h5py.File(path, "r+") as f:
+        f["obs"].create_dataset("agent/qvel", data=np.full((3, 9), 7.0, np.float32))
+        full = NativeLayout(n_points=64).read(f["obs"], str(path), 0)["state"]
+        short = NativeLayout(n_points=64, velocities=False).read(f["obs"], str(path), 0)["state"]
+    assert full.shape == (3, 18) and short.shape == (3, 9)
+    np.testing.assert_array_equal(short, np.zeros((3, 9)))  # qpos only
+    assert (full == 7.0).sum() == 27
