@@ -29,7 +29,7 @@ import numpy as np
 PARTS = {"move": slice(0, 3), "turn": slice(3, 6), "grip": slice(6, None)}
 
 
-def _load(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
+def load_run(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     """The run's model, config and result."""
     from sb3_gasil.bc import BC
     from sb3_gasil.gail_sac import GAILSAC
@@ -123,7 +123,7 @@ def measure(run_dir: Path, split: str, episodes: int, instances: Optional[int], 
     from sb3_gasil.evaluation import expert_gap, model_policy
 
     th.set_num_threads(1)
-    model, config, result = _load(run_dir)
+    model, config, result = load_run(run_dir)
     env = config.make_env(split)
     ids = list(env.unwrapped.instance_ids(split))[: instances or None]  # type: ignore[attr-defined]
     t0 = time.time()
