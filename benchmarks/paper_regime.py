@@ -47,7 +47,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
             steps: Optional[int] = None, eval_episodes: Optional[int] = None,
             overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None,
             diagnostics: bool = False, bc_updates: Optional[int] = None,
-            validation_demos: int = 0) -> dict[str, Any]:
+            validation_demos: int = 0, demo_cache: Optional[str] = None) -> dict[str, Any]:
     """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``.
 
     With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.diagnostics`' ``diag/*`` every 2000 env steps
@@ -56,7 +56,9 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     the training demos'), and the policy's action error on each is logged 20 times over the run
     (``eval/heldout_demos_action_mse``, ``eval/train_demos_action_mse``: a validation loss, see
     :class:`~sb3_gasil.callbacks.DemoActionErrorCallback`); recorded before the model is built, they leave the
-    run as it would be without them.
+    run as it would be without them. With ``demo_cache`` (a directory) the training demos are read from a
+    :class:`~sb3_gasil.demo_cache.DemoCache` there when an earlier run recorded the same ones (every method of
+    a seed records the same), and stored there otherwise; the run is the same either way.
     """
     import torch as th
     from stable_baselines3.common.logger import configure
@@ -79,7 +81,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     # BC's budget is gradient updates (it never steps the env); the others' env steps.
     total = int(steps or exp.budget) if method != "BC" else exp.budget
     t0 = time.time()
-    demos = exp.record_demos(seed=1_000_000 + 10_000 * seed, episodes_per_instance=demos_per_instance)
+    demos = exp.record_demos(seed=1_000_000 + 10_000 * seed, episodes_per_instance=demos_per_instance, cache=demo_cache)
     demo_seconds = time.time() - t0
     validation: dict[str, Any] = {}
     if validation_demos:  # before the model: building it seeds the global generators afresh
@@ -111,6 +113,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     result: dict[str, Any] = {
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
         "overrides": overrides or {}, "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
+        "demo_file": str(getattr(demos, "cache_path", "")) or None,
         "validation_demos": {split: len(d) for split, d in validation.items()},
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
         "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),
@@ -229,6 +232,12 @@ def run_study(methods: Sequence[str], seeds: Sequence[int], reward_forms: Sequen
                       f"train det {res['train_det']:.2f} stoch {res['train_stoch']:.2f} "
                       f"({res['train_seconds']:.0f} s training)", flush=True)
     return load_runs(runs_dir)
+
+
+def _demo_cache_dir(value: Optional[str], out: Path) -> Optional[str]:
+    if value is None:
+        return str(out / "demo_cache")
+    return None if value.lower() == "none" else value
 
 
 def _exit_on_signal(signum: int, frame: Any) -> None:
@@ -436,6 +445,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--validation-demos", type=int, default=0, metavar="N",
                         help="N fresh expert episodes per held-out and per training instance, and the policy's "
                              "action error on them over the run (a validation loss)")
+    parser.add_argument("--demo-cache", default=None, metavar="DIR",
+                        help="keep recorded demos in DIR and read them there when a run records the same ones "
+                             "(default: <out>/demo_cache; 'none' records every run's afresh)")
     parser.add_argument("--diagnostics", action="store_true",
                         help="log sb3_gasil.diagnostics' diag/* (Q and D's reward on demos and policy, ...) in each run")
     args = parser.parse_args(argv)
@@ -451,8 +463,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         runs = run_study(args.methods, args.seeds, args.reward_forms, out, args.tag, args.workers, config=args.config,
                          steps=args.steps, eval_episodes=args.eval_episodes, overrides=_parse_overrides(args.set),
                          demos_per_instance=args.demos_per_instance, diagnostics=args.diagnostics,
-                         validation_demos=args.validation_demos,
-                         bc_updates=args.bc_updates)
+                         validation_demos=args.validation_demos, bc_updates=args.bc_updates,
+                         demo_cache=_demo_cache_dir(args.demo_cache, out))
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
     if not runs:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")

@@ -127,7 +127,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         run_experiment(config, seed, out, demos=args.demos, total_timesteps=args.total_timesteps,
                        checkpoint_freq=args.checkpoint_freq, eval_freq=args.eval_freq, resume=bool(args.resume),
-                       progress_bar=args.progress_bar, keep_best_model=not args.no_best_model)
+                       progress_bar=args.progress_bar, keep_best_model=not args.no_best_model,
+                       demo_cache=args.demo_cache)
     except Interrupted as stop:
         print(f"{stop}; go on with: sb3-gasil train --resume {out}", file=sys.stderr)
         return 130
@@ -296,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--total-timesteps", type=int, default=None)
     p.add_argument("--demos", default=None, help="a demo .h5; by default demos are recorded first")
+    p.add_argument("--demo-cache", default=None, metavar="DIR",
+                   help="keep demos recorded on the spot in DIR, and read them there when a run with the same env "
+                        "settings, demo count, seed and code recorded them before")
     p.add_argument("--out", default=None)
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--progress-bar", action="store_true")

@@ -58,6 +58,7 @@ def run_experiment(
     outputs: tuple[str, ...] = ("stdout", "csv", "tensorboard"),
     verbose: int = 1,
     keep_best_model: bool = True,
+    demo_cache: Optional[Union[str, Path]] = None,
 ) -> dict[str, Any]:
     """Train and evaluate one model of ``config`` into ``out``; returns (and writes) its results.
 
@@ -72,6 +73,8 @@ def run_experiment(
     :param keep_best_model: keep ``best_model.zip`` (and ``best_model.json``: its step and success), the model
         of the best held-out evaluation during training, so that a run that falls back after its peak still
         leaves its best model (its held-out success was selected on the held-out instances: optimistic)
+    :param demo_cache: a :class:`~sb3_gasil.demo_cache.DemoCache` directory for demos recorded on the spot
+        (read there when a run recorded the same ones before; see :meth:`ExperimentConfig.record_demos`)
     :raises Interrupted: on SIGINT / SIGTERM, after writing a checkpoint
     """
     from stable_baselines3.common.logger import configure
@@ -103,7 +106,7 @@ def run_experiment(
             demos = load_demos(demos, max_episode_steps=config.env_kwargs.get("max_episode_steps"))
         if demos is None:
             say(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
-            demos = config.record_demos(seed=seed * 100_000)
+            demos = config.record_demos(seed=seed * 100_000, cache=demo_cache)
             save_demos(demos, out / "demos.h5", {"env_id": config.env_id, "env_kwargs": config.env_kwargs})
         model = config.build_model(seed, demos, verbose=verbose)
     formats = [f for f in outputs if verbose or f != "stdout"]

@@ -23,9 +23,12 @@ import json
 import subprocess
 from functools import partial
 from pathlib import Path
-from typing import Any, ClassVar, Optional, Union
+from typing import TYPE_CHECKING, Any, ClassVar, Optional, Union
 
 import yaml
+
+if TYPE_CHECKING:
+    from sb3_gasil.demo_cache import DemoCache
 
 #: What ``algo`` may name: GAILSAC (Methods I-V), SAC from demonstrations, behaviour cloning.
 ALGOS = ("gailsac", "sacfd", "bc")
@@ -230,11 +233,15 @@ class ExperimentConfig:
     def demos_per_instance(self) -> int:
         return int(self.demos.get("episodes_per_instance", 5))
 
-    def record_demos(self, seed: int = 0, episodes_per_instance: Optional[int] = None) -> Any:
+    def record_demos(self, seed: int = 0, episodes_per_instance: Optional[int] = None,
+                     cache: Optional[Union[str, Path, DemoCache]] = None) -> Any:
         """The scripted expert's demonstrations on the training instances.
 
+        :param cache: a :class:`~sb3_gasil.demo_cache.DemoCache` (or its directory): demos recorded before with
+            the same env settings, count, seed, execution noise and code are read from it, new ones stored in it
         :raises ConfigError: for a task with no scripted expert of the project's (ManiSkill's own tasks)
         """
+        from sb3_gasil.demo_cache import DemoCache
         from sb3_gasil.demos import record_expert_demos
         from sb3_gasil.envs import has_instances
 
@@ -243,8 +250,18 @@ class ExperimentConfig:
                               "with: pass a demo file (sb3-gasil train --demos FILE.h5; for ManiSkill's own tasks see "
                               "the docs' ManiSkill tasks page)")
 
-        return record_expert_demos(self.make_env(), int(episodes_per_instance or self.demos_per_instance), seed=seed,
-                                   execution_noise=self.demos.get("execution_noise", 0.0))
+        n = int(episodes_per_instance or self.demos_per_instance)
+        noise = self.demos.get("execution_noise", 0.0)
+
+        def record() -> Any:
+            return record_expert_demos(self.make_env(), n, seed=seed, execution_noise=noise)
+
+        if cache is None:
+            return record()
+        store = cache if isinstance(cache, DemoCache) else DemoCache(cache)
+        settings = {"env_id": self.env_id, "env_kwargs": dict(self.env_kwargs), "split": "train",
+                    "episodes_per_instance": n, "seed": int(seed), "execution_noise": noise}
+        return store.get_or_record(settings, record, env_info={"env_id": self.env_id, "env_kwargs": dict(self.env_kwargs)})
 
     def build_model(self, seed: int, demos: Any, verbose: int = 1, env: Any = None) -> Any:
         """The model: GAILSAC with the method's switches, or a baseline on the same env, demos and SAC settings."""

@@ -58,6 +58,30 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
     assert [e.step for e in acc.Scalars("eval/heldout_success")] == [s for s, _ in results["heldout_curve"]]
 
 
+def test_train_demo_cache_records_once_for_two_runs_of_a_seed(tmp_path, monkeypatch):
+    import sb3_gasil.demos as demos_module
+
+    calls, record = [], demos_module.record_expert_demos
+    monkeypatch.setattr(demos_module, "record_expert_demos", lambda *a, **k: calls.append(1) or record(*a, **k))
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 3, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 80\n  policy: MlpPolicy\n"
+        "  demos: {episodes_per_instance: 1}\n"
+        "  hyperparams: {learning_starts: 40, batch_size: 16, disc_batch_size: 16, buffer_size: 1000}\n"
+        "  eval: {episodes_per_instance: 1, min_episodes: 1}\n"
+    )
+    cache = tmp_path / "cache"
+    for method in ("I", "IV"):
+        assert main(["train", "--config", str(cfg), "--method", method, "--out", str(tmp_path / method),
+                     "--demo-cache", str(cache), "--eval-freq", "80"]) == 0
+    entries = sorted(cache.glob("*.h5"))
+    assert len(entries) == 1 and len(calls) == 1, "both methods of seed 0 read one recording"
+    first, second = load_demos(tmp_path / "I" / "demos.h5"), load_demos(entries[0])
+    assert [t.extra["episode_seed"] for t in first] == [t.extra["episode_seed"] for t in second]
+
+
 def test_train_set_overrides_the_configs_hyperparameters_and_the_run_keeps_them(tmp_path):
     cfg = tmp_path / "tiny.yml"
     cfg.write_text(

@@ -30,9 +30,12 @@ def tiny_config(tmp_path):
 
 def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
     out = tmp_path / "results"
-    kwargs = dict(config=str(tiny_config))
+    kwargs = dict(config=str(tiny_config), demo_cache=str(tmp_path / "demo_cache"))
     runs = paper_regime.run_study(["I", "IV", "BC", "SACfD"], [0], ["logit"], out, "tiny", workers=1, **kwargs)
     assert {(r["method"], r["seed"]) for r in runs} == {("I", 0), ("IV", 0), ("BC", 0), ("SACfD", 0)}
+    # The four methods of seed 0 train on one recording, kept in the cache.
+    assert [p.name for p in (tmp_path / "demo_cache").glob("*.h5")] == [runs[0]["demo_file"].rsplit("/", 1)[-1]]
+    assert len({r["demo_file"] for r in runs}) == 1 and len({r["demo_transitions"] for r in runs}) == 1
     for r in runs:
         for key in ("train_det", "train_stoch", "heldout_det", "heldout_stoch"):
             assert 0.0 <= r[key] <= 1.0
