@@ -37,6 +37,7 @@ bound an update, so that SAC, GAILSAC and their subclasses all get it without a 
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -128,8 +129,12 @@ class SharedEncoder(BaseFeaturesExtractor):
                        has_graph=features.requires_grad)
         if entry.has_graph:
             # A backward through these features frees their graph: a later critic call on the same
-            # batch and parameters then needs a fresh one.
-            features.register_hook(lambda grad: _mark_used(entry, grad))
+            # batch and parameters then needs a fresh one. The hook holds the entry weakly: a strong
+            # reference would make a cycle (entry -> features -> hook -> entry) that only Python's cycle
+            # collector frees, and with it the graph's saved activations of a batch no backward ever ran
+            # through (the actor's call on a BC term's expert batch: tens of MB per update on point clouds).
+            ref = weakref.ref(entry)
+            features.register_hook(lambda grad: _mark_used(ref, grad))
         while len(self._entries) >= MAX_ENTRIES:
             del self._entries[next(iter(self._entries))]
         self._entries[key] = entry
@@ -198,8 +203,10 @@ class SharedEncoder(BaseFeaturesExtractor):
         return state
 
 
-def _mark_used(entry: _Entry, grad: th.Tensor) -> th.Tensor:
-    entry.graph_used = True
+def _mark_used(ref: weakref.ReferenceType[_Entry], grad: th.Tensor) -> th.Tensor:
+    entry = ref()
+    if entry is not None:
+        entry.graph_used = True
     return grad
 
 

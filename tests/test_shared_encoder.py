@@ -169,6 +169,37 @@ def test_callers_outside_an_update_get_fresh_features():
     assert all(p.grad is not None for p in encoder.extractor.backbone.pointnets[-1].parameters())
 
 
+def test_a_forgotten_entry_frees_its_graph_without_the_cycle_collector():
+    """An entry whose graph no backward ran through (the actor on a BC term's expert batch) goes, with its
+    saved activations, when the update ends: reference counting alone frees it (no cycle through the hook)."""
+    import gc
+    import weakref
+
+    model = _sac()
+    model.learn(24)
+    encoder = model.policy.shared_encoder
+    obs = {k: th.as_tensor(v) for k, v in model.replay_buffer.sample(4).observations.items()}
+    model.policy.set_training_mode(True)
+    gc.collect()
+    gc.disable()
+    try:
+        model.actor(obs, deterministic=True)
+        (entry,) = encoder._entries.values()
+        assert entry.has_graph
+        features, kept = weakref.ref(entry.features), weakref.ref(entry)
+        del entry
+        encoder.after_actor_step()
+        assert encoder.n_entries == 0
+        assert kept() is None and features() is None, "the entry and its features are freed at once"
+        # The hook still marks a live entry whose graph a backward used.
+        other = {k: v.clone() for k, v in obs.items()}
+        model.actor(other)
+        model.critic(other, th.zeros(4, 4))[0].sum().backward()
+        assert next(iter(encoder._entries.values())).graph_used
+    finally:
+        gc.enable()
+
+
 def test_save_and_load_keep_the_sharing_and_the_predictions(tmp_path):
     model = _sac()
     model.learn(24)
