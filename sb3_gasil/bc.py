@@ -23,7 +23,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
 from sb3_gasil.atomic import AtomicSaveMixin
@@ -40,7 +40,8 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
     :param policy: ``"MlpPolicy"``, ``"MultiInputPolicy"``, ``"PointCloudPolicy"`` or a SAC policy class
     :param env: an env of the task (for its spaces; BC does not step it)
     :param expert_demos: a :class:`~sb3_gasil.demos.DemoDataset` or a ``.h5`` path; never saved in the zip
-    :param learning_rate: Adam learning rate of the actor
+    :param learning_rate: Adam learning rate of the actor, or a schedule of the progress remaining (SB3's
+        ``Schedule``: 1 at the first update, 0 at the last), applied before every update
     :param batch_size: demo transitions per update
     :param weight_decay: Adam weight decay of the actor
     :param std_loss_coef: weight of the standard deviation's likelihood term
@@ -55,7 +56,7 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         policy: Union[str, type[BasePolicy]],
         env: Union[GymEnv, str, None],
         expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
-        learning_rate: float = 3e-4,
+        learning_rate: Union[float, Schedule] = 3e-4,
         batch_size: int = 256,
         weight_decay: float = 0.0,
         std_loss_coef: float = 0.01,
@@ -147,6 +148,8 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         self.policy.set_training_mode(True)
         losses, errors = [], []
         while self.num_timesteps < total:
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._update_learning_rate(optimizer)
             obs, actions = self._sample()
             loss, mse = self.loss(obs, actions)
             optimizer.zero_grad()

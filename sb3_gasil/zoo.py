@@ -23,7 +23,7 @@ import json
 import subprocess
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Optional, Union
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Optional, Union
 
 import yaml
 
@@ -35,6 +35,31 @@ ALGOS = ("gailsac", "sacfd", "bc")
 VEC_ENVS = ("dummy", "subproc")
 _DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
 _SUB_KEYS = {"demos": {"episodes_per_instance", "execution_noise"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
+
+
+def learning_rate(value: Any) -> Union[float, Callable[[float], float]]:
+    """A config's ``learning_rate``: a number, or ``"lin_<number>"`` (rl-baselines3-zoo's spelling): from that
+    number at the start of training linearly down to 0 at its end (SB3's ``get_linear_fn``)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if value > 0:
+            return float(value)
+    elif isinstance(value, str) and value.startswith("lin_"):
+        try:
+            start = float(value[len("lin_"):])
+        except ValueError:
+            start = -1.0
+        if start > 0:
+            from stable_baselines3.common.utils import get_linear_fn
+
+            return get_linear_fn(start, 0.0, 1.0)
+    raise ValueError(f"expected a number > 0 or 'lin_<number>' (linear decay to 0 over training), got {value!r}")
+
+
+def _with_schedules(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with a ``learning_rate`` string made the schedule it names."""
+    if "learning_rate" not in values:
+        return dict(values)
+    return {**values, "learning_rate": learning_rate(values["learning_rate"])}
 
 
 class ConfigError(ValueError):
@@ -152,6 +177,12 @@ class ExperimentConfig:
                                  "the schedule would do nothing; set method: V (or II), or remove it")
             if "progressive" in self.hyperparams.get("disc_kwargs", {}):
                 raise self._fail("hyperparams.disc_kwargs.progressive", "is set by `method` (II and V); remove it")
+        for block, settings in (("hyperparams", self.hyperparams), ("sacfd", self.sacfd), ("bc", self.bc)):
+            if "learning_rate" in settings:
+                try:
+                    learning_rate(settings["learning_rate"])
+                except ValueError as err:
+                    raise self._fail(f"{block}.learning_rate", str(err)) from None
 
     # --- variants -------------------------------------------------------------------------
     def replace(self, **changes: Any) -> ExperimentConfig:
@@ -266,7 +297,7 @@ class ExperimentConfig:
     def build_model(self, seed: int, demos: Any, verbose: int = 1, env: Any = None) -> Any:
         """The model: GAILSAC with the method's switches, or a baseline on the same env, demos and SAC settings."""
         venv = env if env is not None else self.make_train_venv(seed)
-        hyper = dict(self.hyperparams)
+        hyper = _with_schedules(self.hyperparams)
         if self.algo == "gailsac":
             from sb3_gasil.gail_sac import GAILSAC
 
@@ -279,10 +310,11 @@ class ExperimentConfig:
         if self.algo == "sacfd":
             from sb3_gasil.sacfd import SACfD
 
-            return SACfD(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**shared, **self.sacfd})
+            return SACfD(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose,
+                         **{**shared, **_with_schedules(self.sacfd)})
         from sb3_gasil.bc import BC
 
-        bc_cfg = {k: v for k, v in self.bc.items() if k != "n_updates"}
+        bc_cfg = _with_schedules({k: v for k, v in self.bc.items() if k != "n_updates"})
         bc_shared: dict[str, Any] = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
         if "policy_kwargs" in bc_shared:  # no critic in BC to train a shared encoder: the actor keeps its own
             bc_shared["policy_kwargs"] = {k: v for k, v in bc_shared["policy_kwargs"].items() if k != "shared_critic_encoder"}

@@ -48,3 +48,29 @@ def test_bc_refuses_the_shared_critic_encoder(cloud_demos):
     with pytest.raises(ValueError, match="shared_critic_encoder=True: BC trains the actor alone"):
         BC("PointCloudPolicy", make_env(**SMALL_CLOUD), expert_demos=cloud_demos,
            policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, shared_critic_encoder=True))
+
+
+def test_bc_follows_a_learning_rate_schedule_and_a_constant_rate_trains_as_before(tmp_path):
+    env = make_env(**SMALL_STATE)
+    demos = record_expert_demos(env, 2, seed=0)
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Rates(BaseCallback):
+        rates: list[float] = []
+
+        def _on_step(self) -> bool:  # after each update: the rate it ran at
+            self.rates.append(self.model.policy.actor.optimizer.param_groups[0]["lr"])
+            return True
+
+    model = BC("MlpPolicy", env, expert_demos=demos, seed=0, learning_rate=lambda progress: 1e-3 * progress)
+    model.learn(10, callback=Rates())
+    # Update k (0-based) of 10 runs at the progress remaining before it, 1 - k / 10.
+    assert Rates.rates == pytest.approx([1e-3 * (1 - k / 10) for k in range(10)])
+    # A number is a constant rate: the same updates as a constant schedule of it.
+    a = BC("MlpPolicy", env, expert_demos=demos, seed=0, learning_rate=3e-4).learn(20)
+    b = BC("MlpPolicy", env, expert_demos=demos, seed=0, learning_rate=lambda _: 3e-4).learn(20)
+    for (name, x), y in zip(a.policy.state_dict().items(), b.policy.state_dict().values()):
+        assert th.equal(x, y), name
+    # A scheduled model saves and loads with its schedule.
+    model.save(tmp_path / "bc.zip")
+    assert BC.load(tmp_path / "bc.zip", env=env).lr_schedule(0.5) == pytest.approx(5e-4)

@@ -38,6 +38,8 @@ def _write(tmp_path: Path, settings: dict, env_id: str = "GASIL-FastDrawer-v0") 
     ({"demos": {"execution_noise": -0.1}}, r"demos.execution_noise: expected a standard deviation >= 0"),
     ({"demos": {"execution_noise": [0.1, "x"]}}, r"demos.execution_noise: expected a standard deviation >= 0"),
     ({"hyperparams": {"n_disc_updatez": 3}}, r"hyperparams.n_disc_updatez: not an argument of GAILSAC"),
+    ({"hyperparams": {"learning_rate": "lin_x"}}, r"hyperparams.learning_rate: expected a number > 0 or 'lin_<number>'"),
+    ({"bc": {"learning_rate": -1.0}}, r"bc.learning_rate: expected a number > 0 or 'lin_<number>'"),
     ({"hyperparams": {"self_imitation": True}}, r"hyperparams.self_imitation: is set by `method`"),
     ({"method": "I", "hyperparams": {"progressive_schedule": {"stable_steps": 5}}},
      r"hyperparams.progressive_schedule: method I has no progressive discriminator"),
@@ -134,3 +136,13 @@ def test_overrides_go_where_the_algorithm_reads_them(tmp_path, state_demos):
     assert model.bc_coef == 30.0 and model.bc_term is not None and model.demo_ratio == 0.25
     gail = ExperimentConfig.from_yaml(_write(tmp_path, TINY)).with_overrides(bc_coef=30.0)
     assert gail.hyperparams["bc_coef"] == 30.0 and "bc_coef" not in gail.sacfd
+
+
+def test_a_lin_learning_rate_decays_to_zero_over_training_in_every_algorithm(state_demos):
+    config = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", {**TINY, "hyperparams": {
+        **TINY["hyperparams"], "learning_rate": "lin_1e-3"}}, source="tiny")
+    for algo in ("gailsac", "sacfd", "bc"):
+        model = config.replace(algo=algo).build_model(seed=0, demos=state_demos, verbose=0)
+        assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == pytest.approx([1e-3, 5e-4, 0.0]), algo
+    bc = config.replace(algo="bc", bc={"learning_rate": "lin_2e-3"}).build_model(seed=0, demos=state_demos, verbose=0)
+    assert bc.lr_schedule(0.5) == pytest.approx(1e-3), "the bc block's own rate wins"
