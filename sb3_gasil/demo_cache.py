@@ -6,9 +6,11 @@ method of a seed gets the same demo seed. :class:`DemoCache` keys a recording by
 
 - the settings that make it (env id, env kwargs, episodes per instance, seed, execution noise, ...: what the
   caller passes as ``settings``);
-- the code that makes it: a digest of every ``.py`` file of the installed ``sb3_gasil`` package and the
+- the code that makes it: a digest of the package's source files that a recording runs (the recorder, the
+  envs, and every module of the package they import, found by reading their import statements) and the
   versions of the simulator packages (``mani_skill``, ``sapien``, ``gymnasium``, ``numpy``), so that an edit of
-  an expert, a point sampler or a wrapper records afresh instead of reading demos it would no longer make.
+  an expert, a point sampler or a wrapper records afresh instead of reading demos it would no longer make,
+  while an edit of a learner keeps the entries.
 
 A hit reads the files :func:`~sb3_gasil.demos.save_demos` wrote, which hold the same arrays bit for bit,
 so a run on cached demos is the run it would be on freshly recorded ones (``tests/test_demo_cache.py``); a
@@ -23,6 +25,7 @@ into place), so two processes that miss at once both record and the last one's c
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.metadata
 import json
@@ -39,12 +42,66 @@ from sb3_gasil.errors import DemoFormatError
 SIMULATOR_PACKAGES = ("mani_skill", "sapien", "gymnasium", "numpy")
 
 
+#: Where a recording's code starts: the recorder and the envs (their experts, wrappers and point samplers).
+RECORDING_ROOTS = ("sb3_gasil.demos", "sb3_gasil.envs")
+
+
+def _module_file(root: Path, module: str) -> Optional[Path]:
+    parts = module.split(".")[1:]
+    package = root.joinpath(*parts, "__init__.py")
+    if package.is_file():
+        return package
+    plain = root.joinpath(*parts[:-1], f"{parts[-1]}.py") if parts else None
+    return plain if plain is not None and plain.is_file() else None
+
+
+def _imports(path: Path, module: str) -> set[str]:
+    """The ``sb3_gasil`` modules ``path`` imports anywhere (in functions too), resolved relative ones included."""
+    found: set[str] = set()
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = ".".join(package.split(".")[:len(package.split(".")) - node.level + 1] + ([base] if base else []))
+            found.add(base)
+            found.update(f"{base}.{alias.name}" for alias in node.names)  # `from pkg import module`
+    return {name for name in found if name == "sb3_gasil" or name.startswith("sb3_gasil.")}
+
+
+def recording_sources() -> list[Path]:
+    """The package's source files a recording runs: :data:`RECORDING_ROOTS` and every module of the package
+    they import, directly or not (found by reading their import statements), and the ``__init__`` files of
+    the packages around them (the top package's own imports, the learners, are not followed)."""
+    root = Path(__file__).resolve().parent
+    seen: dict[str, Path] = {}
+    todo = list(RECORDING_ROOTS)
+    while todo:
+        module = todo.pop()
+        path = _module_file(root, module)
+        if module in seen or path is None:
+            continue
+        seen[module] = path
+        todo.extend(sorted(_imports(path, module) - {"sb3_gasil"}))
+    # The enclosing packages' __init__ files run too; the top one's imports are the learners' API, not followed.
+    for module in list(seen):
+        for i in range(1, module.count(".") + 1):
+            parent = ".".join(module.split(".")[:i])
+            path = _module_file(root, parent)
+            if path is not None:
+                seen.setdefault(parent, path)
+    return sorted(set(seen.values()))
+
+
 @lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """A digest of the installed package's source files and the simulator packages' versions."""
+    """A digest of the source files a recording runs (:func:`recording_sources`) and the simulator packages'
+    versions: an edit anywhere else in the package (a learner, a benchmark) keeps the entries."""
     digest = hashlib.sha256()
     root = Path(__file__).resolve().parent
-    for path in sorted(root.rglob("*.py")):
+    for path in recording_sources():
         digest.update(str(path.relative_to(root)).encode())
         digest.update(path.read_bytes())
     for name in SIMULATOR_PACKAGES:

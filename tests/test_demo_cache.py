@@ -72,6 +72,15 @@ def test_the_key_follows_the_settings_and_the_code(tmp_path, monkeypatch):
         cache.key({"seed": object()})
 
 
+def test_the_code_of_a_recording_is_the_recorder_the_envs_and_what_they_import_not_the_learners():
+    names = {str(p.relative_to(demo_cache.Path(demo_cache.__file__).parent)) for p in demo_cache.recording_sources()}
+    for needed in ("demos.py", "rollout.py", "point_sampling.py", "storage.py", "envs/fast_drawer/experts.py",
+                   "envs/maniskill/pointcloud.py", "envs/maniskill/mesh_sampling.py", "envs/maniskill/experts.py"):
+        assert needed in names, needed
+    for learner in ("gail_sac.py", "bc.py", "sacfd.py", "zoo.py", "shared_encoder.py", "demo_cache.py"):
+        assert learner not in names, learner
+
+
 def test_a_damaged_entry_is_named_and_recorded_again(tmp_path):
     env = make("GASIL-FastDrawer-v0", obs_mode="state", n_train=3, n_heldout=1)
     cache, record = DemoCache(tmp_path), _Recorder(env)
