@@ -127,6 +127,23 @@ def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
     assert np.isfinite(tqc.logger.name_to_value["train/bc_loss"])
 
 
+def test_a_term_on_the_critics_shared_encoder_is_warned_about(cloud_demos):
+    import warnings
+
+    from sb3_gasil.bc_term import BCTermEncoderWarning
+
+    kwargs = dict(expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST, disc_kwargs=TINY_DISC)
+    with pytest.warns(BCTermEncoderWarning, match="fits only the actor's head.*shared_critic_encoder=False"):
+        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BCTermEncoderWarning)  # neither without the term nor on separate encoders
+        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), **kwargs,
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]))
+
+
 def test_off_by_default_and_bad_settings_refused(state_demos):
     model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST)
     assert model.bc_term is None and not model.actor.optimizer._optimizer_step_pre_hooks
