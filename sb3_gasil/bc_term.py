@@ -36,6 +36,7 @@ from torch.utils.hooks import RemovableHandle
 
 from sb3_gasil.expert_buffers import SASamples
 
+
 class BCTermEncoderWarning(UserWarning):
     """A BC term on an actor whose encoder it cannot train (the critic's shared encoder)."""
 
