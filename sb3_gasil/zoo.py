@@ -39,7 +39,7 @@ _SUB_KEYS = {"demos": {"episodes_per_instance", "execution_noise"}, "eval": {"ep
 
 def learning_rate(value: Any) -> Union[float, Callable[[float], float]]:
     """A config's ``learning_rate``: a number, or ``"lin_<number>"`` (rl-baselines3-zoo's spelling): from that
-    number at the start of training linearly down to 0 at its end (SB3's ``get_linear_fn``)."""
+    number at the start of training linearly down to 0 at its end (SB3's ``LinearSchedule``)."""
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         if value > 0:
             return float(value)
@@ -49,9 +49,9 @@ def learning_rate(value: Any) -> Union[float, Callable[[float], float]]:
         except ValueError:
             start = -1.0
         if start > 0:
-            from stable_baselines3.common.utils import get_linear_fn
+            from stable_baselines3.common.utils import LinearSchedule
 
-            return get_linear_fn(start, 0.0, 1.0)
+            return LinearSchedule(start, 0.0, 1.0)
     raise ValueError(f"expected a number > 0 or 'lin_<number>' (linear decay to 0 over training), got {value!r}")
 
 
