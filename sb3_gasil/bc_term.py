@@ -171,10 +171,9 @@ def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]])
     if getattr(model.policy, "shared_encoder", None) is not None:
         warnings.warn(
             "bc_coef > 0 with policy_kwargs shared_critic_encoder=True: the encoder is trained by the critic's loss "
-            "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (on the SAPIEN "
-            "drawer's points its loss stayed 3-7x above BC's at equal updates, and Method I reached 0.00 held-out "
-            "against BC's 0.45; docs: Point sampling). Set shared_critic_encoder=False to let the term train an "
-            "encoder of the actor's own", BCTermEncoderWarning, stacklevel=3)
+            "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (docs: GAIL "
+            "augmented with BC, 'Not with the critic's shared encoder'). Set shared_critic_encoder=False to let the "
+            "term train an encoder of the actor's own", BCTermEncoderWarning, stacklevel=3)
     term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
                                 int(model.bc_batch_size or model.batch_size), sample(),
                                 lambda: model._current_progress_remaining)
