@@ -15,6 +15,14 @@ times the batch's mean ``|Q(s, pi(s))|`` with ``weighting="q_scaled"``: the TD3+
 keeps the BC term's share of the loss whatever the scale of the discriminator's reward (TD3+BC's
 ``alpha = 2.5`` is ``coef = 0.4`` here).
 
+With the critic's shared encoder (``policy_kwargs={"shared_critic_encoder": True}``,
+:mod:`sb3_gasil.shared_encoder`) the actor reads the encoder's features detached, so the term above fits the
+actor's head only. ``encoder_coef`` (GAILSAC's ``bc_encoder_coef``) adds ``encoder_coef * L_BC`` to the
+*encoder's* loss as well: just before the critic's optimizer step, ``L_BC`` is taken on a batch of its own
+through the encoder with its graph (:meth:`~sb3_gasil.shared_encoder.SharedEncoder.actor_gradients`) and
+its gradient with respect to the encoder's parameters alone is added to the critic loss's, so that the
+critic's step trains the encoder on both. That weight is constant: neither annealed nor ``q_scaled``.
+
 Why a hook and not a fork of SAC's ``train``: SB3 builds the actor loss inside ``train`` and steps the
 actor's optimizer once per gradient step. The term's gradient is added to the actor's gradient just
 before that step, by an optimizer step pre-hook, so one Adam step takes the sum, exactly as if the
@@ -26,7 +34,7 @@ the ``q_scaled`` weighting.
 from __future__ import annotations
 
 import warnings
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, cast
 
 import numpy as np
 import torch as th
@@ -49,9 +57,9 @@ LOG_LIKELIHOOD_ACTION_BOUND = 0.999
 
 
 def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting: str,
-                  source: str = BC_SOURCES[0], batch_size: Optional[int] = None) -> None:
+                  source: str = BC_SOURCES[0], batch_size: Optional[int] = None, encoder_coef: float = 0.0) -> None:
     """Refuse a BC setting that cannot work, naming the argument."""
-    for name, value in (("bc_coef", coef), ("bc_coef_final", coef_final)):
+    for name, value in (("bc_coef", coef), ("bc_coef_final", coef_final), ("bc_encoder_coef", encoder_coef)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                   or not np.isfinite(value) or value < 0):
             raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
@@ -62,6 +70,8 @@ def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
                                    or batch_size < 1):
         raise ValueError(f"bc_batch_size: expected a positive int or None, got {batch_size!r}")
+    if encoder_coef and coef == 0 and not coef_final:
+        raise ValueError(f"bc_encoder_coef={encoder_coef!r} needs a behaviour-cloning term: set bc_coef > 0 too")
 
 
 def bc_loss(actor: Any, observations: Any, actions: th.Tensor, loss: str = "mse") -> th.Tensor:
@@ -91,11 +101,15 @@ class BehaviourCloningTerm:
     :param batch_size: expert pairs per actor update
     :param sample: draws ``batch_size`` expert pairs
     :param progress_remaining: the model's ``_current_progress_remaining`` (1 at the start, 0 at the end)
+    :param encoder_coef: the term's weight in the shared encoder's loss (0: the critic alone trains it);
+        more than 0 needs ``encoder`` at :meth:`attach`
     """
 
     def __init__(self, coef: float, coef_final: Optional[float], loss: str, weighting: str, batch_size: int,
-                 sample: Callable[[int], SASamples], progress_remaining: Callable[[], float]) -> None:
-        check_bc_args(coef, coef_final, loss, weighting, batch_size=batch_size)
+                 sample: Callable[[int], SASamples], progress_remaining: Callable[[], float],
+                 encoder_coef: float = 0.0) -> None:
+        check_bc_args(coef, coef_final, loss, weighting, batch_size=batch_size, encoder_coef=encoder_coef)
+        self.encoder_coef = float(encoder_coef)
         self.coef = float(coef)
         self.coef_final = None if coef_final is None else float(coef_final)
         self.loss = loss
@@ -108,6 +122,8 @@ class BehaviourCloningTerm:
         self._last_q_abs: Optional[float] = None
         self._losses: list[float] = []
         self._weights: list[float] = []
+        self._encoder: Any = None
+        self._encoder_losses: list[float] = []
 
     def base_weight(self) -> float:
         """``coef``, annealed to ``coef_final`` by the training's progress."""
@@ -116,13 +132,22 @@ class BehaviourCloningTerm:
         done = 1.0 - float(self._progress_remaining())
         return self.coef + (self.coef_final - self.coef) * min(max(done, 0.0), 1.0)
 
-    def attach(self, actor: Any, critic: th.nn.Module) -> None:
-        """Hook the actor's optimizer (the term's gradient before each step) and, for ``q_scaled``, the critic."""
+    def attach(self, actor: Any, critic: th.nn.Module, encoder: Any = None) -> None:
+        """Hook the actor's optimizer (the term's gradient before each step), for ``q_scaled`` the critic,
+        and with ``encoder_coef`` the critic's optimizer (the term's gradient into the shared ``encoder``)."""
         self.detach()
+        if self.encoder_coef and encoder is None:
+            raise ValueError("bc_encoder_coef > 0 trains the critic's shared encoder, and this policy has none "
+                             "(policy_kwargs shared_critic_encoder=False): the term already trains the actor's own "
+                             "encoder; set bc_encoder_coef=0")
         self._actor = actor
         self._handles = [actor.optimizer.register_step_pre_hook(self._before_actor_step)]
         if self.weighting == "q_scaled":  # only that weighting reads |Q|: no work per critic call otherwise
             self._handles.append(critic.register_forward_hook(self._after_critic_forward))
+        self._encoder = encoder if self.encoder_coef else None
+        if self._encoder is not None:
+            critic_optimizer = cast(th.optim.Optimizer, critic.optimizer)
+            self._handles.append(critic_optimizer.register_step_pre_hook(self._before_critic_step))
 
     def detach(self) -> None:
         for handle in self._handles:
@@ -148,12 +173,30 @@ class BehaviourCloningTerm:
         self._losses.append(float(loss.detach()))
         self._weights.append(weight)
 
+    def _before_critic_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
+        params = [p for p in self._encoder.parameters() if p.requires_grad]
+        samples = self._sample(self.batch_size)
+        with th.enable_grad(), self._encoder.actor_gradients():
+            loss = bc_loss(self._actor, samples.observations, samples.actions, self.loss)
+            grads = th.autograd.grad(self.encoder_coef * loss, params, allow_unused=True)
+        for param, grad in zip(params, grads):
+            if grad is None:
+                continue
+            if param.grad is None:
+                param.grad = grad.detach()
+            else:
+                param.grad.add_(grad)
+        self._encoder_losses.append(float(loss.detach()))
+
     def record(self, logger: Logger) -> None:
-        """Log the BC loss (unweighted) and its weight, averaged over the updates since the last call."""
+        """Log the BC loss (unweighted) and its weight, averaged over the updates since the last call
+        (and with ``encoder_coef`` the loss of the encoder's batch, ``train/bc_encoder_loss``)."""
         if self._losses:
             logger.record("train/bc_loss", float(np.mean(self._losses)))
             logger.record("train/bc_weight", float(np.mean(self._weights)))
-        self._losses, self._weights = [], []
+        if self._encoder_losses:
+            logger.record("train/bc_encoder_loss", float(np.mean(self._encoder_losses)))
+        self._losses, self._weights, self._encoder_losses = [], [], []
 
 
 def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]]) -> Optional[BehaviourCloningTerm]:
@@ -168,14 +211,17 @@ def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]])
         old.detach()
     if model.bc_coef == 0 and not model.bc_coef_final:
         return None
-    if getattr(model.policy, "shared_encoder", None) is not None:
+    encoder = getattr(model.policy, "shared_encoder", None)  # None: no shared encoder (AttributeError)
+    encoder_coef = float(getattr(model, "bc_encoder_coef", 0.0))
+    if encoder is not None and not encoder_coef:
         warnings.warn(
             "bc_coef > 0 with policy_kwargs shared_critic_encoder=True: the encoder is trained by the critic's loss "
             "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (docs: GAIL "
-            "augmented with BC, 'Not with the critic's shared encoder'). Set shared_critic_encoder=False to let the "
-            "term train an encoder of the actor's own", BCTermEncoderWarning, stacklevel=3)
+            "augmented with BC, 'Not with the critic's shared encoder'). Set bc_encoder_coef > 0 to let the term "
+            "train the shared encoder too, or shared_critic_encoder=False to give the actor an encoder of its own",
+            BCTermEncoderWarning, stacklevel=3)
     term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
                                 int(model.bc_batch_size or model.batch_size), sample(),
-                                lambda: model._current_progress_remaining)
-    term.attach(model.actor, model.critic)
+                                lambda: model._current_progress_remaining, encoder_coef=encoder_coef)
+    term.attach(model.actor, model.critic, encoder)
     return term

@@ -167,15 +167,17 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         bc_weighting: str = "fixed",
         bc_source: str = "demos",
         bc_batch_size: Optional[int] = None,
+        bc_encoder_coef: float = 0.0,
     ) -> None:
         self.expert_demos = expert_demos
-        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, bc_source, bc_batch_size)
+        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, bc_source, bc_batch_size, bc_encoder_coef)
         self.bc_coef = bc_coef
         self.bc_coef_final = bc_coef_final
         self.bc_loss = bc_loss
         self.bc_weighting = bc_weighting
         self.bc_source = bc_source
         self.bc_batch_size = bc_batch_size
+        self.bc_encoder_coef = bc_encoder_coef
         self.nan_policy = check_nan_policy(nan_policy)
         if amp not in AMP_MODES:
             raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")

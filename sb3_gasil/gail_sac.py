@@ -92,6 +92,9 @@ class GAILSAC(AdversarialImitationMixin, SAC):
     :param bc_source: where the term's expert pairs come from: ``"demos"`` (the demonstrations alone, the same
         in every method) or ``"expert_buffer"`` (B_E, with the pushed successes of self-imitation)
     :param bc_batch_size: expert pairs per actor update (default: ``batch_size``)
+    :param bc_encoder_coef: with ``policy_kwargs={"shared_critic_encoder": True}``, the term's weight in the
+        shared encoder's loss, added to the critic's (0: the critic alone trains the encoder and the term fits
+        the actor's head only; see :mod:`sb3_gasil.bc_term`); needs ``bc_coef > 0`` and the shared encoder
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
@@ -158,6 +161,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         bc_weighting: str = "fixed",
         bc_source: str = "demos",
         bc_batch_size: Optional[int] = None,
+        bc_encoder_coef: float = 0.0,
         _init_setup_model: bool = True,
     ) -> None:
         passed = locals()  # the arguments (no other local exists yet)

@@ -57,7 +57,7 @@ class SACfD(AtomicSaveMixin, SAC):
     :param ent_coef: SAC's entropy coefficient; ``"auto_0.01"`` auto-tunes it from 0.01 (see the module's
         docstring for why not from SAC's 1.0)
     :param bc_coef: weight of the behaviour-cloning term in the actor's loss (0: none, plain SACfD); the
-        term and ``bc_coef_final``, ``bc_loss``, ``bc_weighting`` and ``bc_batch_size`` are GAILSAC's
+        term and ``bc_coef_final``, ``bc_loss``, ``bc_weighting``, ``bc_batch_size`` and ``bc_encoder_coef`` are GAILSAC's
         (:mod:`sb3_gasil.bc_term`), its pairs drawn from the demonstrations
     :param kwargs: SAC's arguments, with SAC's defaults
     """
@@ -81,12 +81,14 @@ class SACfD(AtomicSaveMixin, SAC):
         bc_loss: str = "mse",
         bc_weighting: str = "fixed",
         bc_batch_size: Optional[int] = None,
+        bc_encoder_coef: float = 0.0,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
         if not 0.0 <= demo_ratio <= 1.0:
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
-        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size)
+        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size,
+                      encoder_coef=bc_encoder_coef)
         self.expert_demos = expert_demos
         self.demo_ratio = demo_ratio
         self.bc_coef = bc_coef
@@ -94,6 +96,7 @@ class SACfD(AtomicSaveMixin, SAC):
         self.bc_loss = bc_loss
         self.bc_weighting = bc_weighting
         self.bc_batch_size = bc_batch_size
+        self.bc_encoder_coef = bc_encoder_coef
         super().__init__(policy, env, ent_coef=ent_coef, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()

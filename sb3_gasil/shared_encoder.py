@@ -29,6 +29,10 @@ recomputed. Nothing is kept in eval mode (SB3's ``predict`` sets it: rollouts an
 encode afresh), by the target encoder, or past :data:`MAX_ENTRIES` entries. A caller outside the update
 (a behaviour-cloning term on expert observations, say) passes tensors of its own and so misses.
 
+One caller may train the encoder through the actor: inside :meth:`SharedEncoder.actor_gradients` the
+actor's features are encoded afresh *with* their graph and nothing is kept, so that a loss on the actor's
+output (the behaviour-cloning term's ``bc_encoder_coef``, :mod:`sb3_gasil.bc_term`) reaches the encoder.
+
 Why this hook rather than an override of ``train``: SB3's update order is the contract, every
 caller keeps the semantics it would have without a cache (features fresh for the current parameters,
 except step 6's documented reuse), and the cache's lifetime is tied to the two optimizer steps that
@@ -37,7 +41,9 @@ bound an update, so that SAC, GAILSAC and their subclasses all get it without a 
 
 from __future__ import annotations
 
+import contextlib
 import weakref
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -89,6 +95,7 @@ class SharedEncoder(BaseFeaturesExtractor):
         self.memoise = False
         self._entries: dict[tuple[int, ...], _Entry] = {}
         self._versions_before_step: Optional[tuple[int, ...]] = None
+        self._actor_gradients = False
 
     # --- the network --------------------------------------------------------------
     def forward(self, observations: Any) -> th.Tensor:  # type: ignore[override]
@@ -143,8 +150,22 @@ class SharedEncoder(BaseFeaturesExtractor):
     def _active(self) -> bool:
         return self.memoise and self.training
 
+    @contextlib.contextmanager
+    def actor_gradients(self) -> Iterator[None]:
+        """Within it, the actor's features are encoded afresh with their graph and kept nowhere: a loss on the
+        actor's output then trains the encoder (its gradient lands on the encoder's parameters, which only
+        the critic's optimizer steps)."""
+        before, self._actor_gradients = self._actor_gradients, True
+        try:
+            yield
+        finally:
+            self._actor_gradients = before
+
     def actor_features(self, obs: Any) -> th.Tensor:
-        """Features for the actor: never a path for the actor's loss into the encoder."""
+        """Features for the actor: detached, so never a path for the actor's loss into the encoder (except
+        inside :meth:`actor_gradients`)."""
+        if self._actor_gradients:
+            return self._encode(obs)
         if not self._active():
             with th.no_grad():
                 return self._encode(obs)

@@ -206,7 +206,8 @@ class ExperimentConfig:
 
     #: keys that belong in the ``sacfd`` / ``bc`` blocks rather than the shared ``hyperparams``
     _ALGO_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {
-        "sacfd": ("demo_ratio", "bc_coef", "bc_coef_final", "bc_loss", "bc_weighting", "bc_batch_size"),
+        "sacfd": ("demo_ratio", "bc_coef", "bc_coef_final", "bc_loss", "bc_weighting", "bc_batch_size",
+                  "bc_encoder_coef"),
         "bc": ("weight_decay", "std_loss_coef", "n_updates"),
     }
 

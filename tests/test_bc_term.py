@@ -1,10 +1,12 @@
+import warnings
+
 import numpy as np
 import pytest
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, bc_loss, check_bc_args
+from sb3_gasil.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, BCTermEncoderWarning, bc_loss, check_bc_args
 from sb3_gasil.demos import scale_demo_actions
 from sb3_gasil.gail_tqc import GAILTQC
 
@@ -128,10 +130,6 @@ def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
 
 
 def test_a_term_on_the_critics_shared_encoder_is_warned_about(cloud_demos):
-    import warnings
-
-    from sb3_gasil.bc_term import BCTermEncoderWarning
-
     kwargs = dict(expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST, disc_kwargs=TINY_DISC)
     with pytest.warns(BCTermEncoderWarning, match="fits only the actor's head.*shared_critic_encoder=False"):
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
@@ -142,6 +140,87 @@ def test_a_term_on_the_critics_shared_encoder_is_warned_about(cloud_demos):
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]))
+
+
+SHARED = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True)
+
+
+def _shared_cloud_model(cloud_demos, **kwargs):
+    return GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST,
+                   disc_kwargs=TINY_DISC, policy_kwargs=SHARED, bc_batch_size=16, **kwargs)
+
+
+def test_the_encoder_term_is_in_the_critics_step_on_the_encoder_alone(cloud_demos):
+    """With bc_encoder_coef the critic's step equals one Adam step on critic loss + coef * BC, the BC gradient
+    taken through the shared encoder and kept on its parameters only (here a zero critic loss)."""
+    model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=3.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BCTermEncoderWarning)
+        reference, untouched = (_shared_cloud_model(cloud_demos, bc_coef=1.0) for _ in range(2))
+    reference.policy.load_state_dict(model.policy.state_dict())
+    rng_state = model.adversary.expert_buffer.rng.bit_generator.state
+    encoder, ref_encoder = model.policy.shared_encoder, reference.policy.shared_encoder
+    q_before = [p.clone() for p in model.critic.qf0.parameters()]
+    model.critic.optimizer.zero_grad()
+    model.critic.optimizer.step()
+    assert all(p.grad is None for p in model.actor.parameters())  # the actor's head is not touched here
+    assert all(th.equal(a, b) for a, b in zip(q_before, model.critic.qf0.parameters()))
+    reference.adversary.expert_buffer.rng.bit_generator.state = rng_state
+    batch = reference._bc_sampler()(16)
+    reference.critic.optimizer.zero_grad()
+    with ref_encoder.actor_gradients():
+        (3.0 * bc_loss(reference.actor, batch.observations, batch.actions)).backward()
+    reference.actor.optimizer.zero_grad()  # the head's gradient is not the critic's to step
+    reference.critic.optimizer.step()
+    for a, b in zip(encoder.parameters(), ref_encoder.parameters()):
+        th.testing.assert_close(a, b)
+    assert any(not th.equal(a, b) for a, b in zip(encoder.parameters(), untouched.policy.shared_encoder.parameters()))
+    assert encoder.n_entries == 0  # the term's pass is kept nowhere
+
+
+def test_the_encoder_term_fits_the_demos_better_than_the_head_alone(cloud_demos):
+    """The term through the shared encoder fits the demos better than on the actor's head over a frozen one."""
+    losses, batch = {}, None
+    for encoder_coef in (0.0, 1.0):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BCTermEncoderWarning)
+            model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=encoder_coef, learning_rate=1e-3)
+        batch = batch or model._bc_sampler()(64)
+        obs, act = batch.observations, batch.actions
+        for _ in range(60):
+            model.critic.optimizer.zero_grad()
+            model.critic.optimizer.step()
+            model.actor.optimizer.zero_grad()
+            model.critic(obs, th.zeros((len(act), *model.action_space.shape)))
+            model.actor.optimizer.step()
+        with th.no_grad():
+            losses[encoder_coef] = float(bc_loss(model.actor, obs, act))
+    assert losses[1.0] < 0.8 * losses[0.0], losses
+
+
+def test_the_encoder_term_saves_loads_and_logs(cloud_demos, tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BCTermEncoderWarning)  # the term reaches the encoder: no warning
+        model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=2.0)
+    model.learn(64)
+    values = model.logger.name_to_value
+    assert values["train/bc_encoder_loss"] > 0 and values["train/bc_loss"] > 0
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=_venv(SMALL_CLOUD), expert_demos=cloud_demos)
+    assert loaded.bc_encoder_coef == 2.0 and loaded.bc_term.encoder_coef == 2.0
+    before = [p.clone() for p in loaded.policy.shared_encoder.parameters()]
+    loaded.learn(8, reset_num_timesteps=False)
+    assert "train/bc_encoder_loss" in loaded.logger.name_to_value
+    assert any(not th.equal(a, b) for a, b in zip(before, loaded.policy.shared_encoder.parameters()))
+
+
+def test_the_encoder_term_needs_a_term_and_a_shared_encoder(cloud_demos, state_demos):
+    with pytest.raises(ValueError, match="bc_encoder_coef=1.0 needs a behaviour-cloning term"):
+        _shared_cloud_model(cloud_demos, bc_encoder_coef=1.0)
+    with pytest.raises(ValueError, match="bc_encoder_coef > 0 trains the critic's shared encoder.*has none"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0, bc_encoder_coef=1.0)
+    with pytest.raises(ValueError, match="bc_encoder_coef: expected a finite number >= 0"):
+        _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=-1.0)
 
 
 def test_off_by_default_and_bad_settings_refused(state_demos):
