@@ -12,6 +12,8 @@ stochastic policy on every train and held-out instance.
         --reward-forms logit neg_log_d --workers 2 --tag bc_mse300 --set bc_coef=300   # make bench-paper
     python -m benchmarks.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
     python -m benchmarks.paper_regime --report-only          # tables and plots from the runs on disk
+    python -m benchmarks.paper_regime --report-only --tag sapien_drawer_pc_tcp_novel_separate \
+        --methods BC I V --reward-forms logit --runs-from sapien_drawer_pc_tcp_novel   # BC read from another tag
 
 Outputs in ``<out>``: ``paper_regime[_<tag>].{md,json,csv}`` (a Table III layout with mean +/- std,
 per-seed values and a 95% bootstrap interval of each method's difference from Method I) and plots.
@@ -248,6 +250,19 @@ def load_runs(runs_dir: Path) -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in sorted(runs_dir.glob("*/result.json"))]
 
 
+def borrow_runs(runs: list[dict[str, Any]], source: Path, methods: Sequence[str], seeds: Sequence[int],
+                reward_forms: Sequence[str]) -> tuple[list[dict[str, Any]], list[str]]:
+    """``runs`` with the finished runs in ``source`` of each method in ``methods`` that has none in ``runs``
+    (those seeds and reward forms), and the methods so borrowed, in the study's order."""
+    if not source.is_dir():
+        raise SystemExit(f"--runs-from: no runs directory {source}")
+    own = {r["method"] for r in runs}
+    extra = [r for r in load_runs(source) if r["method"] in methods and r["method"] not in own
+             and r["seed"] in seeds and r["reward_form"] in reward_forms]
+    borrowed = [m for m in METHOD_ORDER if any(r["method"] == m for r in extra)]
+    return runs + extra, borrowed
+
+
 def bootstrap_difference(a: Sequence[float], b: Sequence[float], n: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """95% percentile interval of mean(a) - mean(b), resampling the seeds of each side."""
     rng = np.random.default_rng(seed)
@@ -439,6 +454,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--compare-with", default="noise05", metavar="TAG",
                         help="whose Method I a variant without its own is compared with (runs/noise05: the "
                              "regime of the shipped config; runs/main: the full-noise study)")
+    parser.add_argument("--runs-from", default=None, metavar="TAG",
+                        help="read the methods of --methods that have no finished run in --tag from runs/TAG (e.g. "
+                             "BC, which a GAIL-only --set does not change); the report says which")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="GAILSAC argument overrides")
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--report-only", action="store_true")
@@ -466,7 +484,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                          validation_demos=args.validation_demos, bc_updates=args.bc_updates,
                          demo_cache=_demo_cache_dir(args.demo_cache, out))
     runs = [r for r in runs if r["method"] in args.methods and r["reward_form"] in args.reward_forms]
-    if not runs:
+    if not runs and not args.runs_from:
         raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
     if args.tag != "main" and "I" not in args.methods:
         # A variant's differences are taken from its own Method I runs when it has them (a variant of the
@@ -475,6 +493,12 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         runs += [r for r in (own or load_runs(out / "runs" / args.compare_with))
                  if r["method"] == "I" and r["reward_form"] in args.reward_forms and r["seed"] in args.seeds]
     title = f"Methods I-V in the paper regime ({args.tag})"
+    if args.runs_from:
+        runs, borrowed = borrow_runs(runs, out / "runs" / args.runs_from, args.methods, args.seeds, args.reward_forms)
+        if borrowed:
+            title += f"; {', '.join(borrowed)} from runs/{args.runs_from}"
+    if not runs:
+        raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
     write_report(runs, out, args.tag, title)
     print((out / ("paper_regime.md" if args.tag == "main" else f"paper_regime_{args.tag}.md")).read_text())
 

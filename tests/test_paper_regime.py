@@ -176,3 +176,29 @@ def test_expert_gap_reruns_a_runs_evaluation_and_asks_the_expert_on_both_drives(
         assert sum(b["steps"] for b in row["by_phase"].values()) == row["steps"] > 0
         assert row["closing"] is None, "FastDrawer has no handle probe"
     assert out.with_suffix(".png").stat().st_size > 1000 and "| policy | train |" in out.with_suffix(".md").read_text()
+
+
+def test_runs_from_fills_the_methods_a_tag_has_no_runs_of(tmp_path, capsys):
+    """--runs-from reads a method the tag lacks (BC) from another tag, and the report says so."""
+
+    def write(tag, method, seed, det):
+        d = tmp_path / "runs" / tag / f"{method}_logit_s{seed}"
+        d.mkdir(parents=True)
+        (d / "result.json").write_text(json.dumps({
+            "method": method, "reward_form": "logit", "seed": seed, "steps": 100, "env_steps": 100 if method != "BC" else 0,
+            "gradient_updates": 7, "train_seconds": 1.0, "heldout_det": det, "heldout_stoch": det, "train_det": det,
+            "train_stoch": det, "heldout_det_curve": [[50, det / 2], [100, det]]}))
+
+    for seed in (0, 1):
+        write("variant", "I", seed, 0.4)
+        write("baseline", "BC", seed, 0.6)
+        write("baseline", "I", seed, 0.9)  # the variant has its own I: this one is not read
+    argv = ["--report-only", "--out", str(tmp_path), "--tag", "variant", "--methods", "BC", "I", "--seeds", "0", "1",
+            "--reward-forms", "logit"]
+    paper_regime.main([*argv, "--runs-from", "baseline"])
+    report = json.loads((tmp_path / "paper_regime_variant.json").read_text())
+    assert report["table"]["logit"]["BC"]["heldout_det"]["mean"] == pytest.approx(0.6)
+    assert report["table"]["logit"]["I"]["heldout_det"]["mean"] == pytest.approx(0.4)
+    assert "BC from runs/baseline" in (tmp_path / "paper_regime_variant.md").read_text().splitlines()[0]
+    with pytest.raises(SystemExit, match="no runs directory"):
+        paper_regime.main([*argv, "--runs-from", "missing"])
