@@ -192,7 +192,9 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
         items = picked[source]
         chosen = rng.choice(len(items), size=min(per_source, len(items)), replace=False)
         obs, acts = zip(*[items[i][2].get(np.array([items[i][0]])) for i in chosen])
-        obs_b = np.concatenate(obs)
+        # point-cloud observations come as dicts of arrays: stacked key by key
+        obs_b = ({key: np.concatenate([o[key] for o in obs]) for key in obs[0]} if isinstance(obs[0], dict)
+                 else np.concatenate(obs))
         acts_b = np.concatenate(acts)
         with th.no_grad():
             feats = model.discriminator.features(to_torch_obs(obs_b, model.device), th.as_tensor(acts_b, device=model.device))
