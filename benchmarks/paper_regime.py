@@ -172,7 +172,7 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
     import torch as th
 
     from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
-    from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, to_torch_obs
+    from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, concat_obs, to_torch_obs
 
     buffer = model.expert_buffer
     storages = (list(buffer.slots.items()) if isinstance(buffer, InstanceBalancedExpertBuffer)
@@ -192,9 +192,7 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
         items = picked[source]
         chosen = rng.choice(len(items), size=min(per_source, len(items)), replace=False)
         obs, acts = zip(*[items[i][2].get(np.array([items[i][0]])) for i in chosen])
-        # point-cloud observations come as dicts of arrays: stacked key by key
-        obs_b = ({key: np.concatenate([o[key] for o in obs]) for key in obs[0]} if isinstance(obs[0], dict)
-                 else np.concatenate(obs))
+        obs_b = concat_obs(list(obs))  # arrays, or dicts of arrays for point clouds
         acts_b = np.concatenate(acts)
         with th.no_grad():
             feats = model.discriminator.features(to_torch_obs(obs_b, model.device), th.as_tensor(acts_b, device=model.device))

@@ -178,14 +178,7 @@ class BehaviourCloningTerm:
         samples = self._sample(self.batch_size)
         with th.enable_grad(), self._encoder.actor_gradients():
             loss = bc_loss(self._actor, samples.observations, samples.actions, self.loss)
-            grads = th.autograd.grad(self.encoder_coef * loss, params, allow_unused=True)
-        for param, grad in zip(params, grads):
-            if grad is None:
-                continue
-            if param.grad is None:
-                param.grad = grad.detach()
-            else:
-                param.grad.add_(grad)
+            (self.encoder_coef * loss).backward(inputs=params)  # accumulated on the encoder's .grad alone
         self._encoder_losses.append(float(loss.detach()))
 
     def record(self, logger: Logger) -> None:
