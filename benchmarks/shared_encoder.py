@@ -11,7 +11,11 @@ Two measurements, each side by side in one process, by turns:
   env steps and training seconds.
 
     python -m benchmarks.shared_encoder update [--quick] [--out DIR]
-    python -m benchmarks.shared_encoder learning --seeds 0 --steps 40000 [--out DIR]
+    python -m benchmarks.shared_encoder learning --seeds 0 --steps 40000 [--out DIR] [--name NAME]
+    python -m benchmarks.shared_encoder merge --inputs DIR/a.json DIR/b.json [--out DIR] [--name NAME]
+
+A learning study resumes (runs already in ``DIR/NAME.json`` are kept); studies run side by side, one
+seed each under its own ``--name``, are joined into one table (with per-encoder means) by ``merge``.
 """
 
 from __future__ import annotations
@@ -135,46 +139,147 @@ def run(quick: bool = False, profiles: Sequence[str] = tuple(UPDATE_PROFILES)) -
 
 def learning(seeds: Sequence[int], steps: int, eval_freq: Optional[int] = None,
              out: Optional[Path] = None, name: str = "shared_encoder_learning") -> dict[str, Any]:
-    """Method I on the quick point-cloud profile, separate then shared for each seed, one run at a time."""
+    """Method I on the quick point-cloud profile, separate then shared for each seed, one run at a time.
+
+    With ``out``, the table is written after every run, and runs already in ``out/<name>.json`` (same
+    steps) are kept and not run again: a stopped study resumes where it stopped.
+    """
     from benchmarks.learning import run_one
     from sb3_gasil.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(ZOO / "fastdrawer_pointcloud.yml")
-    runs = []
+    runs = _load_runs(out / f"{name}.json", steps) if out is not None and (out / f"{name}.json").exists() else []
+    done = {(r["variant"], r["seed"]) for r in runs}
     t0 = time.time()
     for seed in seeds:
         for variant in VARIANTS:
+            if (variant, seed) in done:
+                print(f"{variant} seed {seed}: kept from {out / f'{name}.json'}", flush=True)
+                continue
             extra = {"policy_kwargs": _policy_kwargs(config, variant == "shared")}
             result = run_one("I", seed, steps, "quick", extra=extra, eval_freq=eval_freq)
             runs.append({"variant": variant, **result})
             print(f"{variant} seed {seed}: held-out {result['success_heldout']:.2f} / {result['success_heldout_stoch']:.2f}"
                   f", {result['train_seconds']:.0f} s", flush=True)
             if out is not None:  # after every run: a stopped study keeps what it did
-                _write_learning(out, name, runs, steps, seeds, time.time() - t0)
-    return _learning_summary(runs, steps, seeds, time.time() - t0)
+                _write_learning(out, name, runs, steps, time.time() - t0)
+    return _learning_summary(runs, steps, time.time() - t0)
 
 
-def _learning_summary(runs: list[dict[str, Any]], steps: int, seeds: Sequence[int], wall: float) -> dict[str, Any]:
+def _load_runs(path: Path, steps: Optional[int] = None) -> list[dict[str, Any]]:
+    """The runs of a written learning table, checked: every run names its variant and seed, at ``steps``."""
+    try:
+        data = json.loads(path.read_text())
+        runs = list(data["runs"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a learning table of benchmarks.shared_encoder ({exc!r})") from exc
+    for i, r in enumerate(runs):
+        missing = [k for k in ("variant", "seed", "steps", "success_heldout", "success_heldout_stoch",
+                               "train_seconds") if k not in r]
+        if missing:
+            raise ValueError(f"{path}: run {i} lacks {', '.join(missing)}")
+        if r["variant"] not in VARIANTS:
+            raise ValueError(f"{path}: run {i} has variant {r['variant']!r}, expected one of {VARIANTS}")
+        if steps is not None and r["steps"] != steps:
+            raise ValueError(f"{path}: run {i} ({r['variant']}, seed {r['seed']}) has {r['steps']} env steps, "
+                             f"this study {steps}; give it another --name")
+    return runs
+
+
+def merge(paths: Sequence[Path], out: Path, name: str) -> dict[str, Any]:
+    """One table of the runs of several learning tables (studies run side by side, one per seed)."""
+    runs: list[dict[str, Any]] = []
+    where: dict[tuple[str, int], Path] = {}
+    for path in paths:
+        for r in _load_runs(path):
+            key = (r["variant"], r["seed"])
+            if key in where:
+                raise ValueError(f"{path}: {key[0]} seed {key[1]} is in {where[key]} too")
+            where[key] = path
+            runs.append(r)
+    if not runs:
+        raise ValueError("merge: no runs in " + ", ".join(map(str, paths)))
+    steps = {r["steps"] for r in runs}
+    if len(steps) != 1:
+        raise ValueError(f"merge: the runs have different budgets ({sorted(steps)} env steps)")
+    runs.sort(key=lambda r: (r["seed"], VARIANTS.index(r["variant"])))
+    summary = _learning_summary(runs, steps.pop(), None)
+    write_result(out, name, summary, summary["table"])
+    plot_learning(summary, out / f"{name}.png")
+    return summary
+
+
+def _learning_summary(runs: list[dict[str, Any]], steps: int, wall: Optional[float]) -> dict[str, Any]:
     rows = []
     for r in runs:
         rows.append(f"| {r['variant']} | {r['seed']} | {r['success_heldout']:.2f} | {r['success_heldout_stoch']:.2f} "
                     f"| {r['success_train']:.2f} | {r['steps']} | {r['gradient_updates']} | {r['train_seconds']:.0f} "
                     f"| {r['steps'] / r['train_seconds']:.1f} |")
+    means: dict[str, dict[str, float]] = {}
+    for variant in VARIANTS:
+        mine = [r for r in runs if r["variant"] == variant]
+        if not mine:
+            continue
+        means[variant] = {k: statistics.fmean(r[k] for r in mine) for k in
+                          ("success_heldout", "success_heldout_stoch", "success_train", "train_seconds")}
+        means[variant]["n_seeds"] = len(mine)
+        m = means[variant]
+        rows.append(f"| **{variant}, mean of {len(mine)}** | | {m['success_heldout']:.2f} "
+                    f"| {m['success_heldout_stoch']:.2f} | {m['success_train']:.2f} | | | {m['train_seconds']:.0f} | |")
     table = "\n".join(["| encoder | seed | held-out det | held-out stoch | train det | env steps | SAC updates "
                        "| train seconds | env steps/s |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows])
-    return {"profile": "fastdrawer_pointcloud.yml", "method": "I", "steps": steps, "seeds": list(seeds),
-            "wall_seconds": wall, "table": table, "runs": runs}
+    summary: dict[str, Any] = {"profile": "fastdrawer_pointcloud.yml", "method": "I", "steps": steps,
+                               "seeds": sorted({r["seed"] for r in runs}), "means": means, "table": table, "runs": runs}
+    if wall is not None:
+        summary["wall_seconds"] = wall
+    if len(means) == 2:
+        summary["seconds_ratio"] = means["separate"]["train_seconds"] / means["shared"]["train_seconds"]
+    return summary
 
 
-def _write_learning(out: Path, name: str, runs: list[dict[str, Any]], steps: int, seeds: Sequence[int],
-                    wall: float) -> None:
-    summary = _learning_summary(runs, steps, seeds, wall)
+def plot_learning(summary: dict[str, Any], path: Path) -> Path:
+    """Held-out success (deterministic, stochastic) and training seconds per encoder, one dot per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for i, variant in enumerate(VARIANTS):
+        mine = [r for r in summary["runs"] if r["variant"] == variant]
+        if not mine:
+            continue
+        for j, key in enumerate(("success_heldout", "success_heldout_stoch")):
+            x = 3 * j + i
+            values = [r[key] for r in mine]
+            axes[0].bar(x, statistics.fmean(values), color=f"C{i}", alpha=0.5,
+                        label=variant if j == 0 else None)
+            axes[0].scatter([x] * len(values), values, color=f"C{i}", zorder=3)
+        seconds = [r["train_seconds"] for r in mine]
+        axes[1].bar(i, statistics.fmean(seconds), color=f"C{i}", alpha=0.5)
+        axes[1].scatter([i] * len(seconds), seconds, color=f"C{i}", zorder=3)
+    axes[0].set_xticks([0.5, 3.5], ["held-out, det", "held-out, stoch"])
+    axes[0].set_ylabel("success")
+    axes[0].set_ylim(0, 1)
+    axes[0].legend()
+    axes[1].set_xticks(range(len(VARIANTS)), VARIANTS)
+    axes[1].set_ylabel("training seconds")
+    fig.suptitle(f"Method I, {summary['profile']}, {summary['steps']} env steps, seeds {summary['seeds']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _write_learning(out: Path, name: str, runs: list[dict[str, Any]], steps: int, wall: float) -> None:
+    summary = _learning_summary(runs, steps, wall)
     write_result(out, name, summary, summary["table"])
+    plot_learning(summary, out / f"{name}.png")
 
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=("update", "learning"))
+    parser.add_argument("what", choices=("update", "learning", "merge"))
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--profiles", nargs="+", choices=tuple(UPDATE_PROFILES), default=list(UPDATE_PROFILES))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
@@ -182,12 +287,17 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--eval-freq", type=int, default=None)
     parser.add_argument("--out", default="bench_results")
     parser.add_argument("--name", default=None)
+    parser.add_argument("--inputs", nargs="+", default=[], help="merge: the learning tables (json) to join")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if args.what == "update":
         res = run(quick=args.quick, profiles=args.profiles)
         write_result(out, args.name or "shared_encoder_update", res, res["table"])
+    elif args.what == "merge":
+        if not args.inputs:
+            parser.error("merge needs --inputs")
+        res = merge([Path(p) for p in args.inputs], out, args.name or "shared_encoder_learning")
     else:
         res = learning(args.seeds, args.steps, args.eval_freq, out, args.name or "shared_encoder_learning")
     print(res["table"])

@@ -161,3 +161,41 @@ def test_wrapper_cost_times_the_wrapper_with_and_without_its_pose_reader_by_turn
     (row,) = [x for x in rows({"wrapper_cost": result}) if x["row"].startswith("point-cloud wrapper / env step")]
     assert row["value"] == r["share"] and row["met"] == (r["share"] <= wrapper_cost.GOAL)
     assert "| GASIL-OpenCabinetDrawer-v0 | panda_fixed |" in wrapper_cost.markdown(result)
+
+
+def _fake_learning_run(calls):
+    def run_one(method, seed, steps, profile, extra=None, eval_freq=None):
+        shared = extra["policy_kwargs"]["shared_critic_encoder"]
+        calls.append((seed, shared))
+        return {"method": method, "seed": seed, "steps": steps, "profile": profile, "gradient_updates": steps // 2,
+                "train_seconds": 50.0 if shared else 100.0, "success_heldout": 0.1 * seed,
+                "success_heldout_stoch": 0.2, "success_train": 0.3}
+    return run_one
+
+
+def test_the_shared_encoder_learning_study_resumes_and_merges_seeds_run_side_by_side(tmp_path, monkeypatch):
+    from benchmarks import learning, shared_encoder
+
+    calls = []
+    monkeypatch.setattr(learning, "run_one", _fake_learning_run(calls))
+    shared_encoder.main(["learning", "--seeds", "0", "--steps", "100", "--out", str(tmp_path), "--name", "s0"])
+    assert calls == [(0, False), (0, True)]
+    # Resumed with one more seed: seed 0 is kept, not run again.
+    shared_encoder.main(["learning", "--seeds", "0", "1", "--steps", "100", "--out", str(tmp_path), "--name", "s0"])
+    assert calls[2:] == [(1, False), (1, True)]
+    shared_encoder.main(["learning", "--seeds", "2", "--steps", "100", "--out", str(tmp_path), "--name", "s2"])
+    merged = shared_encoder.merge([tmp_path / "s0.json", tmp_path / "s2.json"], tmp_path, "all")
+    assert [(r["variant"], r["seed"]) for r in merged["runs"]] == [
+        (v, s) for s in (0, 1, 2) for v in ("separate", "shared")]
+    assert merged["means"]["shared"]["success_heldout"] == pytest.approx(0.1)
+    assert merged["means"]["separate"]["n_seeds"] == 3 and merged["seconds_ratio"] == pytest.approx(2.0)
+    assert "| **shared, mean of 3** |" in (tmp_path / "all.md").read_text()
+    assert (tmp_path / "all.png").stat().st_size > 0
+    # The same run twice, or another budget, is refused with the file named.
+    with pytest.raises(ValueError, match="s0.json: separate seed 0 is in"):
+        shared_encoder.merge([tmp_path / "s0.json", tmp_path / "s0.json"], tmp_path, "twice")
+    with pytest.raises(ValueError, match="s0.json: run 0 .* has 100 env steps, this study 200"):
+        shared_encoder.main(["learning", "--seeds", "0", "--steps", "200", "--out", str(tmp_path), "--name", "s0"])
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(ValueError, match="broken.json: not a learning table"):
+        shared_encoder.merge([tmp_path / "broken.json"], tmp_path, "x")

@@ -202,3 +202,28 @@ def test_runs_from_fills_the_methods_a_tag_has_no_runs_of(tmp_path, capsys):
     assert "BC from runs/baseline" in (tmp_path / "paper_regime_variant.md").read_text().splitlines()[0]
     with pytest.raises(SystemExit, match="no runs directory"):
         paper_regime.main([*argv, "--runs-from", "missing"])
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "pointcloud"])
+def test_tsne_input_takes_demo_and_pushed_samples_of_either_observation_kind(obs_mode, state_demos, cloud_demos):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_gasil import GAILSAC, METHODS
+    from sb3_gasil.storage import SELF_SOURCE
+
+    from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
+
+    cloud = obs_mode == "pointcloud"
+    demos = cloud_demos if cloud else state_demos
+    venv = DummyVecEnv([lambda: make_env(**(SMALL_CLOUD if cloud else SMALL_STATE))])
+    kwargs = dict(policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]), disc_kwargs=TINY_DISC)
+    model = GAILSAC("PointCloudPolicy" if cloud else "MlpPolicy", venv, expert_demos=demos, seed=0,
+                    **METHODS["V" if cloud else "IV"], buffer_size=500, expert_buffer_size=2000, **(kwargs if cloud else {}))
+    assert paper_regime._tsne_features(model) is None, "no pushed episode yet: nothing to compare the demos with"
+    pushed = demos.trajectories[0]
+    model.expert_buffer.add_trajectory(pushed, source=SELF_SOURCE)
+    tsne = paper_regime._tsne_features(model, per_source=20)
+    assert len(tsne["demo"]["features"]) == 20 and len(tsne["demo"]["instance"]) == 20
+    assert len(tsne["self"]["features"]) == min(20, len(pushed.actions))
+    assert set(tsne["self"]["instance"]) == {pushed.instance_id}
+    assert np.isfinite(np.asarray(tsne["demo"]["features"] + tsne["self"]["features"])).all()
