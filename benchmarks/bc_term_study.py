@@ -117,7 +117,7 @@ def build(results: Path = RESULTS, seeds: Sequence[int] = (0, 1, 2, 3, 4)) -> di
 
 def _difference(row: dict[str, Any], other: dict[str, Any], name: str) -> None:
     """``row``'s held-out det and stoch minus ``other``'s on the seeds both have (two at least), with a 95%
-    bootstrap interval: ``heldout_<policy>_minus_<name>`` and ``..._ci95``."""
+    bootstrap interval paired by seed: ``heldout_<policy>_minus_<name>`` and ``..._ci95``."""
     same = [s for s in row["seeds"] if s in other["seeds"]]
     if len(same) < 2:
         return
@@ -126,7 +126,7 @@ def _difference(row: dict[str, Any], other: dict[str, Any], name: str) -> None:
         mine = [v for s, v in zip(row["seeds"], row[key]["per_seed"]) if s in same]
         theirs = [v for s, v in zip(other["seeds"], other[key]["per_seed"]) if s in same]
         row[f"{key}_minus_{name}"] = float(np.mean(mine) - np.mean(theirs))
-        row[f"{key}_minus_{name}_ci95"] = bootstrap_difference(mine, theirs)
+        row[f"{key}_minus_{name}_ci95"] = bootstrap_difference(mine, theirs, paired=True)
 
 
 def _cell(row: dict[str, Any], key: str) -> str:
@@ -145,7 +145,7 @@ def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
              "100k env steps, 1 SAC update per 16 env steps; logit reward unless a row says otherwise)", "",
              "Success, mean +/- std over seeds (10 episodes per instance and policy). Held-out - BC: the difference "
              "from BC's row on the same seeds and the same processor (runs part where float rounding differs), with a "
-             "95% bootstrap interval over seeds. Holds: rollout success over "
+             "95% bootstrap interval over seeds, paired by seed. Holds: rollout success over "
              "the last 20% of training >= 0.8 x its best 10k-step window (runs with a progress file).", "",
              "| row | seeds | held-out det | held-out stoch | train det | train stoch | held-out det - BC | "
              "held-out stoch - BC | holds | env steps | SAC updates | training s | processor |",
@@ -162,7 +162,7 @@ def write(study: dict[str, Any], results: Path = RESULTS) -> Path:
         reward = "logit reward" if form == "logit" else "-log D reward (the paper's)"
         lines += ["", f"## Methods I-V on the chosen learner (BC term, MSE, coef 300), {reward}", "",
                   "Does the progressive D (II), self-imitation (III), CLIB (IV) or all of them (V) add anything over "
-                  "GAIL + BC (I)? Difference from I on the same seeds, 95% bootstrap interval over seeds; the rows "
+                  "GAIL + BC (I)? Difference from I on the same seeds, 95% bootstrap interval over seeds, paired by seed; the rows "
                   "without the term ran on another processor (see the table above), BC's on the same one.", "",
                   "| method | seeds | held-out det | held-out stoch | - I, det | - I, stoch | - without the term (committed study), det "
                   "| - BC, det | holds | training s |",

@@ -263,19 +263,31 @@ def borrow_runs(runs: list[dict[str, Any]], source: Path, methods: Sequence[str]
     return runs + extra, borrowed
 
 
-def bootstrap_difference(a: Sequence[float], b: Sequence[float], n: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile interval of mean(a) - mean(b), resampling the seeds of each side."""
+def bootstrap_difference(a: Sequence[float], b: Sequence[float], n: int = 10_000, seed: int = 0,
+                         paired: bool = False) -> tuple[float, float]:
+    """95% percentile interval of mean(a) - mean(b).
+
+    ``paired``: ``a[i]`` and ``b[i]`` come from the same seed (the same demos, env seeds and evaluation
+    episodes), so the seeds are resampled once for both sides and what varies is the per-seed difference;
+    otherwise the seeds of each side are resampled on their own.
+    """
     rng = np.random.default_rng(seed)
     a_arr, b_arr = np.asarray(a, float), np.asarray(b, float)
-    diffs = (a_arr[rng.integers(len(a_arr), size=(n, len(a_arr)))].mean(1)
-             - b_arr[rng.integers(len(b_arr), size=(n, len(b_arr)))].mean(1))
+    if paired:
+        if a_arr.shape != b_arr.shape:
+            raise ValueError(f"a paired interval needs one value per seed on each side, got {len(a_arr)} and {len(b_arr)}")
+        diffs = (a_arr - b_arr)[rng.integers(len(a_arr), size=(n, len(a_arr)))].mean(1)
+    else:
+        diffs = (a_arr[rng.integers(len(a_arr), size=(n, len(a_arr)))].mean(1)
+                 - b_arr[rng.integers(len(b_arr), size=(n, len(b_arr)))].mean(1))
     lo, hi = np.percentile(diffs, [2.5, 97.5])
     return float(lo), float(hi)
 
 
 def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """Per reward form and method: mean, std and per-seed values of every split x policy, and the
-    bootstrap interval of the difference from Method I."""
+    bootstrap interval of the difference from Method I (paired by seed where both rows have the same
+    seeds: ``..._ci95_paired``)."""
     table: dict[str, Any] = {}
     for form in sorted({r["reward_form"] for r in runs}):
         rows: dict[str, Any] = {}
@@ -298,9 +310,12 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
             for m, row in rows.items():
                 if m == "I":
                     continue
+                paired = row["seeds"] == rows["I"]["seeds"]
                 for policy in POLICIES:
                     key = f"heldout_{policy}"
-                    row[f"{key}_minus_I_ci95"] = bootstrap_difference(row[key]["per_seed"], rows["I"][key]["per_seed"])
+                    row[f"{key}_minus_I_ci95"] = bootstrap_difference(row[key]["per_seed"], rows["I"][key]["per_seed"],
+                                                                      paired=paired)
+                    row[f"{key}_minus_I_ci95_paired"] = paired
         table[form] = rows
     return table
 
@@ -389,7 +404,8 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                     return ""
                 lo, hi = row[f"{key}_minus_I_ci95"]
                 d = row[key]["mean"] - rows["I"][key]["mean"]
-                return f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+                unpaired = "" if row.get(f"{key}_minus_I_ci95_paired", False) else " (unpaired)"
+                return f"{d:+.2f} [{lo:+.2f}, {hi:+.2f}]{unpaired}"
 
             lines.append(
                 f"| {m} | {cell('train_det')} | {cell('heldout_det')} | {cell('train_stoch')} | {cell('heldout_stoch')} "
@@ -397,7 +413,8 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
                 f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
-        lines.append("")
+        lines += ["The intervals resample the seeds, paired by seed where a row has Method I's seeds (the same demos, "
+                  "env seeds and evaluation episodes), each side on its own where it has not (marked unpaired).", ""]
     holds = []
     for form, rows in table.items():
         for m in rows:

@@ -76,6 +76,23 @@ def test_bootstrap_interval_covers_the_difference_and_excludes_zero_when_clear()
     assert paper_regime.bootstrap_difference([0.5] * 3, [0.5] * 3) == (0.0, 0.0)
 
 
+def test_a_paired_interval_takes_the_per_seed_differences():
+    # Seeds differ a lot, but each seed's difference is the same: paired, the interval is that difference.
+    a, b = [0.9, 0.5, 0.2], [0.8, 0.4, 0.1]
+    assert paper_regime.bootstrap_difference(a, b, paired=True) == pytest.approx((0.1, 0.1))
+    lo, hi = paper_regime.bootstrap_difference(a, b)
+    assert lo < 0 < hi, "unpaired, the seeds' spread hides the difference"
+    with pytest.raises(ValueError, match="one value per seed on each side, got 3 and 2"):
+        paper_regime.bootstrap_difference(a, b[:2], paired=True)
+    # In the study's summary: paired where a method has Method I's seeds, unpaired (and said so) where not.
+    runs = [dict(method=m, reward_form="logit", seed=s, steps=10, train_seconds=1.0,
+                 **{f"{sp}_{p}": v + 0.1 * s for sp in ("train", "heldout") for p in ("det", "stoch")})
+            for m, v, seeds in (("I", 0.2, (0, 1, 2)), ("V", 0.6, (0, 1, 2)), ("BC", 0.5, (0, 1))) for s in seeds]
+    table = paper_regime.summarise(runs)["logit"]
+    assert table["V"]["heldout_det_minus_I_ci95_paired"] and not table["BC"]["heldout_det_minus_I_ci95_paired"]
+    assert table["V"]["heldout_det_minus_I_ci95"] == pytest.approx((0.4, 0.4))
+
+
 def test_summary_orders_methods_and_reports_every_split_and_policy():
     runs = [dict(method=m, reward_form="logit", seed=s, steps=10, train_seconds=1.0,
                  **{f"{sp}_{p}": v for sp in ("train", "heldout") for p in ("det", "stoch")})
@@ -113,8 +130,8 @@ def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_
     assert v_logit["heldout_det_minus_I"] == pytest.approx(-0.2)
     assert v_logit["heldout_det_minus_without"] == pytest.approx(0.51)
     assert i_logit["heldout_det_minus_BC"] == pytest.approx(0.31)
-    lo, hi = v_logit["heldout_det_minus_I_ci95"]
-    assert lo <= -0.2 <= hi
+    # paired by seed: every seed's difference is -0.2, so the interval is that point
+    assert v_logit["heldout_det_minus_I_ci95"] == pytest.approx((-0.2, -0.2))
     assert study["chosen"] == {"logit": ["BC term, MSE, coef 300", "V + BC term (coef 300)"],
                                "neg_log_d": ["I + BC term (coef 300), -log D reward"]}
     text = bc_term_study.write(study, tmp_path).read_text()
