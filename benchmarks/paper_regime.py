@@ -413,7 +413,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
                 f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
-        lines += ["The intervals resample the seeds, paired by seed where a row has Method I's seeds (the same demos, "
+        lines += ["", "The intervals resample the seeds, paired by seed where a row has Method I's seeds (the same demos, "
                   "env seeds and evaluation episodes), each side on its own where it has not (marked unpaired).", ""]
     holds = []
     for form, rows in table.items():
