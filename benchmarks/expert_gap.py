@@ -27,6 +27,23 @@ import numpy as np
 
 # Action parts of the project's arm tasks (pd_ee_delta_pose: 3 translation, 3 rotation, then the gripper).
 PARTS = {"move": slice(0, 3), "turn": slice(3, 6), "grip": slice(6, None)}
+#: Fetch's (the mobile drawer and door): the arm's pd_ee_delta_pose and gripper, then the body (3) and the base
+#: (forward speed, turn rate), as the mobile expert writes them
+FETCH_PARTS = {"move": slice(0, 3), "turn": slice(3, 6), "grip": slice(6, 7), "body": slice(7, 10), "base": slice(10, 12)}
+
+
+def action_parts(action_dim: int) -> dict[str, slice]:
+    """The named parts of an action of ``action_dim``: the fixed arm's (7), Fetch's (12), else the whole action."""
+    if action_dim == 7:
+        return PARTS
+    if action_dim == 12:
+        return FETCH_PARTS
+    return {"action": slice(0, None)}
+
+
+def _grip_index(action_dim: int) -> int:
+    grip = action_parts(action_dim).get("grip")
+    return action_dim - 1 if grip is None else grip.start
 
 
 def load_run(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
@@ -50,12 +67,13 @@ def summarise(episodes: Sequence[Any], n_bins: int = 10) -> dict[str, Any]:
     """Mean squared error by action part, by expert phase, and along the episode (``n_bins`` equal spans)."""
     err = np.concatenate([e.squared_error for e in episodes])
     phases = np.concatenate([np.array(e.phases) for e in episodes])
-    parts = {name: float(err[:, sl].mean()) for name, sl in PARTS.items() if err[:, sl].size}
+    named = action_parts(err.shape[1])
+    parts = {name: float(err[:, sl].mean()) for name, sl in named.items() if err[:, sl].size}
     by_phase: dict[str, Any] = {}
     for phase in dict.fromkeys(phases.tolist()):
         rows = err[phases == phase]
         by_phase[phase] = {"steps": int(len(rows)), "mse": float(rows.mean()),
-                           **{name: float(rows[:, sl].mean()) for name, sl in PARTS.items() if rows[:, sl].size}}
+                           **{name: float(rows[:, sl].mean()) for name, sl in named.items() if rows[:, sl].size}}
     along = np.zeros(n_bins)
     counts = np.zeros(n_bins)
     for e in episodes:
@@ -83,7 +101,7 @@ def closing_distance(episodes: Sequence[Any]) -> Optional[dict[str, Any]]:
         if e.probes is None:
             return None
         actions = e.policy_actions if e.drive == "policy" else e.expert_actions
-        closed = np.flatnonzero(actions[:, -1] < 0)
+        closed = np.flatnonzero(actions[:, _grip_index(actions.shape[1])] < 0)
         if len(closed):
             rows.append((e.success, e.probes[closed[0]], int(closed[0])))
     if not rows:
@@ -159,25 +177,34 @@ def _closing_cell(c: Optional[dict[str, Any]]) -> str:
     return f"{m(c['median_m'])} ({m(c['median_success_m'])} / {m(c['median_failed_m'])}), {c['closed']} episodes"
 
 
+def _part_names(rows: Sequence[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(name for r in rows for name in r["parts"]))
+
+
 def write_report(rows: Sequence[dict[str, Any]], out: Path) -> None:
-    lines = ["| run | states of | split | episodes | success (det) | steps | gap MSE, all / move / turn / grip | validation MSE, train / held-out "
-             "demos | failed episodes' last phase | gripper first closed, |handle - TCP| median (success / failed), m |",
+    names = _part_names(rows)
+
+    def cells(values: dict[str, Any]) -> str:
+        return " / ".join(f"{values.get(n, float('nan')):.4f}" for n in names)
+
+    lines = [f"| run | states of | split | episodes | success (det) | steps | gap MSE, all / {' / '.join(names)} "
+             "| validation MSE, train / held-out demos | failed episodes' last phase "
+             "| gripper first closed, |handle - TCP| median (success / failed), m |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         v = r.get("validation_mse") or {}
-        p = r["parts"]
         lines.append(f"| {r['run']} | {r['drive']} | {r['split']} | {r['episodes']} | {r['success']:.2f} | {r['steps']} | "
-                     f"{r['mse']:.4f} / {p.get('move', float('nan')):.4f} / {p.get('turn', float('nan')):.4f} / "
-                     f"{p.get('grip', float('nan')):.4f} | {v.get('train_demos_action_mse', float('nan')):.4f} / "
+                     f"{r['mse']:.4f} / {cells(r['parts'])} | {v.get('train_demos_action_mse', float('nan')):.4f} / "
                      f"{v.get('heldout_demos_action_mse', float('nan')):.4f} | "
                      + ", ".join(f"{k} {n}" for k, n in sorted(r["failed_last_phase"].items())) + " | "
                      + _closing_cell(r.get("closing")) + " |")
-    lines += ["", "By the expert's phase (steps, MSE all / move / turn / grip):", "",
-              "| run | states of | phase | steps | MSE | move | turn | grip |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines += ["", f"By the expert's phase (steps, MSE all / {' / '.join(names)}):", "",
+              f"| run | states of | phase | steps | MSE | {' | '.join(names)} |",
+              "| --- | --- | --- | --- | --- |" + " --- |" * len(names)]
     for r in rows:
         for phase, b in r["by_phase"].items():
-            lines.append(f"| {r['run']} | {r['drive']} | {phase} | {b['steps']} | {b['mse']:.4f} | {b.get('move', float('nan')):.4f} | "
-                         f"{b.get('turn', float('nan')):.4f} | {b.get('grip', float('nan')):.4f} |")
+            lines.append(f"| {r['run']} | {r['drive']} | {phase} | {b['steps']} | {b['mse']:.4f} | "
+                         + " | ".join(f"{b.get(n, float('nan')):.4f}" for n in names) + " |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(list(rows), indent=1))
 

@@ -199,3 +199,27 @@ def test_the_shared_encoder_learning_study_resumes_and_merges_seeds_run_side_by_
     (tmp_path / "broken.json").write_text("{")
     with pytest.raises(ValueError, match="broken.json: not a learning table"):
         shared_encoder.merge([tmp_path / "broken.json"], tmp_path, "x")
+
+
+def test_expert_gap_names_fetchs_action_parts_and_reads_its_gripper(tmp_path):
+    import numpy as np
+
+    from benchmarks import expert_gap
+    from sb3_gasil.evaluation import ExpertGapEpisode
+
+    expert = np.zeros((4, 12), np.float32)
+    policy = expert.copy()
+    policy[:, 10:12] = 1.0  # the base off by 1 in both of its dimensions, the rest exact
+    policy[2:, 6] = -1.0  # the gripper (index 6, not the last) closes at step 2
+    probes = np.array([[0.3, 0, 0], [0.2, 0, 0], [0.1, 0, 0], [0.0, 0, 0]])
+    episode = ExpertGapEpisode(0, 1, False, "policy", policy, expert, ["drive", "drive", "grip", "grip"], probes)
+    summary = expert_gap.summarise([episode])
+    assert summary["parts"]["base"] == 1.0 and summary["parts"]["move"] == 0.0
+    assert summary["parts"]["grip"] == pytest.approx(0.5) and summary["by_phase"]["drive"]["base"] == 1.0
+    assert expert_gap.closing_distance([episode])["median_m"] == pytest.approx(0.1)
+    row = {**summary, "run": "r", "drive": "policy", "split": "train", "closing": None}
+    expert_gap.write_report([row], tmp_path / "gap")
+    text = (tmp_path / "gap.md").read_text()
+    assert "gap MSE, all / move / turn / grip / body / base |" in text
+    assert "| r | policy | drive | 2 | 0.1667 | 0.0000 | 0.0000 | 0.0000 | 0.0000 | 1.0000 |" in text
+    assert expert_gap.action_parts(3) == {"action": slice(0, None)}
