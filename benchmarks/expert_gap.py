@@ -222,9 +222,9 @@ def plot(rows: Sequence[dict[str, Any]], out: Path) -> None:
         x = (np.arange(len(r["along_episode"])) + 0.5) / len(r["along_episode"])
         style = "-" if r["drive"] == "policy" else "--"
         line, = a.plot(x, r["along_episode"], marker="o", ls=style, label=label)
-        for key, style in (("train_demos_action_mse", ":"), ("heldout_demos_action_mse", "--")):
+        for key, val_style in (("train_demos_action_mse", ":"), ("heldout_demos_action_mse", "--")):
             if (r.get("validation_mse") or {}).get(key) is not None:
-                a.axhline(r["validation_mse"][key], color=line.get_color(), ls=style, lw=1)
+                a.axhline(r["validation_mse"][key], color=line.get_color(), ls=val_style, lw=1)
         names = list(r["by_phase"])
         b.plot(names, [r["by_phase"][n]["mse"] for n in names], marker="o", ls=style, color=line.get_color(), label=label)
     a.set(xlabel="fraction of the episode", ylabel="MSE to the expert's action", yscale="log",
