@@ -114,8 +114,8 @@ def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
     def shared(name):
         return ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"]["shared_critic_encoder"]
 
-    # The configs of committed rows keep their separate extractors; paper.yml the paper's per-point critic.
-    assert shared("fastdrawer_pointcloud.yml") is False and shared("opencabinetdrawer.yml") is False
+    # The CPU-sized point-cloud profiles share the critic's encoder; paper.yml keeps the paper's per-point critic.
+    assert shared("fastdrawer_pointcloud.yml") is True and shared("opencabinetdrawer.yml") is True
     assert shared("paper.yml") is False
     assert shared("opencabinetdrawer_balanced.yml") is True and shared("pushchair_mobile.yml") is True
     base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")

@@ -26,9 +26,12 @@ GASIL-FastDrawer-v0:
       growth_steps: 3000
     policy_kwargs:
       net_arch: [128, 128]
-      # Separate extractors, as the committed rows made with this config had. shared_critic_encoder: true
-      # (docs/shared_encoder.md) makes SAC updates about 2x cheaper; its learning evidence is one seed so far.
-      shared_critic_encoder: false
+      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
+      # 2x cheaper, Method I as good or better on 3 seeds of fastdrawer_pointcloud.yml. The rows committed
+      # before it became the default were made with separate extractors: rerun them with this block's
+      # policy_kwargs and shared_critic_encoder: false (--set 'policy_kwargs={...}'). A BC term (bc_coef > 0)
+      # on points wants separate extractors (docs: GAIL augmented with BC).
+      shared_critic_encoder: true
       features_extractor_kwargs:
         width: 32
         pointnet_hidden: [32]
