@@ -184,8 +184,8 @@ def _part_names(rows: Sequence[dict[str, Any]]) -> list[str]:
 def write_report(rows: Sequence[dict[str, Any]], out: Path) -> None:
     names = _part_names(rows)
 
-    def cells(values: dict[str, Any]) -> str:
-        return " / ".join(f"{values.get(n, float('nan')):.4f}" for n in names)
+    def cells(values: dict[str, Any], sep: str = " / ") -> str:
+        return sep.join(f"{values.get(n, float('nan')):.4f}" for n in names)
 
     lines = [f"| run | states of | split | episodes | success (det) | steps | gap MSE, all / {' / '.join(names)} "
              "| validation MSE, train / held-out demos | failed episodes' last phase "
@@ -203,8 +203,7 @@ def write_report(rows: Sequence[dict[str, Any]], out: Path) -> None:
               "| --- | --- | --- | --- | --- |" + " --- |" * len(names)]
     for r in rows:
         for phase, b in r["by_phase"].items():
-            lines.append(f"| {r['run']} | {r['drive']} | {phase} | {b['steps']} | {b['mse']:.4f} | "
-                         + " | ".join(f"{b.get(n, float('nan')):.4f}" for n in names) + " |")
+            lines.append(f"| {r['run']} | {r['drive']} | {phase} | {b['steps']} | {b['mse']:.4f} | {cells(b, ' | ')} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     out.with_suffix(".json").write_text(json.dumps(list(rows), indent=1))
 
