@@ -517,8 +517,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         runs, borrowed = borrow_runs(runs, out / "runs" / args.runs_from, args.methods, args.seeds, args.reward_forms)
         if borrowed:
             title += f"; {', '.join(borrowed)} from runs/{args.runs_from}"
-    if not runs:
-        raise SystemExit(f"no finished runs in {out / 'runs' / args.tag}")
+    if not any(r["method"] in args.methods for r in runs):  # with --runs-from: neither tag has one of --methods
+        raise SystemExit(f"no finished runs of {' '.join(args.methods)} in {out / 'runs' / args.tag} "
+                         f"or {out / 'runs' / args.runs_from}")
     write_report(runs, out, args.tag, title)
     print((out / ("paper_regime.md" if args.tag == "main" else f"paper_regime_{args.tag}.md")).read_text())
 

@@ -219,6 +219,9 @@ def test_runs_from_fills_the_methods_a_tag_has_no_runs_of(tmp_path, capsys):
     assert "BC from runs/baseline" in (tmp_path / "paper_regime_variant.md").read_text().splitlines()[0]
     with pytest.raises(SystemExit, match="no runs directory"):
         paper_regime.main([*argv, "--runs-from", "missing"])
+    with pytest.raises(SystemExit, match=r"no finished runs of V in .*variant or .*baseline"):
+        paper_regime.main(["--report-only", "--out", str(tmp_path), "--tag", "variant", "--methods", "V", "--seeds",
+                           "0", "--reward-forms", "logit", "--runs-from", "baseline"])
 
 
 @pytest.mark.parametrize("obs_mode", ["state", "pointcloud"])
