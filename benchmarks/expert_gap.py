@@ -25,6 +25,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from benchmarks.paper_regime import load_trained
+
 # Action parts of the project's arm tasks (pd_ee_delta_pose: 3 translation, 3 rotation, then the gripper).
 PARTS = {"move": slice(0, 3), "turn": slice(3, 6), "grip": slice(6, None)}
 #: Fetch's (the mobile drawer and door): the arm's pd_ee_delta_pose and gripper, then the body (3) and the base
@@ -44,23 +46,6 @@ def action_parts(action_dim: int) -> dict[str, slice]:
 def _grip_index(action_dim: int) -> int:
     grip = action_parts(action_dim).get("grip")
     return action_dim - 1 if grip is None else grip.start
-
-
-def load_run(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
-    """The run's model, config and result."""
-    from sb3_gasil.bc import BC
-    from sb3_gasil.gail_sac import GAILSAC
-    from sb3_gasil.sacfd import SACfD
-    from sb3_gasil.zoo import ExperimentConfig
-
-    result_path, model_path = run_dir / "result.json", run_dir / "model.zip"
-    for path in (result_path, model_path):
-        if not path.is_file():
-            raise SystemExit(f"expert_gap: {path}: no such file (a finished benchmarks.paper_regime run keeps both)")
-    result = json.loads(result_path.read_text())
-    classes = {"BC": BC, "SACfD": SACfD}
-    model = classes.get(result["method"], GAILSAC).load(model_path, device="cpu")
-    return model, ExperimentConfig.from_yaml(result["config"]), result
 
 
 def summarise(episodes: Sequence[Any], n_bins: int = 10) -> dict[str, Any]:
@@ -141,7 +126,7 @@ def measure(run_dir: Path, split: str, episodes: int, instances: Optional[int], 
     from sb3_gasil.evaluation import expert_gap, model_policy
 
     th.set_num_threads(1)
-    model, config, result = load_run(run_dir)
+    model, config, result = load_trained(run_dir)
     env = config.make_env(split)
     ids = list(env.unwrapped.instance_ids(split))[: instances or None]  # type: ignore[attr-defined]
     t0 = time.time()

@@ -250,6 +250,23 @@ def load_runs(runs_dir: Path) -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in sorted(runs_dir.glob("*/result.json"))]
 
 
+def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
+    """A finished run's trained model (``model.zip``, of the method's class), its config and its ``result.json``."""
+    from sb3_gasil.bc import BC
+    from sb3_gasil.gail_sac import GAILSAC
+    from sb3_gasil.sacfd import SACfD
+    from sb3_gasil.zoo import ExperimentConfig
+
+    result_path, model_path = run_dir / "result.json", run_dir / "model.zip"
+    for path in (result_path, model_path):
+        if not path.is_file():
+            raise SystemExit(f"{path}: no such file (a finished benchmarks.paper_regime run keeps both)")
+    result = json.loads(result_path.read_text())
+    classes = {"BC": BC, "SACfD": SACfD}
+    model = classes.get(result["method"], GAILSAC).load(model_path, device="cpu")
+    return model, ExperimentConfig.from_yaml(result["config"]), result
+
+
 def borrow_runs(runs: list[dict[str, Any]], source: Path, methods: Sequence[str], seeds: Sequence[int],
                 reward_forms: Sequence[str]) -> tuple[list[dict[str, Any]], list[str]]:
     """``runs`` with the finished runs in ``source`` of each method in ``methods`` that has none in ``runs``

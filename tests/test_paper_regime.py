@@ -247,3 +247,38 @@ def test_tsne_input_takes_demo_and_pushed_samples_of_either_observation_kind(obs
     assert len(tsne["self"]["features"]) == min(20, len(pushed.actions))
     assert set(tsne["self"]["instance"]) == {pushed.instance_id}
     assert np.isfinite(np.asarray(tsne["demo"]["features"] + tsne["self"]["features"])).all()
+
+
+def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(tiny_config, tmp_path):
+    from benchmarks import reevaluate
+
+    runs = tmp_path / "runs" / "tiny"
+    own = {m: paper_regime.run_one(m, "logit", 0, str(runs / f"{m}_logit_s0"), config=str(tiny_config),
+                                   demo_cache=str(tmp_path / "demo_cache")) for m in ("BC", "I")}
+    # On the run's own seeds and count it gives the run's own evaluation: the same model, env and episodes.
+    again = reevaluate.evaluate_run(runs / "I_logit_s0", "heldout", episodes=1, seed_base=500_000)
+    assert again["det_per_instance"] == own["I"]["heldout_det_per_instance"]
+    assert again["stoch_per_instance"] == reevaluate.evaluate_run(runs / "I_logit_s0", "heldout", episodes=1,
+                                                                   seed_base=500_000)["stoch_per_instance"]
+
+    out = tmp_path / "out"
+    argv = ["--runs", str(runs / "BC_logit_s0"), str(runs / "I_logit_s0"), "--episodes", "3", "--out", str(out),
+            "--name", "re"]
+    reevaluate.main(argv)
+    report = json.loads((out / "re.json").read_text())
+    for row in report["runs"]:
+        assert row["episodes"] == 6 and row["episode_seed"] == reevaluate.SEED_BASE and row["instances"] == 2
+        assert row["own_det"] == own[row["method"]]["heldout_det"] and 0.0 <= row["det"] <= 1.0
+        assert row["own_episodes_per_instance"] == 1
+    assert list(report["table"]) == ["BC", "I"]
+    bc = report["table"]["BC"]["det"]
+    assert bc["minus_I"] == pytest.approx(bc["mean"] - report["table"]["I"]["det"]["mean"]) and bc["minus_I_paired"]
+    assert "| BC | 0 | 6 |" in (out / "re.md").read_text() and (out / "re.png").stat().st_size > 1000
+    # A second call reads each run's file and evaluates nothing.
+    files = sorted(runs.glob("*/evaluation_heldout_e3.json"))
+    before = [p.stat().st_mtime_ns for p in files]
+    reevaluate.main(argv)
+    assert len(files) == 2 and [p.stat().st_mtime_ns for p in files] == before
+    (runs / "BC_logit_s0" / "model.zip").unlink()
+    with pytest.raises(SystemExit, match=r"BC_logit_s0/model.zip: no such file"):
+        reevaluate.main([*argv[:1], str(runs / "BC_logit_s0"), *argv[3:]])
