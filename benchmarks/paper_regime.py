@@ -430,9 +430,12 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_det']['per_seed'])} "
                 f"| {', '.join(f'{v:.2f}' for v in row['heldout_stoch']['per_seed'])} "
                 f"| {row['env_steps']} | {row['gradient_updates'] or ''} | {row['train_seconds']:.0f} |")
-        few = (f" With {n_seeds} seeds a resample can take only a handful of values (with 2, paired: the two per-seed "
-               "differences and their mean), so read the bracket as the spread of the seeds, not as 95% confidence."
-               if n_seeds < 5 else "")
+        if n_seeds == 1:
+            few = " With one seed the bracket is that seed's difference, no interval at all."
+        else:
+            few = (f" With {n_seeds} seeds a resample can take only a handful of values (with 2, paired: the two per-seed "
+                   "differences and their mean), so read the bracket as the spread of the seeds, not as 95% confidence."
+                   if n_seeds < 5 else "")
         lines += ["", "The intervals resample the seeds, paired by seed where a row has Method I's seeds (the same demos, "
                   "env seeds and evaluation episodes), each side on its own where it has not (marked unpaired)." + few, ""]
     holds = []

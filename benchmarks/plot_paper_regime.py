@@ -160,7 +160,7 @@ def plot_buffer(runs: list[dict[str, Any]], runs_dir: Path, path: Path, grid: np
             ax.set_title(f"{title}\n(reward {form})", fontsize=8)
             ax.set_xlabel("env steps", fontsize=8)
             ax.tick_params(labelsize=7)
-            if col == 0:
+            if col == 0 and ax.get_legend_handles_labels()[0]:  # no curve of this key: no legend
                 ax.legend(fontsize=7)
     _save(fig, path)
 
