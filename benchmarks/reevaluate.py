@@ -22,13 +22,14 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import signal
 import time
 from pathlib import Path
 from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.paper_regime import METHOD_ORDER, POLICIES, bootstrap_difference, load_trained
+from benchmarks.paper_regime import METHOD_ORDER, POLICIES, _exit_on_signal, bootstrap_difference, load_trained
 
 #: episode seeds of this evaluation: ``SEED_BASE + 1000 * run seed + k`` (the run's own: 500,000 + ...)
 SEED_BASE = 700_000
@@ -240,6 +241,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         raise SystemExit(f"reevaluate: --episodes: expected >= 1, got {args.episodes}")
+    # `kill` (SIGTERM) ends it as Ctrl-C does: the pool's exit stops its workers too.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     rows = evaluate_runs([Path(d) for d in args.runs], args.split, args.episodes, args.workers)
     write_report(rows, Path(args.out), args.name)
     print((Path(args.out) / f"{args.name}.md").read_text())
