@@ -76,10 +76,10 @@ def measure(run_dir: Path, instances: int, shift: float) -> dict[str, Any]:
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from benchmarks.expert_gap import load_run
+    from benchmarks.paper_regime import load_trained
 
     th.set_num_threads(1)
-    model, config, result = load_run(run_dir)
+    model, config, result = load_trained(run_dir)
     env = config.make_env("train")
     base = env.unwrapped
     if not callable(getattr(base, "handle_grasp_point", None)):

@@ -9,8 +9,7 @@ import yaml
 from benchmarks import paper_regime
 
 
-@pytest.fixture()
-def tiny_config(tmp_path):
+def _write_tiny_config(tmp_path):
     raw = yaml.safe_load(paper_regime.CONFIG.read_text())
     cfg = raw["GASIL-FastDrawer-v0"]
     cfg["env_kwargs"].update(n_train=4, n_heldout=2)
@@ -26,6 +25,22 @@ def tiny_config(tmp_path):
     path = tmp_path / "tiny.yml"
     path.write_text(yaml.safe_dump(raw))
     return path
+
+
+@pytest.fixture()
+def tiny_config(tmp_path):
+    return _write_tiny_config(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def finished_runs(tmp_path_factory):
+    """A BC and a Method I run of the tiny config, trained once for the tests that read finished runs."""
+    tmp_path = tmp_path_factory.mktemp("finished")
+    config = _write_tiny_config(tmp_path)
+    runs = tmp_path / "runs" / "tiny"
+    results = {m: paper_regime.run_one(m, "logit", 0, str(runs / f"{m}_logit_s0"), config=str(config),
+                                       demo_cache=str(tmp_path / "demo_cache")) for m in ("BC", "I")}
+    return runs, results
 
 
 def test_study_runs_resumes_and_reports(tiny_config, tmp_path):
@@ -249,12 +264,10 @@ def test_tsne_input_takes_demo_and_pushed_samples_of_either_observation_kind(obs
     assert np.isfinite(np.asarray(tsne["demo"]["features"] + tsne["self"]["features"])).all()
 
 
-def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(tiny_config, tmp_path):
+def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(finished_runs, tmp_path):
     from benchmarks import reevaluate
 
-    runs = tmp_path / "runs" / "tiny"
-    own = {m: paper_regime.run_one(m, "logit", 0, str(runs / f"{m}_logit_s0"), config=str(tiny_config),
-                                   demo_cache=str(tmp_path / "demo_cache")) for m in ("BC", "I")}
+    runs, own = finished_runs
     # On the run's own seeds and count it gives the run's own evaluation: the same model, env and episodes.
     again = reevaluate.evaluate_run(runs / "I_logit_s0", "heldout", episodes=1, seed_base=500_000)
     assert again["det_per_instance"] == own["I"]["heldout_det_per_instance"]
@@ -279,6 +292,29 @@ def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(tiny_config
     before = [p.stat().st_mtime_ns for p in files]
     reevaluate.main(argv)
     assert len(files) == 2 and [p.stat().st_mtime_ns for p in files] == before
-    (runs / "BC_logit_s0" / "model.zip").unlink()
-    with pytest.raises(SystemExit, match=r"BC_logit_s0/model.zip: no such file"):
-        reevaluate.main([*argv[:1], str(runs / "BC_logit_s0"), *argv[3:]])
+    bare = tmp_path / "runs" / "bare" / "BC_logit_s0"  # a result without its model
+    bare.mkdir(parents=True)
+    (bare / "result.json").write_text((runs / "BC_logit_s0" / "result.json").read_text())
+    with pytest.raises(SystemExit, match=r"bare/BC_logit_s0/model.zip: no such file"):
+        reevaluate.main(["--runs", str(runs / "I_logit_s0"), str(bare), *argv[3:]])
+
+
+def test_policy_spread_reads_the_actors_std_on_demo_states(finished_runs, tmp_path):
+    from benchmarks import policy_spread
+
+    runs, _ = finished_runs
+    out = tmp_path / "spread"
+    policy_spread.main(["--run-dir", str(runs / "BC_logit_s0"), str(runs / "I_logit_s0"), "--episodes", "2",
+                        "--out", str(out)])
+    rows = json.loads(out.with_suffix(".json").read_text())
+    from sb3_gasil.demos import load_demos
+
+    demos = load_demos(rows[0]["demos"])
+    assert [r["method"] for r in rows] == ["BC", "I"]
+    for r in rows:
+        assert r["states"] == sum(len(t) for t in demos.trajectories[:2])
+        assert len(r["std_per_dim"]) == demos.trajectories[0].actions.shape[1] and min(r["std_per_dim"]) > 0
+        assert r["std_mean"] == pytest.approx(np.mean(r["std_per_dim"]))
+        assert all(0.0 <= v <= 1.0 for v in r["edge_share_per_dim"])
+    assert rows[0]["std_per_dim"] != rows[1]["std_per_dim"], "each run's own actor"
+    assert "| std, mean |" in out.with_suffix(".md").read_text()
