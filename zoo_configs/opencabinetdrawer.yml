@@ -52,7 +52,7 @@ GASIL-OpenCabinetDrawer-v0:
       # 2x cheaper, Method I as good or better on 3 seeds of fastdrawer_pointcloud.yml. The rows committed
       # before it became the default were made with separate extractors: rerun them with this block's
       # policy_kwargs and shared_critic_encoder: false (--set 'policy_kwargs={...}'). A BC term (bc_coef > 0)
-      # on points wants separate extractors (docs: GAIL augmented with BC).
+      # on points wants separate extractors or bc_encoder_coef > 0 (docs: GAIL augmented with BC).
       shared_critic_encoder: true
       optimizer_kwargs:
         weight_decay: 5.0e-6

@@ -44,7 +44,7 @@ GASIL-OpenCabinetDrawer-v0:
       growth_steps: 64000
     policy_kwargs:
       net_arch: [128, 128]
-      shared_critic_encoder: true   # docs/shared_encoder.md; BC keeps its own extractor; false with a BC term (bc_coef)
+      shared_critic_encoder: true   # docs/shared_encoder.md; BC keeps its own extractor; with a BC term (bc_coef): false, or bc_encoder_coef > 0
       optimizer_kwargs:
         weight_decay: 5.0e-6
       features_extractor_kwargs:

@@ -44,7 +44,7 @@ GASIL-OpenCabinetDrawer-v0:
       net_arch: [128, 128]
       # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
       # 2x cheaper; the critic takes the action after pooling (BC keeps its own extractor). With a BC term
-      # (--set bc_coef=300) set it to false: separate encoders did better here (docs: Point sampling).
+      # (--set bc_coef=300) set it to false or add bc_encoder_coef=300: the two were level here (docs: Point sampling).
       shared_critic_encoder: true
       optimizer_kwargs:
         weight_decay: 5.0e-6
