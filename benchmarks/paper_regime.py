@@ -60,7 +60,8 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     :class:`~sb3_gasil.callbacks.DemoActionErrorCallback`); recorded before the model is built, they leave the
     run as it would be without them. With ``demo_cache`` (a directory) the training demos are read from a
     :class:`~sb3_gasil.demo_cache.DemoCache` there when an earlier run recorded the same ones (every method of
-    a seed records the same), and stored there otherwise; the run is the same either way.
+    a seed records the same), and stored there otherwise; the run is the same either way. The process keeps
+    its heap (:func:`sb3_gasil.keep_heap`, as ``sb3-gasil`` does): faster on the CPU, the same numbers.
     """
     import torch as th
     from stable_baselines3.common.logger import configure
@@ -71,6 +72,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     from sb3_gasil.zoo import ExperimentConfig
 
     th.set_num_threads(1)
+    sb3_gasil.keep_heap()
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
     base = ExperimentConfig.from_yaml(config)
@@ -135,7 +137,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
 
     # The float rounding of CPU kernels differs between processor families: a run reproduces bit for bit
     # with the same seed and thread count on the same kind of processor.
-    result["machine"] = {k: v for k, v in machine().items() if k in ("cpu", "torch_threads", "git_commit", "versions")}
+    result["machine"] = {k: v for k, v in machine().items() if k in ("cpu", "torch_threads", "git_commit", "versions", "heap")}
     cb = getattr(model, "self_imitation_callback", None)
     if cb is not None:
         result["pushed_episodes"] = cb.pushed_episodes

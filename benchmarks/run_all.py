@@ -1,8 +1,11 @@
 """``make bench``: every benchmark, side by side, results in benchmarks/results/ (``--quick``: bench_results/).
 
     python -m benchmarks.run_all [--quick] [--skip-learning] [--only NAME ...] [--out DIR] [--share-threads 1 2]
+        [--heap kept]
 
-The full run rewrites the committed tables (``benchmarks/results/summary.{json,md}`` and each
+The benchmarks run with the heap kept (:func:`sb3_gasil.keep_heap`, as ``sb3-gasil`` trains; ``--heap default``:
+glibc's settings; the summary's machine line says which); ``training_share`` times both, each in a process
+of its own. The full run rewrites the committed tables (``benchmarks/results/summary.{json,md}`` and each
 benchmark's own files); bench-quick's tiny figures go to the git-ignored ``bench_results/``.
 With ``--only``, the benchmarks not named keep their rows from their ``<name>.json`` in the
 output folder (if there), and the summary says at which commit and when each benchmark ran.
@@ -23,6 +26,7 @@ from benchmarks import (
     env_speed,
     extractor_speed,
     gail_overhead,
+    heap_cost,
     learning,
     maniskill_tasks,
     profile_breakdown,
@@ -34,6 +38,7 @@ from benchmarks import (
 )
 from benchmarks.summary import write as write_summary
 from benchmarks.summary import write_result
+from sb3_gasil import heap
 from sb3_gasil.zoo import git_commit
 
 
@@ -44,6 +49,7 @@ def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, 
     return {
         "env_speed": lambda quick, out: env_speed.run(quick=quick),
         "extractor_speed": lambda quick, out: extractor_speed.run(quick=quick),
+        "heap_cost": lambda quick, out: heap_cost.run(quick=quick),
         "gail_overhead": lambda quick, out: gail_overhead.run(quick=quick),
         "storage_bytes": lambda quick, out: storage_bytes.run(quick=quick),
         "maniskill_tasks": lambda quick, out: maniskill_tasks.run(quick=quick),
@@ -69,6 +75,7 @@ WRITERS: dict[str, Callable[[Any, Path], None]] = {
     "compile_speed": lambda result, out: write_result(out, "compile_speed", result, compile_speed.markdown(result)),
     "maniskill_tasks": maniskill_tasks.write,
     "shared_encoder": lambda result, out: write_result(out, "shared_encoder", result, result["table"]),
+    "heap_cost": lambda result, out: write_result(out, "heap_cost", result, result["table"]),
     "wrapper_cost": lambda result, out: write_result(out, "wrapper_cost", result, wrapper_cost.markdown(result)),
     "profile_breakdown": profile_breakdown.write,
 }
@@ -82,7 +89,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     parser.add_argument("--only", nargs="*", default=None, help="run only these benchmarks (by name)")
     parser.add_argument("--share-threads", nargs="+", type=int, default=[1, 2],
                         help="torch thread counts of training_share (default: 1 and 2)")
+    parser.add_argument("--heap", choices=heap.MODES, default="kept",
+                        help="the malloc settings of this process (training_share times both in processes of their own)")
     args = parser.parse_args(argv)
+    heap.apply(args.heap)
     all_benches = benches(args.share_threads)
     out = Path(args.out or ("bench_results" if args.quick else "benchmarks/results"))
     out.mkdir(parents=True, exist_ok=True)

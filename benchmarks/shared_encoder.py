@@ -36,11 +36,13 @@ UPDATE_PROFILES: dict[str, dict[str, Any]] = {
     "SAPIEN drawer, mesh, 256 points": dict(config=ZOO / "opencabinetdrawer.yml", env_kwargs={}),
 }
 GOAL = 1.8
-VARIANTS = ("separate", "shared")
+#: separate extractors; the shared encoder; the shared encoder with the actor's a' on the target's features of s'
+VARIANTS = ("separate", "shared", "shared, a' from target")
 
 
-def _policy_kwargs(config: Any, shared: bool) -> dict[str, Any]:
-    return {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": shared}
+def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
+    return {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": variant != "separate",
+            "next_action_from_target_encoder": variant == VARIANTS[2]}
 
 
 def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
@@ -56,7 +58,7 @@ def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
         th.manual_seed(seed)
         sac_keys = ("gamma", "tau", "learning_rate")
         model = SAC("PointCloudPolicy", env, buffer_size=batch_size + 1, learning_starts=0, batch_size=batch_size,
-                    policy_kwargs=_policy_kwargs(config, variant == "shared"), seed=seed, device="cpu",
+                    policy_kwargs=_policy_kwargs(config, variant), seed=seed, device="cpu",
                     **{k: v for k, v in config.hyperparams.items() if k in sac_keys})
         model.set_logger(configure(None, []))
         models[variant] = model
@@ -111,20 +113,28 @@ def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[
     seconds = _time_by_turns({v: update(m) for v, m in models.items()}, rounds)
     per_update = {v: statistics.median(s) / updates_per_round for v, s in seconds.items()}
     ratios = [a / b for a, b in zip(seconds["separate"], seconds["shared"])]
+    target = VARIANTS[2]
     return {"profile": name, "n_points": config.env_kwargs.get("n_points"), "batch_size": batch_size,
             "width": config.hyperparams["policy_kwargs"]["features_extractor_kwargs"]["width"],
             "rounds": rounds, "updates_per_round": updates_per_round,
             "separate_ms_per_update": 1e3 * per_update["separate"], "shared_ms_per_update": 1e3 * per_update["shared"],
-            "ratio": per_update["separate"] / per_update["shared"], "ratio_per_round": ratios, "goal": GOAL}
+            "ratio": per_update["separate"] / per_update["shared"], "ratio_per_round": ratios, "goal": GOAL,
+            "shared_next_from_target_ms_per_update": 1e3 * per_update[target],
+            "shared_over_next_from_target": per_update["shared"] / per_update[target],
+            "separate_over_next_from_target": per_update["separate"] / per_update[target]}
 
 
 def update_table(results: list[dict[str, Any]]) -> str:
     lines = ["| profile | batch | separate, ms / update | shared, ms / update | separate / shared (goal >= 1.8) "
-             "| per round (min-max) |", "| --- | --- | --- | --- | --- | --- |"]
+             "| per round (min-max) | shared with a' from the target, ms / update | shared / that | separate / that |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
+        nxt = r.get("shared_next_from_target_ms_per_update")
+        extra = (f"| {nxt:.1f} | {r['shared_over_next_from_target']:.2f} | {r['separate_over_next_from_target']:.2f} |"
+                 if nxt is not None else "| - | - | - |")
         lines.append(f"| {r['profile']} | {r['batch_size']} | {r['separate_ms_per_update']:.1f} "
                      f"| {r['shared_ms_per_update']:.1f} | {r['ratio']:.2f} "
-                     f"| {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f} |")
+                     f"| {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f} " + extra)
     return "\n".join(lines)
 
 
@@ -138,8 +148,10 @@ def run(quick: bool = False, profiles: Sequence[str] = tuple(UPDATE_PROFILES)) -
 
 
 def learning(seeds: Sequence[int], steps: int, eval_freq: Optional[int] = None,
-             out: Optional[Path] = None, name: str = "shared_encoder_learning") -> dict[str, Any]:
-    """Method I on the quick point-cloud profile, separate then shared for each seed, one run at a time.
+             out: Optional[Path] = None, name: str = "shared_encoder_learning",
+             variants: Sequence[str] = VARIANTS[:2]) -> dict[str, Any]:
+    """Method I on the quick point-cloud profile, each of ``variants`` for each seed (by default separate then
+    shared), one run at a time.
 
     With ``out``, the table is written after every run, and runs already in ``out/<name>.json`` (same
     steps) are kept and not run again: a stopped study resumes where it stopped.
@@ -152,11 +164,11 @@ def learning(seeds: Sequence[int], steps: int, eval_freq: Optional[int] = None,
     done = {(r["variant"], r["seed"]) for r in runs}
     t0 = time.time()
     for seed in seeds:
-        for variant in VARIANTS:
+        for variant in variants:
             if (variant, seed) in done:
                 print(f"{variant} seed {seed}: kept from {out / f'{name}.json'}", flush=True)
                 continue
-            extra = {"policy_kwargs": _policy_kwargs(config, variant == "shared")}
+            extra = {"policy_kwargs": _policy_kwargs(config, variant)}
             result = run_one("I", seed, steps, "quick", extra=extra, eval_freq=eval_freq)
             runs.append({"variant": variant, **result})
             print(f"{variant} seed {seed}: held-out {result['success_heldout']:.2f} / {result['success_heldout_stoch']:.2f}"
@@ -232,7 +244,7 @@ def _learning_summary(runs: list[dict[str, Any]], steps: int, wall: Optional[flo
                                "seeds": sorted({r["seed"] for r in runs}), "means": means, "table": table, "runs": runs}
     if wall is not None:
         summary["wall_seconds"] = wall
-    if len(means) == 2:
+    if {"separate", "shared"} <= set(means):
         summary["seconds_ratio"] = means["separate"]["train_seconds"] / means["shared"]["train_seconds"]
     return summary
 
@@ -288,6 +300,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--out", default="bench_results")
     parser.add_argument("--name", default=None)
     parser.add_argument("--inputs", nargs="+", default=[], help="merge: the learning tables (json) to join")
+    parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS[:2]),
+                        help="learning: the encoder layouts to run for each seed")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -299,7 +313,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
             parser.error("merge needs --inputs")
         res = merge([Path(p) for p in args.inputs], out, args.name or "shared_encoder_learning")
     else:
-        res = learning(args.seeds, args.steps, args.eval_freq, out, args.name or "shared_encoder_learning")
+        res = learning(args.seeds, args.steps, args.eval_freq, out, args.name or "shared_encoder_learning", args.variants)
     print(res["table"])
     print(json.dumps({k: v for k, v in res.items() if k not in ("runs", "table")}, indent=1))
 

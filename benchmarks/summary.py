@@ -50,9 +50,10 @@ def machine() -> dict[str, Any]:
             versions[name] = __import__(name).__version__
         except Exception:  # noqa: BLE001  (a package that is absent or broken is reported as such)
             versions[name] = None
+    from sb3_gasil import heap
     from sb3_gasil.zoo import git_commit
 
-    return {"cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
+    return {"heap": heap.mode(), "cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
             "versions": versions, "git_commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}
 
 
@@ -125,6 +126,15 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                             f"SAC {sac['eager']:.1f} / {sac['compiled']:.1f}, D {disc['eager']:.1f} / {disc['compiled']:.1f} "
                             f"updates/s, learn {learn['eager']:.0f} / {learn['compiled']:.0f} env steps/s (eager / compiled); "
                             f"compiling took {r['compile_seconds']:.0f} s"))
+    hc = results.get("heap_cost")
+    if hc:
+        med = hc["median"]
+        out.append(_row(f"default / kept heap, point-cloud extractor forward + backward time, SAPIEN drawer profile, "
+                        f"batch {hc['batch']}, {hc['n_points']} points", hc["default_over_kept"]["forward_backward_ms"],
+                        "report", None,
+                        f"{med['default']['forward_backward_ms']:.1f} / {med['kept']['forward_backward_ms']:.1f} ms; no-grad forward "
+                        f"{med['default']['forward_ms']:.1f} / {med['kept']['forward_ms']:.1f} ms; page faults per pass "
+                        f"{med['default']['page_faults_per_pass']:.0f} / {med['kept']['page_faults_per_pass']:.0f}"))
     t = results.get("training_share")
     if t:
         for r in t["runs"]:
@@ -132,11 +142,13 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             rand = sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
             out.append(_row(f"GAILSAC ({r['method']}) / random-action env steps/s, {r['task']}, {r['source']} source, "
                             f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU, "
-                            f"{r.get('torch_threads', 1)} torch thread(s), {r.get('encoder', 'separate')} encoder(s)",
+                            f"{r.get('torch_threads', 1)} torch thread(s), {r.get('encoder', 'separate')} encoder(s), "
+                            f"{r.get('heap', 'default')} heap",
                             r["share"], f">= {t['goal']}", lambda v, g=t["goal"]: v >= g,
                             f"{r['gailsac_steps_per_s']:.0f} / {rand:.0f} env steps/s (8 envs, one process); of training's "
                             f"time: SAC update {100 * sh['SAC update']:.0f}%, env step {100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%, "
                             f"relabelling {100 * sh['reward relabelling']:.0f}%" + _wrapper_detail(r)))
+        out += _heap_rows(t["runs"])
     se = results.get("shared_encoder")
     if se:
         for r in se["runs"]:
@@ -144,6 +156,11 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                             f"width {r['width']}", r["ratio"], f">= {r['goal']}", lambda v, g=r["goal"]: v >= g,
                             f"{r['separate_ms_per_update']:.1f} / {r['shared_ms_per_update']:.1f} ms per update; "
                             f"{r['rounds']} rounds by turns, each {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f}"))
+            if r.get("shared_next_from_target_ms_per_update") is not None:
+                out.append(_row(f"SAC update time, shared / shared with the next action from the target encoder, "
+                                f"{r['profile']}, batch {r['batch_size']}", r["shared_over_next_from_target"], "report", None,
+                                f"{r['shared_ms_per_update']:.1f} / {r['shared_next_from_target_ms_per_update']:.1f} ms per update; "
+                                f"separate / it {r['separate_over_next_from_target']:.2f}"))
     w = results.get("wrapper_cost")
     if w:
         for r in w["rows"]:
@@ -156,6 +173,24 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
     if c:
         out.append(_row(f"checkpoint write seconds, {c['transitions']}-transition point-cloud replay", c["save_seconds"],
                         "report", None, f"load {c['load_seconds']} s, {c['total_mib']} MiB"))
+    return out
+
+
+def _heap_rows(runs: list[dict[str, Any]]) -> list[dict]:
+    """Kept / default heap, for each task, encoder layout and thread count timed with both."""
+    by_key: dict[tuple, dict[str, dict[str, Any]]] = {}
+    for r in runs:
+        by_key.setdefault((r["task"], r.get("encoder", "separate"), r.get("torch_threads", 1)), {})[r.get("heap", "default")] = r
+    out = []
+    for (task, encoder, threads), pair in by_key.items():
+        if set(pair) != {"default", "kept"}:
+            continue
+        d, k = pair["default"], pair["kept"]
+        sac = [x["profile"]["seconds"]["SAC update"] / max(1, x["profile"]["sac_updates"]) for x in (d, k)]
+        out.append(_row(f"kept / default heap, GAILSAC env steps/s, {task}, {encoder} encoder(s), {threads} torch thread(s)",
+                        k["gailsac_steps_per_s"] / d["gailsac_steps_per_s"], "report", None,
+                        f"share {d['share']:.2f} -> {k['share']:.2f}; SAC update {1e3 * sac[0]:.0f} -> {1e3 * sac[1]:.0f} ms "
+                        "(each heap in a process of its own, one after the other)"))
     return out
 
 
@@ -218,8 +253,8 @@ def write(out: Path, results: dict[str, Any], quick: bool, ran: Optional[dict[st
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     mach = summary["machine"]
     lines = [f"# Benchmark summary{' (bench-quick: tiny sizes, figures not meaningful)' if quick else ''}", "",
-             f"{mach['cpu']}, {mach['cores']} cores, GPU: {mach['gpu'] or 'none'}; commit {mach['git_commit']}; "
-             f"{mach['date']}; " + ", ".join(f"{k} {v}" for k, v in mach["versions"].items()), "",
+             f"{mach['cpu']}, {mach['cores']} cores, GPU: {mach['gpu'] or 'none'}; heap {mach.get('heap', 'default')}; "
+             f"commit {mach['git_commit']}; {mach['date']}; " + ", ".join(f"{k} {v}" for k, v in mach["versions"].items()), "",
              "| row | value | goal | met | detail |", "| --- | --- | --- | --- | --- |"]
     kept = {n: r for n, r in (ran or {}).items() if r.get("kept")}
     if kept:

@@ -13,15 +13,19 @@ steps, a D phase per >= 8 episodes) with the task's id swapped in, one process t
 
 The share is (2) / mean(1, 3): 1.0 means training costs nothing beside the env; the goal is >= 0.5.
 With ``--encoders separate shared`` step (2) is done once per encoder layout of the policy
-(separate extractors, the profile's default, and ``shared_critic_encoder=True``), by turns, between
+(separate extractors and ``shared_critic_encoder=True``; ``shared-next-target`` adds
+``next_action_from_target_encoder=True``), by turns, between
 the same two random-action measurements. The point-cloud wrapper's own time
 (``PointCloudObservationWrapper.observation``) is clocked in the random-action runs too and
 reported per env step and as a share of the random-action time.
 ``--threads 1 2`` times each task with each torch thread count (the env steps in this one
 process either way; SB3's vector env runs the 8 scenes in turn).
+``--heaps default kept`` makes the whole measurement once per ``malloc`` setting, each in a fresh
+process of its own (``spawn``): glibc's defaults, then the heap kept (:func:`sb3_gasil.keep_heap`, what
+``sb3-gasil`` and the study's runs use), so that a setting made in one never reaches the other.
 
     python -m benchmarks.training_share [--quick] [--tasks GASIL-OpenCabinetDrawer-v0 ...] [--steps 2048] [--threads 1]
-        [--encoders separate shared]
+        [--encoders separate shared] [--heaps default kept]
 
 Writes ``training_share.{json,md}`` and ``training_share.png`` (the parts of each task's run) to ``--out``.
 """
@@ -41,8 +45,13 @@ from benchmarks.summary import write_result
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "opencabinetdrawer.yml"
 GOAL = 0.5
-#: the policy's encoder layouts: ``PointCloudPolicy``'s ``shared_critic_encoder`` off and on
-ENCODERS = {"separate": False, "shared": True}
+#: the policy's encoder layouts: ``PointCloudPolicy``'s ``shared_critic_encoder`` off and on, and on with
+#: ``next_action_from_target_encoder`` (s' encoded once, by the target's encoder)
+ENCODERS = {"separate": dict(shared_critic_encoder=False),
+            "shared": dict(shared_critic_encoder=True),
+            "shared-next-target": dict(shared_critic_encoder=True, next_action_from_target_encoder=True)}
+#: the malloc settings timed: glibc's own, and :func:`sb3_gasil.keep_heap`'s
+HEAPS = ("default", "kept")
 
 
 def wrap_pointcloud_wrappers(venv: Any, clock: Clock) -> int:
@@ -82,7 +91,7 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
     config = ExperimentConfig.from_yaml(CONFIG).replace(env_id=task)
     models, setup = {}, {}
     for encoder in encoders:
-        policy_kwargs = {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": ENCODERS[encoder]}
+        policy_kwargs = {**config.hyperparams.get("policy_kwargs", {}), **ENCODERS[encoder]}
         t0 = time.perf_counter()
         models[encoder] = build(config.with_hyperparams(policy_kwargs=policy_kwargs), steps, method, "official",
                                 learning_starts=learning_starts, demos_per_instance=demos_per_instance)
@@ -113,34 +122,49 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
 
 
 def table(results: list[dict[str, Any]]) -> str:
-    lines = ["| task | encoder | torch threads | random actions, env steps/s (before / after) | GAILSAC env steps/s | share (goal >= 0.5) "
+    lines = ["| task | heap | encoder | torch threads | random actions, env steps/s (before / after) | GAILSAC env steps/s | share (goal >= 0.5) "
              "| env step + wrapper | SAC update | policy inference | relabelling | D update | SAC / D updates "
              "| wrapper, ms / env step (share of random actions) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         sh = r["profile"]["share"]
         pct = {k: f"{100 * sh[k]:.0f}%" for k in PARTS}
         env = f"{100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%"
         wr = r.get("wrapper_in_random_actions")
         wrapper = f"{wr['ms_per_env_step']:.2f} ({100 * wr['share_of_random_actions']:.0f}%)" if wr else "-"
-        lines.append(f"| {r['task']} | {r.get('encoder', 'separate')} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
+        lines.append(f"| {r['task']} | {r.get('heap', 'default')} | {r.get('encoder', 'separate')} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
                      f"| {r['gailsac_steps_per_s']:.0f} | {r['share']:.2f} | {env} | {pct['SAC update']} "
                      f"| {pct['policy inference']} | {pct['reward relabelling']} | {pct['D update']} "
                      f"| {r['profile']['sac_updates']} / {r['profile']['disc_updates']} | {wrapper} |")
     return "\n".join(lines)
 
 
+def measure_all(tasks: Sequence[str], steps: int, learning_starts: int, threads: Sequence[int],
+                encoders: Sequence[str], heap: str) -> list[dict[str, Any]]:
+    """Every task at every thread count, in this process, with its heap set to ``heap`` first."""
+    from sb3_gasil import heap as heap_settings
+
+    kept = heap_settings.apply(heap)
+    return [dict(r, heap="kept" if kept else "default") for i, t in enumerate(tasks) for n in threads
+            for r in measure(t, steps, learning_starts=learning_starts, threads=n, encoders=encoders, reverse=i % 2 == 1)]
+
+
 def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optional[int] = None,
         out: Optional[Path] = None, threads: Sequence[int] = (1,),
-        encoders: Sequence[str] = tuple(ENCODERS)) -> dict[str, Any]:
+        encoders: Sequence[str] = ("separate", "shared"), heaps: Sequence[str] = HEAPS) -> dict[str, Any]:
+    """Each of ``heaps`` in a fresh process of its own, one after the other (see the module's docstring)."""
+    import multiprocessing as mp
+
     from sb3_gasil.envs.maniskill import TASK_IDS
 
     tasks = list(tasks or (TASK_IDS[:1] if quick else TASK_IDS))
     steps = int(steps or (256 if quick else 2048))
-    results = [r for i, t in enumerate(tasks) for n in threads
-               for r in measure(t, steps, learning_starts=256 if quick else 1000, threads=n, encoders=encoders,
-                                reverse=i % 2 == 1)]
-    res = {"config": CONFIG.name, "steps": steps, "goal": GOAL, "runs": results, "table": table(results)}
+    results = []
+    for heap in heaps:
+        with mp.get_context("spawn").Pool(1) as pool:
+            results += pool.apply(measure_all, (tasks, steps, 256 if quick else 1000, tuple(threads), tuple(encoders), heap))
+    res = {"config": CONFIG.name, "steps": steps, "goal": GOAL, "heaps": list(heaps), "runs": results,
+           "table": table(results)}
     if out is not None:
         write(res, out)
     return res
@@ -150,7 +174,8 @@ def write(res: dict[str, Any], out: Path) -> None:
     """``training_share.{json,md,png}`` in ``out`` (the png: each run's parts as stacked bars)."""
     write_result(out, "training_share", res, res["table"])
     parts = [dict(r["profile"], profile=r["task"].replace("GASIL-", "").replace("-v0", ""),
-                  cadence=f"{r['torch_threads']} thread(s), {r.get('encoder', 'separate')}", method=r["method"])
+                  cadence=f"{r['torch_threads']} thread(s), {r.get('encoder', 'separate')}, {r.get('heap', 'default')} heap",
+                  method=r["method"])
              for r in res["runs"]]
     plot_parts(parts, out / "training_share.png")
 
@@ -161,11 +186,13 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--tasks", nargs="+", default=None)
     parser.add_argument("--steps", type=int, default=None, help="env steps timed per side (default 2048)")
     parser.add_argument("--threads", nargs="+", type=int, default=[1], help="torch thread counts to time")
-    parser.add_argument("--encoders", nargs="+", choices=tuple(ENCODERS), default=list(ENCODERS),
+    parser.add_argument("--encoders", nargs="+", choices=tuple(ENCODERS), default=["separate", "shared"],
                         help="the policy's encoder layouts to time, by turns")
+    parser.add_argument("--heaps", nargs="+", choices=HEAPS, default=list(HEAPS),
+                        help="the malloc settings to time, each in a process of its own")
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args(argv)
-    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders)
+    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders, args.heaps)
     print(res["table"])
 
 

@@ -20,6 +20,7 @@ from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer, InstanceBala
 from sb3_gasil.gail import METHODS, AdversarialImitationMixin  # noqa: E402
 from sb3_gasil.gail_sac import GAILSAC  # noqa: E402
 from sb3_gasil.gail_tqc import GAILTQC  # noqa: E402
+from sb3_gasil.heap import keep_heap  # noqa: E402
 from sb3_gasil.policies import PointCloudPolicy, register_policy_alias  # noqa: E402
 from sb3_gasil.schedules import ProgressiveSchedule  # noqa: E402
 from sb3_gasil.torch_layers import PointCloudExtractor  # noqa: E402
@@ -48,6 +49,7 @@ __all__ = [
     "Trajectory",
     "__version__",
     "envs",
+    "keep_heap",
     "load_demos",
     "save_demos",
 ]

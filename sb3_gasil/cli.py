@@ -23,6 +23,7 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
+from sb3_gasil import heap
 from sb3_gasil.zoo import ConfigError, ExperimentConfig
 
 
@@ -255,6 +256,10 @@ def cmd_convert_demos(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="sb3-gasil", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--heap", choices=heap.MODES, default="kept",
+                        help="kept (the default): glibc keeps freed memory for the next training step "
+                             "(sb3_gasil.keep_heap: no page faults in a point-cloud update, the same numbers); "
+                             "default: glibc's own malloc settings")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("demos", help="record scripted-expert demonstrations in ManiSkill's .h5 + .json format")
@@ -361,6 +366,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     import sb3_gasil  # noqa: F401  (registers the envs)
 
     args = build_parser().parse_args(argv)
+    heap.apply(args.heap)
     try:
         return int(args.func(args))
     except ConfigError as err:

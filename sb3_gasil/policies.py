@@ -139,10 +139,15 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     action after pooling (``critic_action_per_point`` is off: the actor has no action to put on the
     points). SB3's ``share_features_extractor=True`` is another thing: it encodes again on every call
     and trains the extractor with the actor's loss only; the two cannot be combined.
+    ``next_action_from_target_encoder=True`` (with the shared encoder only) encodes s' once per update, by
+    the target's encoder, for the actor's next action and the target Q alike (one backbone pass fewer; the
+    actor then acts on the Polyak average of its features there).
 
     :param critic_action_per_point: the critics' extractor takes the action on every point (the paper's critic)
     :param critic_layer_norm: a LayerNorm after each hidden layer of each Q-network
     :param shared_critic_encoder: one encoder, trained by the critic, shared with the actor (DrQ / SAC-AE style)
+    :param next_action_from_target_encoder: with the shared encoder, the actor's next action from the target
+        encoder's features of s' (those of the target Q)
     """
 
     def __init__(
@@ -154,11 +159,16 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         critic_action_per_point: bool = True,
         critic_layer_norm: bool = False,
         shared_critic_encoder: bool = False,
+        next_action_from_target_encoder: bool = False,
         **kwargs: Any,
     ) -> None:
         if shared_critic_encoder and share_features_extractor:
             raise ValueError("shared_critic_encoder=True and share_features_extractor=True: expected at most one; "
                              "shared_critic_encoder already shares the encoder (trained by the critic, not the actor)")
+        if next_action_from_target_encoder and not shared_critic_encoder:
+            raise ValueError("next_action_from_target_encoder=True needs shared_critic_encoder=True (separate extractors "
+                             "have no target encoder the actor could read)")
+        self.next_action_from_target_encoder = next_action_from_target_encoder
         self._init_layer_norm(critic_layer_norm)
         self.shared_critic_encoder = shared_critic_encoder
         self.critic_action_per_point = critic_action_per_point and not share_features_extractor and not shared_critic_encoder
@@ -174,6 +184,7 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         data = super()._get_constructor_parameters()
         data["critic_action_per_point"] = self.critic_action_per_point
         data["shared_critic_encoder"] = self.shared_critic_encoder
+        data["next_action_from_target_encoder"] = self.next_action_from_target_encoder
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -189,6 +200,8 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         self.critic.optimizer = self.optimizer_class(self.critic.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
         self.critic_target.set_training_mode(False)
         self.shared_encoder.attach(self.critic.optimizer, self.actor.optimizer)
+        if self.next_action_from_target_encoder:
+            self.shared_encoder.read_next_from(cast(SharedEncoder, self.critic_target.features_extractor))
 
     @property
     def shared_encoder(self) -> SharedEncoder:

@@ -29,6 +29,13 @@ recomputed. Nothing is kept in eval mode (SB3's ``predict`` sets it: rollouts an
 encode afresh), by the target encoder, or past :data:`MAX_ENTRIES` entries. A caller outside the update
 (a behaviour-cloning term on expert observations, say) passes tensors of its own and so misses.
 
+With ``next_action_from_target=True`` (:class:`~sb3_gasil.policies.PointCloudPolicy`'s
+``next_action_from_target_encoder``) step 2 reads the *target* encoder instead: ``s'`` is encoded once, by
+the target encoder, and the features handed to the actor for ``a'`` are those step 3 then reuses for the
+target Q (the target keeps them for that one call). The actor then picks ``a'`` on the Polyak average of the
+features it was trained on, not on the features themselves: one backbone pass fewer per update, and a
+change of the learner (off by default).
+
 One caller may train the encoder through the actor: inside :meth:`SharedEncoder.actor_gradients` the
 actor's features are encoded afresh *with* their graph and nothing is kept, so that a loss on the actor's
 output (the behaviour-cloning term's ``bc_encoder_coef``, :mod:`sb3_gasil.bc_term`) reaches the encoder.
@@ -96,6 +103,8 @@ class SharedEncoder(BaseFeaturesExtractor):
         self._entries: dict[tuple[int, ...], _Entry] = {}
         self._versions_before_step: Optional[tuple[int, ...]] = None
         self._actor_gradients = False
+        #: on the target's encoder: the features of s' handed to the actor, kept for the target critic's call
+        self._handed: Optional[_Entry] = None
 
     # --- the network --------------------------------------------------------------
     def forward(self, observations: Any) -> th.Tensor:  # type: ignore[override]
@@ -109,6 +118,35 @@ class SharedEncoder(BaseFeaturesExtractor):
         return tuple(t._version for t in (*self.parameters(), *self.buffers()))
 
     # --- the memo -----------------------------------------------------------------
+    @property
+    def next_action_from_target(self) -> bool:
+        """Whether the actor's features of s' (under ``no_grad``, in an update) come from the target's encoder."""
+        return self.__dict__.get("_target") is not None
+
+    def read_next_from(self, target: Optional[SharedEncoder]) -> None:
+        """Hand the actor's no-grad features of s' from ``target`` (the target critic's encoder), or, with
+        ``None``, from this encoder (see the module's docstring)."""
+        object.__setattr__(self, "_target", target)  # not a submodule: its parameters stay out of this one's
+
+    def _hand_over(self, obs: Any) -> th.Tensor:
+        """On the target's encoder: encode s' without a graph and keep the features for the target critic's call."""
+        with th.no_grad():
+            features = self._encode(obs)
+        tensors = _obs_tensors(obs)
+        self._handed = _Entry(tensors, tuple(t._version for t in tensors), self._param_versions(), features, has_graph=False)
+        return features
+
+    def _take_handed(self, obs: Any) -> Optional[th.Tensor]:
+        """The features handed over for exactly these observation tensors and parameters, once; else ``None``."""
+        entry, self._handed = self._handed, None
+        if entry is None:
+            return None
+        tensors = _obs_tensors(obs)
+        if (tuple(map(id, tensors)) != tuple(map(id, entry.obs_refs)) or entry.obs_versions != tuple(t._version for t in tensors)
+                or entry.param_versions != self._param_versions()):
+            return None
+        return entry.features
+
     @property
     def n_entries(self) -> int:
         """Observation batches kept now."""
@@ -170,6 +208,9 @@ class SharedEncoder(BaseFeaturesExtractor):
             with th.no_grad():
                 return self._encode(obs)
         key, entry = self._lookup(obs)
+        target = self.__dict__.get("_target")
+        if entry is None and target is not None and not th.is_grad_enabled():
+            return target._hand_over(obs)  # s', for a': the target critic's call on it reuses these features
         if entry is None:
             # Computed with its graph when gradients are on: the critic's call on the same batch reuses it.
             entry = self._store(key, obs, self._encode(obs))
@@ -177,7 +218,12 @@ class SharedEncoder(BaseFeaturesExtractor):
 
     def critic_features(self, obs: Any) -> th.Tensor:
         """Features for the online critic: with their graph (the critic loss trains the encoder), except
-        on a batch encoded before the critic's last optimizer step (the actor loss's call): detached."""
+        on a batch encoded before the critic's last optimizer step (the actor loss's call): detached. On the
+        target's encoder, the features of s' handed to the actor when these are the same tensors."""
+        if self.__dict__.get("_handed") is not None:
+            handed = self._take_handed(obs)
+            if handed is not None:
+                return handed
         if not self._active():
             return self._encode(obs)
         key, entry = self._lookup(obs)
@@ -205,6 +251,9 @@ class SharedEncoder(BaseFeaturesExtractor):
 
     def after_actor_step(self, *_: Any) -> None:
         self.clear()
+        target = self.__dict__.get("_target")
+        if target is not None:
+            target._handed = None
 
     def attach(self, critic_optimizer: th.optim.Optimizer, actor_optimizer: th.optim.Optimizer) -> None:
         """Memoise, bounded by the two optimizer steps of an SAC update."""
@@ -221,6 +270,7 @@ class SharedEncoder(BaseFeaturesExtractor):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_entries"] = {}
+        state["_handed"] = None
         return state
 
 

@@ -49,6 +49,24 @@ def _max_pool(feats: th.Tensor) -> th.Tensor:
     return feats.max(dim=1).values if feats.requires_grad else feats.amax(dim=1)
 
 
+def _part_order(selected: th.Tensor, counts: th.Tensor, n_max: int) -> th.Tensor:
+    """``(B, n_max)`` indices of each sample's selected points, in order, the places past a sample's own count
+    filled with its first selected point (index 0 for a sample with none).
+
+    The padding repeats a point of the part, which leaves the max unchanged: no mask on the
+    ``(B, n_max, width)`` features, forward or backward. Each selected point's place is its rank among
+    the sample's selected points (a cumulative sum), written by one scatter; the others go to a spare
+    column that is dropped (the indices of a stable argsort of the selection, at half its cost).
+    """
+    batch, n = selected.shape
+    slot = th.where(selected, selected.cumsum(dim=1) - 1, n_max)
+    order = counts.new_zeros((batch, n_max + 1))
+    order.scatter_(1, slot, th.arange(n, device=selected.device).expand(batch, n))
+    order = order[:, :n_max]
+    valid = th.arange(n_max, device=selected.device).unsqueeze(0) < counts.unsqueeze(1)
+    return th.where(valid, order, order[:, :1])
+
+
 class PointNet(nn.Module):
     """A shared per-point MLP whose first layer takes a per-sample vector too.
 
@@ -153,10 +171,9 @@ class PointCloudBackbone(nn.Module):
     def forward(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor] = None) -> th.Tensor:
         """Tokens ``(B, K + 4, width)``, each PointNet on its own points only.
 
-        A part's points are moved to the front of each sample (a stable sort of the
-        selection) and the first ``max count`` of them gathered, the places past a
-        sample's own count filled with its first point of the part: dense work on
-        about the part's own points, and a plain max over them.
+        Each sample's points of a part are gathered in order (:func:`_part_order`), up to the
+        batch's largest count, the places past a sample's own count filled with its first point
+        of the part: dense work on about the part's own points, and a plain max over them.
         """
         points, sample, part_sets = self._inputs(obs, extra)
         tokens = []
@@ -166,11 +183,7 @@ class PointCloudBackbone(nn.Module):
             if n_max == 0:
                 tokens.append(points.new_zeros(points.shape[0], self.width))
                 continue
-            order = th.argsort((~selected).to(th.int8), dim=1, stable=True)[:, :n_max]
-            # The padding repeats the sample's first point of the part, which leaves the max unchanged:
-            # no mask on the (B, n_max, width) features, forward or backward.
-            valid = th.arange(n_max, device=points.device).unsqueeze(0) < counts.unsqueeze(1)
-            order = th.where(valid, order, order[:, :1])
+            order = _part_order(selected, counts, n_max)
             gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
             term = net.sample_term(sample)
             feats = net.forward_points(gathered, None if term is None else term.unsqueeze(1))

@@ -84,7 +84,9 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
     from benchmarks.summary import rows
 
     result = training_share.run(quick=True, steps=128, out=tmp_path)
-    assert [r["encoder"] for r in result["runs"]] == ["separate", "shared"]
+    # Each heap in a process of its own, both layouts in each.
+    assert [(r["heap"], r["encoder"]) for r in result["runs"]] == [("default", "separate"), ("default", "shared"),
+                                                                    ("kept", "separate"), ("kept", "shared")]
     for r in result["runs"]:
         assert r["task"] == "GASIL-OpenCabinetDrawer-v0" and r["n_points"] == 256 and r["source"] == "mesh"
         assert all(rate > 0 for rate in r["random_steps_per_s"])
@@ -97,11 +99,17 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
         wrapper = r["wrapper_in_random_actions"]
         assert wrapper["wrappers"] == 8 and 0 < wrapper["share_of_random_actions"] < 1
     share_rows = [x for x in rows({"training_share": result}) if x["row"].startswith("GAILSAC (V) / random-action")]
-    assert len(share_rows) == 2 and "shared encoder(s)" in share_rows[1]["row"]
+    assert len(share_rows) == 4 and "shared encoder(s), default heap" in share_rows[1]["row"]
+    assert "separate encoder(s), kept heap" in share_rows[2]["row"]
     for row, r in zip(share_rows, result["runs"]):
         assert row["goal"] == ">= 0.5" and row["met"] == (r["share"] >= 0.5)
+    heap_rows = [x for x in rows({"training_share": result}) if x["row"].startswith("kept / default heap")]
+    assert len(heap_rows) == 2
+    for row, encoder in zip(heap_rows, ("separate", "shared")):
+        d, k = (r for r in result["runs"] if r["encoder"] == encoder)
+        assert f"{encoder} encoder(s)" in row["row"] and row["value"] == pytest.approx(k["gailsac_steps_per_s"] / d["gailsac_steps_per_s"])
     assert (tmp_path / "training_share.png").stat().st_size > 0
-    assert "| GASIL-OpenCabinetDrawer-v0 | shared |" in (tmp_path / "training_share.md").read_text()
+    assert "| GASIL-OpenCabinetDrawer-v0 | kept | shared |" in (tmp_path / "training_share.md").read_text()
 
 
 def test_shared_encoder_update_timing_runs_both_layouts_by_turns():
@@ -114,6 +122,9 @@ def test_shared_encoder_update_timing_runs_both_layouts_by_turns():
     assert len(r["ratio_per_round"]) == 2
     (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, separate / shared")]
     assert row["value"] == r["ratio"] and row["met"] == (r["ratio"] >= 1.8)
+    assert r["shared_next_from_target_ms_per_update"] > 0
+    (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, shared / shared with")]
+    assert row["value"] == pytest.approx(r["shared_ms_per_update"] / r["shared_next_from_target_ms_per_update"])
 
 
 def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(tmp_path):
@@ -223,3 +234,17 @@ def test_expert_gap_names_fetchs_action_parts_and_reads_its_gripper(tmp_path):
     assert "gap MSE, all / move / turn / grip / body / base |" in text
     assert "| r | policy | drive | 2 | 0.1667 | 0.0000 | 0.0000 | 0.0000 | 0.0000 | 1.0000 |" in text
     assert expert_gap.action_parts(3) == {"action": slice(0, None)}
+
+
+def test_heap_cost_times_each_heap_in_processes_of_its_own_by_turns(tmp_path):
+    summary = run_all.main(["--quick", "--skip-learning", "--out", str(tmp_path), "--only", "heap_cost"])
+    assert summary["machine"]["heap"] == "kept"  # make bench's own process keeps the heap, as sb3-gasil does
+    res = json.loads((tmp_path / "heap_cost.json").read_text())
+    # Each round's process reports the setting it ran under: the default one was never kept.
+    assert [r["heap"] for r in res["per_round"]["default"]] == ["default"]
+    assert [r["heap"] for r in res["per_round"]["kept"]] == ["kept"]
+    for heap in ("default", "kept"):
+        assert res["median"][heap]["forward_ms"] > 0 and res["median"][heap]["forward_backward_ms"] > 0
+    row = next(r for r in summary["rows"] if r["row"].startswith("default / kept heap, point-cloud extractor"))
+    assert row["value"] == res["default_over_kept"]["forward_backward_ms"]
+    assert "| default / kept |" in (tmp_path / "heap_cost.md").read_text()

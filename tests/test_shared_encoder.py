@@ -62,6 +62,31 @@ def test_the_critic_optimizer_holds_the_encoder_and_the_actor_optimizer_does_not
 def test_share_features_extractor_cannot_be_combined():
     with pytest.raises(ValueError, match="shared_critic_encoder=True and share_features_extractor=True"):
         _sac(share_features_extractor=True)
+    with pytest.raises(ValueError, match="next_action_from_target_encoder=True needs shared_critic_encoder=True"):
+        _sac(shared_critic_encoder=False, next_action_from_target_encoder=True)
+
+
+def test_the_target_hands_its_features_of_s_prime_only_for_the_same_tensors_and_parameters():
+    model = _sac(next_action_from_target_encoder=True)
+    model.learn(24)
+    target = model.critic_target.features_extractor
+    batch = model.replay_buffer.sample(8)
+    model.policy.set_training_mode(True)
+    with th.no_grad():
+        model.actor.action_log_prob(batch.next_observations)
+        assert target._handed is not None
+        other = {k: v.clone() for k, v in batch.next_observations.items()}
+        # Other tensors (equal values): the target encodes afresh, and the handed features are dropped.
+        fresh = target.critic_features(other)
+        assert target._handed is None
+        model.actor.action_log_prob(batch.next_observations)
+        handed = target._handed.features
+        assert target.critic_features(batch.next_observations) is handed
+        th.testing.assert_close(fresh, handed)
+        # Parameters moved since: not handed.
+        model.actor.action_log_prob(batch.next_observations)
+        next(target.parameters()).add_(1.0)
+        assert target.critic_features(batch.next_observations) is not handed
 
 
 def _actor_head(actor, features):
@@ -74,9 +99,9 @@ def _q_values(critic, features, actions):
     return [q(th.cat([features, actions], dim=1)) for q in critic.q_networks]
 
 
-def _reference_update(model: SAC, batch) -> None:
+def _reference_update(model: SAC, batch, next_from_target: bool = False) -> None:
     """The DrQ update written out: s encoded once for the critic (actor and actor loss on it detached),
-    s' by the online encoder for a' and by the target's encoder for Q'."""
+    s' by the online encoder for a' (``next_from_target``: by the target's) and by the target's encoder for Q'."""
     policy = model.policy
     online, target = policy.critic.features_extractor.extractor, policy.critic_target.features_extractor.extractor
 
@@ -86,7 +111,8 @@ def _reference_update(model: SAC, batch) -> None:
     features = online(prep(batch.observations))
     actions_pi, log_prob = _actor_head(policy.actor, features.detach())
     with th.no_grad():
-        next_actions, next_log_prob = _actor_head(policy.actor, online(prep(batch.next_observations)))
+        next_encoder = target if next_from_target else online
+        next_actions, next_log_prob = _actor_head(policy.actor, next_encoder(prep(batch.next_observations)))
         next_q = th.cat(_q_values(policy.critic_target, target(prep(batch.next_observations)), next_actions), dim=1)
         next_q = next_q.min(dim=1, keepdim=True).values - ENT_COEF * next_log_prob.reshape(-1, 1)
         target_q = batch.rewards + (1 - batch.dones) * model.gamma * next_q
@@ -102,8 +128,9 @@ def _reference_update(model: SAC, batch) -> None:
     polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), model.tau)
 
 
-def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once():
-    model = _sac()
+@pytest.mark.parametrize("next_from_target", [False, True])
+def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once(next_from_target):
+    model = _sac(next_action_from_target_encoder=next_from_target)
     model.learn(24)
     batch = model.replay_buffer.sample(8)
     model.replay_buffer.sample = lambda *args, **kwargs: batch  # type: ignore[method-assign]
@@ -115,10 +142,12 @@ def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once():
     th.manual_seed(7)
     model.train(gradient_steps=1, batch_size=8)
     th.manual_seed(7)
-    _reference_update(reference, batch)
-    # One update: s and s' through the online encoder once each, s' through the target's once.
-    assert (online_calls[0], target_calls[0]) == (2, 1)
+    _reference_update(reference, batch, next_from_target)
+    # One update: s and s' through the online encoder once each, s' through the target's once; with the
+    # next action from the target's features, s' only through the target's, once for a' and Q'.
+    assert (online_calls[0], target_calls[0]) == ((1, 1) if next_from_target else (2, 1))
     assert model.policy.shared_encoder.n_entries == 0  # the actor's step ended the update
+    assert model.critic_target.features_extractor._handed is None
     got, expected = model.policy.state_dict(), reference.policy.state_dict()
     assert sorted(got) == sorted(expected)
     for key, value in expected.items():
@@ -201,11 +230,13 @@ def test_a_forgotten_entry_frees_its_graph_without_the_cycle_collector():
 
 
 def test_save_and_load_keep_the_sharing_and_the_predictions(tmp_path):
-    model = _sac()
+    model = _sac(next_action_from_target_encoder=True)
     model.learn(24)
     model.save(tmp_path / "model.zip")
     loaded = SAC.load(tmp_path / "model.zip", env=make_env(**SMALL_CLOUD), device="cpu")
     assert loaded.policy.shared_critic_encoder and loaded.policy.shared_encoder.memoise
+    assert loaded.policy.next_action_from_target_encoder and loaded.policy.shared_encoder.next_action_from_target
+    assert loaded.policy.shared_encoder.__dict__["_target"] is loaded.critic_target.features_extractor
     assert loaded.actor.features_extractor.encoder is loaded.critic.features_extractor
     assert not {id(p) for p in loaded.policy.shared_encoder.parameters()} & _param_ids(loaded.actor.optimizer)
     for key, value in model.policy.state_dict().items():

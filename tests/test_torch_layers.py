@@ -144,3 +144,22 @@ def test_progressive_discriminator_runs_on_token_groups():
                          flat_token_groups=[[0, 7], [7, 10], [10, 20]])
     disc.set_alpha(0.5)
     assert disc(th.zeros(3, 20), th.zeros(3, 4)).shape == (3, 1)
+
+
+def test_part_order_lists_each_samples_part_points_in_order_padded_with_its_first():
+    from sb3_gasil.torch_layers import _part_order
+
+    g = th.Generator().manual_seed(3)
+    selected = th.rand(7, 40, generator=g) < 0.3
+    selected[0] = False  # no point of the part
+    selected[1] = True  # every point
+    selected[2] = False
+    selected[2, 39] = True  # one point, the last
+    counts = selected.sum(dim=1)
+    n_max = int(counts.max())
+    order = _part_order(selected, counts, n_max)
+    assert order.shape == (7, n_max) and order.dtype == th.long
+    for row, sel, count in zip(order.tolist(), selected, counts.tolist()):
+        own = th.nonzero(sel).flatten().tolist()
+        assert row[:count] == own
+        assert row[count:] == [own[0] if own else 0] * (n_max - count)
