@@ -37,7 +37,7 @@ UPDATE_PROFILES: dict[str, dict[str, Any]] = {
 }
 GOAL = 1.8
 #: separate extractors; the shared encoder; the shared encoder with the actor's a' on the target's features of s'
-VARIANTS = ("separate", "shared", "shared, a' from target")
+VARIANTS = ("separate", "shared", "shared-next-target")
 
 
 def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
@@ -262,7 +262,7 @@ def plot_learning(summary: dict[str, Any], path: Path) -> Path:
         if not mine:
             continue
         for j, key in enumerate(("success_heldout", "success_heldout_stoch")):
-            x = 3 * j + i
+            x = (len(VARIANTS) + 1) * j + i
             values = [r[key] for r in mine]
             axes[0].bar(x, statistics.fmean(values), color=f"C{i}", alpha=0.5,
                         label=variant if j == 0 else None)
@@ -270,11 +270,11 @@ def plot_learning(summary: dict[str, Any], path: Path) -> Path:
         seconds = [r["train_seconds"] for r in mine]
         axes[1].bar(i, statistics.fmean(seconds), color=f"C{i}", alpha=0.5)
         axes[1].scatter([i] * len(seconds), seconds, color=f"C{i}", zorder=3)
-    axes[0].set_xticks([0.5, 3.5], ["held-out, det", "held-out, stoch"])
+    axes[0].set_xticks([(len(VARIANTS) - 1) / 2, (len(VARIANTS) - 1) / 2 + len(VARIANTS) + 1], ["held-out, det", "held-out, stoch"])
     axes[0].set_ylabel("success")
     axes[0].set_ylim(0, 1)
     axes[0].legend()
-    axes[1].set_xticks(range(len(VARIANTS)), VARIANTS)
+    axes[1].set_xticks(range(len(VARIANTS)), VARIANTS, fontsize=8)
     axes[1].set_ylabel("training seconds")
     fig.suptitle(f"Method I, {summary['profile']}, {summary['steps']} env steps, seeds {summary['seeds']}")
     fig.tight_layout()
