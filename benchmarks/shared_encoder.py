@@ -79,6 +79,17 @@ def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
     return models
 
 
+def profile_models(name: str) -> tuple[Any, int, dict[str, Any]]:
+    """The config of update profile ``name``, its batch size, and a model per layout holding one fixed batch."""
+    from sb3_gasil.zoo import ExperimentConfig
+
+    spec = UPDATE_PROFILES[name]
+    config = ExperimentConfig.from_yaml(spec["config"])
+    config = config.replace(env_kwargs={**config.env_kwargs, **spec["env_kwargs"]})
+    batch_size = int(config.hyperparams["batch_size"])
+    return config, batch_size, _models(config, batch_size)
+
+
 def _time_by_turns(fns: dict[str, Callable[[], None]], rounds: int) -> dict[str, list[float]]:
     """Seconds of each function per round, called in turn (the order reversed every other round)."""
     for fn in fns.values():
@@ -96,14 +107,8 @@ def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[
     """SAC update seconds, separate and shared, on one profile (one torch thread)."""
     import torch as th
 
-    from sb3_gasil.zoo import ExperimentConfig
-
     th.set_num_threads(1)
-    spec = UPDATE_PROFILES[name]
-    config = ExperimentConfig.from_yaml(spec["config"])
-    config = config.replace(env_kwargs={**config.env_kwargs, **spec["env_kwargs"]})
-    batch_size = int(config.hyperparams["batch_size"])
-    models = _models(config, batch_size)
+    config, batch_size, models = profile_models(name)
 
     def update(model: Any) -> Callable[[], None]:
         from stable_baselines3 import SAC

@@ -6,13 +6,19 @@ part, one on all points, a trainable task embedding and a processed robot-state
 vector. Each point carries xyz, rgb and the masks; the robot state (and, for the
 discriminator, the action) is added to every point's first layer.
 
-Two facts make the backbone cheap:
+Three facts make the backbone cheap:
 
 - A PointNet's first layer is linear, so ``W [p; s] = W_p p + W_s s``: the
-  per-sample term ``W_s s`` is computed once and broadcast to the points.
-- A part's PointNet only runs on that part's points: each sample's points of the
-  part are gathered (padded to the largest count in the batch with copies of one
-  of them, which leave the max unchanged) and max-pooled.
+  per-sample term ``W_s s`` is computed once and each point's row starts from it.
+- A part's PointNet only runs on that part's points: the batch's points of the
+  part run as one ragged batch, then each sample's features are laid out padded
+  to the largest count in the batch with copies of one of them (which leave the
+  max unchanged) and max-pooled.
+- The max sends each channel's gradient to one point of the sample, so the
+  backward (:class:`_PointNetMax`) recomputes and differentiates only the
+  ``B x width`` arg-max rows, not every point: on a CPU the per-point passes are
+  bound by memory traffic, and the backward then hardly costs more than a
+  forward of ``width`` points per sample.
 
 :meth:`PointCloudBackbone.forward_naive` computes the same tokens the plain way
 (every PointNet on every point, with the per-sample vector concatenated, then a
@@ -27,6 +33,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
+from torch.autograd.function import once_differentiable
 
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
@@ -39,32 +46,128 @@ def _point_features(obs: dict[str, th.Tensor]) -> th.Tensor:
     return th.cat([obs[XYZ_KEY].float(), rgb, obs[MASK_KEY].float()], dim=-1)
 
 
-def _max_pool(feats: th.Tensor) -> th.Tensor:
-    """The max over the points, ``(B, n, w) -> (B, w)``.
+def _part_rows(selected: th.Tensor, counts: th.Tensor, n_max: int) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """Where a part's points go: its selected points as rows of one ragged batch, and a padded view of those rows.
 
-    With a backward to come, ``max``: its backward routes each gradient to one arg-max point (a
-    scatter), where ``amax``'s compares every point with the max and splits ties (equal subgradients;
-    ``max``'s costs less). Without one (rollouts, relabelling), ``amax``, which keeps no indices.
-    """
-    return feats.max(dim=1).values if feats.requires_grad else feats.amax(dim=1)
-
-
-def _part_order(selected: th.Tensor, counts: th.Tensor, n_max: int) -> th.Tensor:
-    """``(B, n_max)`` indices of each sample's selected points, in order, the places past a sample's own count
-    filled with its first selected point (index 0 for a sample with none).
+    Returns ``flat`` (the ``(total,)`` indices of the selected points in ``selected.reshape(-1)``,
+    sample by sample, in order), ``sample`` (each row's sample) and ``rows`` (``(B, n_max)``: the
+    ragged row of each sample's ``j``-th point of the part, the places past its own count filled
+    with the row of its first point, and with row 0 for a sample with none).
 
     The padding repeats a point of the part, which leaves the max unchanged: no mask on the
-    ``(B, n_max, width)`` features, forward or backward. Each selected point's place is its rank among
-    the sample's selected points (a cumulative sum), written by one scatter; the others go to a spare
-    column that is dropped (the indices of a stable argsort of the selection, at half its cost).
+    ``(B, n_max, width)`` features, forward or backward.
     """
     batch, n = selected.shape
-    slot = th.where(selected, selected.cumsum(dim=1) - 1, n_max)
-    order = counts.new_zeros((batch, n_max + 1))
-    order.scatter_(1, slot, th.arange(n, device=selected.device).expand(batch, n))
-    order = order[:, :n_max]
-    valid = th.arange(n_max, device=selected.device).unsqueeze(0) < counts.unsqueeze(1)
-    return th.where(valid, order, order[:, :1])
+    flat = th.nonzero(selected.reshape(-1)).squeeze(1)
+    sample = th.div(flat, n, rounding_mode="floor")
+    first = counts.cumsum(dim=0) - counts
+    place = th.arange(n_max, device=selected.device).unsqueeze(0)
+    rows = first.unsqueeze(1) + th.where(place < counts.unsqueeze(1), place, 0)
+    return flat, sample, rows.clamp_max(max(int(flat.numel()) - 1, 0))
+
+
+def _point_input(x: th.Tensor, weight: th.Tensor, bias: Optional[th.Tensor], term: th.Tensor,
+                 of_sample: th.Tensor | int) -> th.Tensor:
+    """``x @ W.T + b + term[sample]``: each row starts as its sample's ``term + b``, the product added in place."""
+    start = term if bias is None else term + bias
+    if isinstance(of_sample, int):  # a tensor of its own, whatever the sizes (a reshape may give a view)
+        out = start.new_empty(start.shape[0] * of_sample, start.shape[-1])
+        out.view(start.shape[0], of_sample, -1).copy_(start.unsqueeze(1))
+    else:
+        out = start.index_select(0, of_sample)
+    return out.addmm_(x, weight.t())
+
+
+def _last_hidden(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor | int, weights: Sequence[th.Tensor],
+                 biases: Sequence[th.Tensor], keep: bool) -> tuple[th.Tensor, list[th.Tensor]]:
+    """The rows' input to a PointNet's last layer, and (``keep``) each hidden layer's pre-activation."""
+    pre: list[th.Tensor] = []
+    if len(weights) == 1:
+        return x, pre  # the last layer is the first: it takes the points
+    h = _point_input(x, weights[0], biases[0], term, of_sample) if term is not None else th.addmm(biases[0], x, weights[0].t())
+    for weight, bias in zip(weights[1:-1], biases[1:-1]):
+        if keep:
+            pre.append(h)
+        h = th.addmm(bias, th.relu(h) if keep else h.relu_(), weight.t())
+    if keep:
+        pre.append(h)
+    return (th.relu(h) if keep else h.relu_()), pre
+
+
+class _PointNetMax(th.autograd.Function):
+    """A PointNet on rows of points, max-pooled per sample, with a backward on the arg-max rows only.
+
+    The max passes each output channel's gradient to one point of the sample, so the whole backward
+    runs on ``B x width`` rows (each sample's arg-max point of each channel), recomputed from their
+    inputs, rather than on every point: the same gradients as autograd's through the layers and
+    ``max``, at a small part of the cost. The last layer's bias (and, for a one-layer net, the
+    sample's term) is constant over a sample's points, so it is added after the max.
+
+    ``layout`` says which rows each sample pools: an int ``n`` (each sample's ``n`` rows in turn) or
+    a ``(B, m)`` tensor of rows (padded with repeats of a row of the same sample).
+    """
+
+    @staticmethod
+    def forward(ctx, x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor | int,  # type: ignore[override]
+                layout: th.Tensor | int, *params: th.Tensor) -> th.Tensor:
+        weights, biases = params[0::2], params[1::2]
+        pooled, rows = _pointnet_max(x, term, of_sample, layout, weights, biases, want_rows=True)
+        ctx.save_for_backward(x, term, rows, *params)
+        ctx.term_given = term is not None
+        return pooled
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: th.Tensor) -> tuple[Optional[th.Tensor], ...]:  # type: ignore[override]
+        x, term, rows, *params = ctx.saved_tensors
+        weights, biases = params[0::2], params[1::2]
+        batch, width = grad.shape
+        flat = rows.reshape(-1)  # row (b, c): sample b's arg-max point of channel c
+        x_sel = x.index_select(0, flat)
+        h, pre = _last_hidden(x_sel, term if ctx.term_given else None, width, weights, biases, keep=True)
+        grads: list[Optional[th.Tensor]] = [None] * len(params)
+        last = len(weights) - 1
+        grads[2 * last] = (grad.unsqueeze(-1) * h.view(batch, width, -1)).sum(dim=0)
+        grads[2 * last + 1] = grad.sum(dim=0)
+        # The gradient at each row's input to the last layer: its channel's gradient times that channel's weights.
+        g = (grad.unsqueeze(-1) * weights[last].unsqueeze(0)).reshape(batch * width, -1)
+        grad_term = grad if last == 0 and ctx.term_given else None
+        for k in range(last - 1, -1, -1):
+            g = g * (pre[k] > 0)
+            inp = th.relu(pre[k - 1]) if k > 0 else x_sel
+            grads[2 * k] = inp.t().mm(g).t()
+            grads[2 * k + 1] = g.sum(dim=0)
+            if k == 0 and ctx.term_given:
+                grad_term = g.view(batch, width, -1).sum(dim=1)
+            if k > 0 or ctx.needs_input_grad[0]:
+                g = g.mm(weights[k])
+        grad_x = x.new_zeros(x.shape).index_add_(0, flat, g) if ctx.needs_input_grad[0] else None
+        return (grad_x, grad_term if ctx.needs_input_grad[1] else None, None, None,
+                *(gr if need else None for gr, need in zip(grads, ctx.needs_input_grad[4:])))
+
+
+def _pointnet_max(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor | int, layout: th.Tensor | int,
+                  weights: Sequence[th.Tensor], biases: Sequence[th.Tensor], want_rows: bool) -> tuple[th.Tensor, Optional[th.Tensor]]:
+    """Per-sample max of a PointNet's features ``(B, width)``, and (``want_rows``) the arg-max rows ``(B, width)``."""
+    h, _ = _last_hidden(x, term, of_sample, weights, biases, keep=False)
+    feats = h.mm(weights[-1].t())
+    if isinstance(layout, int):
+        laid_out = feats.view(-1, layout, feats.shape[-1])
+    else:
+        laid_out = feats.index_select(0, layout.reshape(-1)).view(*layout.shape, feats.shape[-1])
+    rows = None
+    if want_rows:
+        pooled, at = laid_out.max(dim=1)
+        if isinstance(layout, int):
+            rows = at + layout * th.arange(at.shape[0], device=at.device).unsqueeze(1)
+        else:
+            rows = layout.gather(1, at)
+    else:
+        pooled = laid_out.amax(dim=1)
+    pooled = pooled + biases[-1]
+    if len(weights) == 1 and term is not None:
+        pooled = pooled + term
+    return pooled, rows
 
 
 class PointNet(nn.Module):
@@ -89,12 +192,24 @@ class PointNet(nn.Module):
     def sample_term(self, sample: Optional[th.Tensor]) -> Optional[th.Tensor]:
         return None if self.sample_in is None or sample is None else self.sample_in(sample)
 
-    def forward_points(self, points: th.Tensor, sample_term: Optional[th.Tensor]) -> th.Tensor:
-        """Per-point features; ``sample_term`` already broadcast to ``points``' leading shape."""
-        h = self.point_in(points)
-        if sample_term is not None:
-            h = h + sample_term
-        return self.rest(h)
+    def layers(self) -> list[nn.Linear]:
+        """The linear layers in order, the first being ``point_in``."""
+        return [self.point_in, *(cast(nn.Linear, m) for m in self.rest if isinstance(m, nn.Linear))]
+
+    def pooled(self, points: th.Tensor, sample_term: Optional[th.Tensor], of_sample: th.Tensor | int,
+               layout: th.Tensor | int) -> th.Tensor:
+        """The per-sample max ``(B, out_dim)`` of the features of points given as rows ``(rows, point_dim)``.
+
+        ``sample_term`` is :meth:`sample_term`'s ``(B, width)``; ``of_sample`` names each row's
+        sample, or is an int ``n``: each sample's ``n`` rows in turn; ``layout`` the rows each
+        sample pools, as in :class:`_PointNetMax`. With a backward to come, the arg-max rows are
+        kept and the backward runs on them only.
+        """
+        params = [p for layer in self.layers() for p in (layer.weight, layer.bias)]
+        if th.is_grad_enabled() and (points.requires_grad or any(p.requires_grad for p in params)
+                                     or (sample_term is not None and sample_term.requires_grad)):
+            return _PointNetMax.apply(points, sample_term, of_sample, layout, *params)
+        return _pointnet_max(points, sample_term, of_sample, layout, params[0::2], params[1::2], want_rows=False)[0]
 
     def forward_concat(self, points: th.Tensor, sample: Optional[th.Tensor]) -> th.Tensor:
         """The same features, the plain way: the per-sample vector concatenated to each point."""
@@ -171,11 +286,13 @@ class PointCloudBackbone(nn.Module):
     def forward(self, obs: dict[str, th.Tensor], extra: Optional[th.Tensor] = None) -> th.Tensor:
         """Tokens ``(B, K + 4, width)``, each PointNet on its own points only.
 
-        Each sample's points of a part are gathered in order (:func:`_part_order`), up to the
-        batch's largest count, the places past a sample's own count filled with its first point
-        of the part: dense work on about the part's own points, and a plain max over them.
+        A part's PointNet runs on the batch's points of that part only, as one ragged batch of rows
+        (:func:`_part_rows`); its features are then laid out per sample, up to the batch's largest
+        count, the places past a sample's own count filled with its first point of the part, and
+        max-pooled: dense work on the part's own points, and a plain max over them.
         """
         points, sample, part_sets = self._inputs(obs, extra)
+        flat_points = points.reshape(-1, points.shape[-1])
         tokens = []
         for net, selected in zip(self.nets[:-1], part_sets):
             counts = selected.sum(dim=1)
@@ -183,16 +300,12 @@ class PointCloudBackbone(nn.Module):
             if n_max == 0:
                 tokens.append(points.new_zeros(points.shape[0], self.width))
                 continue
-            order = _part_order(selected, counts, n_max)
-            gathered = th.gather(points, 1, order.unsqueeze(-1).expand(-1, -1, points.shape[-1]))
-            term = net.sample_term(sample)
-            feats = net.forward_points(gathered, None if term is None else term.unsqueeze(1))
+            flat, of_sample, rows = _part_rows(selected, counts, n_max)
+            pooled = net.pooled(flat_points.index_select(0, flat), net.sample_term(sample), of_sample, rows)
             # A part with no points in a sample contributes a zero token.
-            tokens.append(th.where((counts > 0).unsqueeze(1), _max_pool(feats), 0.0))
+            tokens.append(th.where((counts > 0).unsqueeze(1), pooled, 0.0))
         net = self.nets[-1]
-        term = net.sample_term(sample)
-        feats = net.forward_points(points, None if term is None else term.unsqueeze(1))
-        tokens.append(_max_pool(feats))
+        tokens.append(net.pooled(flat_points, net.sample_term(sample), points.shape[1], points.shape[1]))
         tokens += self._tail_tokens(sample)
         return th.stack(tokens, dim=1)
 

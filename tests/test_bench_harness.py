@@ -248,3 +248,37 @@ def test_heap_cost_times_each_heap_in_processes_of_its_own_by_turns(tmp_path):
     row = next(r for r in summary["rows"] if r["row"].startswith("default / kept heap, point-cloud extractor"))
     assert row["value"] == res["default_over_kept"]["forward_backward_ms"]
     assert "| default / kept |" in (tmp_path / "heap_cost.md").read_text()
+
+
+def test_backbone_against_a_revision_swaps_the_backbones_by_turns_and_puts_its_own_back(tmp_path):
+    import types
+
+    from benchmarks import backbone_against
+    from sb3_gasil import torch_layers
+
+    own = torch_layers.PointCloudBackbone.forward
+    methods = set(vars(torch_layers.PointNet))
+    # HEAD is in every clone, a shallow one too.
+    assert hasattr(backbone_against.load_revision("HEAD"), "PointNet")
+    backbone_against.main(["--rev", "HEAD", "--profiles", "FastDrawer, 256 points", "--rounds", "2",
+                           "--updates-per-round", "1", "--out", str(tmp_path)])
+    result = json.loads((tmp_path / "backbone_against.json").read_text())
+    (res,) = result["results"]
+    assert [r["layout"] for r in res["rows"]] == list(backbone_against.LAYOUTS)
+    for row in res["rows"]:
+        assert row["revision_ms"] > 0 and row["checkout_ms"] > 0 and len(row["ratio_per_round"]) == 2
+    assert "| FastDrawer, 256 points | separate |" in (tmp_path / "backbone_against.md").read_text()
+    assert torch_layers.PointCloudBackbone.forward is own and set(vars(torch_layers.PointNet)) == methods
+    # A revision whose forward calls a PointNet method this checkout lacks: added for its turns only.
+    old = types.ModuleType("old")
+    old.PointCloudBackbone = type("PointCloudBackbone", (), {"forward": lambda self, obs, extra=None: None})
+    old.PointNet = type("PointNet", (), {"gone_method": lambda self: 1})
+    swap, added = backbone_against._swapper(old)
+    assert added == ["gone_method"] and torch_layers.PointNet.gone_method(None) == 1
+    swap(True)
+    assert torch_layers.PointCloudBackbone.forward is old.PointCloudBackbone.forward
+    swap(False)
+    delattr(torch_layers.PointNet, "gone_method")
+    assert torch_layers.PointCloudBackbone.forward is own
+    with pytest.raises(SystemExit, match="cannot read"):
+        backbone_against.load_revision("no-such-revision")

@@ -146,8 +146,8 @@ def test_progressive_discriminator_runs_on_token_groups():
     assert disc(th.zeros(3, 20), th.zeros(3, 4)).shape == (3, 1)
 
 
-def test_part_order_lists_each_samples_part_points_in_order_padded_with_its_first():
-    from sb3_gasil.torch_layers import _part_order
+def test_part_rows_list_each_samples_part_points_in_order_padded_with_its_first():
+    from sb3_gasil.torch_layers import _part_rows
 
     g = th.Generator().manual_seed(3)
     selected = th.rand(7, 40, generator=g) < 0.3
@@ -157,9 +157,49 @@ def test_part_order_lists_each_samples_part_points_in_order_padded_with_its_firs
     selected[2, 39] = True  # one point, the last
     counts = selected.sum(dim=1)
     n_max = int(counts.max())
-    order = _part_order(selected, counts, n_max)
-    assert order.shape == (7, n_max) and order.dtype == th.long
-    for row, sel, count in zip(order.tolist(), selected, counts.tolist()):
+    flat, sample, rows = _part_rows(selected, counts, n_max)
+    assert rows.shape == (7, n_max) and rows.dtype == th.long
+    # The ragged rows: every selected point once, sample by sample, in order.
+    assert flat.tolist() == [b * 40 + i for b in range(7) for i in th.nonzero(selected[b]).flatten().tolist()]
+    assert sample.tolist() == [b for b in range(7) for _ in range(int(counts[b]))]
+    points = flat % 40
+    for b, (row, sel, count) in enumerate(zip(rows.tolist(), selected, counts.tolist())):
         own = th.nonzero(sel).flatten().tolist()
-        assert row[:count] == own
-        assert row[count:] == [own[0] if own else 0] * (n_max - count)
+        if not own:
+            continue  # its token is zeroed; the row only has to be a valid one
+        assert points[row[:count]].tolist() == own and set(sample[row].tolist()) == {b}
+        assert row[count:] == [row[0]] * (n_max - count)
+    assert 0 <= int(rows.min()) and int(rows.max()) < flat.numel()
+
+
+@pytest.mark.parametrize("hidden", [(), (6,), (6, 5)])
+@pytest.mark.parametrize("batch,n", [(1, 5), (3, 1), (3, 7)])
+@pytest.mark.parametrize("by_rows", [False, True])
+def test_pointnet_max_equals_autograd_through_the_layers_and_max(hidden, batch, n, by_rows):
+    from sb3_gasil.torch_layers import PointNet
+
+    g = th.Generator().manual_seed(5)
+    net = PointNet(8, 3, hidden, 4)
+    x = th.randn(batch * n, 8, generator=g, requires_grad=True)
+    sample = th.randn(batch, 3, generator=g, requires_grad=True)
+    of_sample = th.arange(batch).repeat_interleave(n)
+    # As a part's layout: each sample's rows, padded with repeats of its first one.
+    layout = th.cat([th.arange(batch * n).view(batch, n), (n * th.arange(batch)).unsqueeze(1).expand(-1, 2)], dim=1)
+    term = net.sample_term(sample)
+    out = net.pooled(x, term, of_sample if by_rows else n, layout if by_rows else n)
+    # The plain way: every layer by autograd, the sample's vector concatenated, then max.
+    feats = net.forward_concat(x.view(batch, n, 8), sample)
+    ref = feats.max(dim=1).values
+    assert th.allclose(out, ref, atol=1e-5)
+    grad = th.randn(out.shape, generator=g)
+    params = [x, sample, *net.parameters()]
+    got = th.autograd.grad(out, params, grad)
+    want = th.autograd.grad(ref, params, grad)
+    for a, b in zip(got, want):
+        assert th.allclose(a, b, atol=1e-5)
+    with th.no_grad():
+        assert th.allclose(net.pooled(x, term, of_sample if by_rows else n, layout if by_rows else n), ref, atol=1e-5)
+    # Twice-differentiated, it says so rather than giving a wrong answer.
+    (gx,) = th.autograd.grad((net.pooled(x, net.sample_term(sample), n, n) ** 2).sum(), x, create_graph=True)
+    with pytest.raises(RuntimeError):
+        gx.sum().backward()
