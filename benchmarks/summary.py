@@ -18,7 +18,9 @@ from typing import Any, Callable, Optional
 #: passes the all-points PointNet and the one of the group it belongs to (the K parts and the rest
 #: partition the cloud): N + N = 2N. Bound: (K + 2) N / 2N = 2.0 for K = 2, on the PointNet work,
 #: which is nearly all of it. (The naive form also multiplies by masks, so a measured ratio can
-#: sit slightly above the bound.)
+#: sit slightly above the bound.) The bound holds for the forward; the gathered form's backward runs on
+#: each sample's arg-max points only (``torch_layers._PointNetMax``), so forward + backward now measures
+#: well above it.
 BACKBONE_BOUND = 2.0
 
 
