@@ -85,44 +85,73 @@ def build(config: Any, steps: int, method: str = "V", cadence: str = "official",
     return model
 
 
+class LearnTimer:
+    """``model.learn`` with its wall time split into :data:`PARTS` (no change to the library).
+
+    The model's methods are wrapped once, at construction; each :meth:`learn` continues the run
+    (``reset_num_timesteps=False``) and adds to the same clock, so that a timed run can be cut into
+    parts with other work between them (:mod:`benchmarks.training_share` times random actions there).
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model, self.clock = model, Clock()
+        clock, venv = self.clock, model.get_env()
+        clock.wrap(venv, "step_wait", "env step")
+        for env in getattr(venv, "envs", []):
+            cur = env
+            while cur is not None:
+                if type(cur).__name__ == "PointCloudObservationWrapper":
+                    clock.wrap(cur, "observation", "point-cloud wrapper")
+                cur = getattr(cur, "env", None)
+        clock.wrap(model.policy, "predict", "policy inference")
+        clock.wrap(model.replay_buffer, "add", "replay add")
+        clock.wrap(model.replay_buffer, "sample", "replay sample")
+        clock.wrap(model.adversary, "observe", "B_G add")
+        clock.wrap(model.adversary, "reward", "reward relabelling")
+        model._attach_reward()  # the replay buffer holds the bound method: hand it the timed one
+        clock.wrap(model.adversary, "train", "D update")
+        clock.wrap(model, "train", "train")
+        if model.self_imitation_callback is not None:
+            clock.wrap(model.self_imitation_callback, "_finish_episode", "self-imitation pushes")
+        clock.wrap(model.logger, "dump", "logging")
+        self._updates0, self._disc0 = int(model._n_updates), int(model.adversary.disc_updates_done)
+        self.steps, self.total_seconds = 0, 0.0
+        #: wall seconds of each :meth:`learn` call
+        self.part_seconds: list[float] = []
+
+    def learn(self, steps: int) -> float:
+        """``steps`` more env steps of training; their wall seconds."""
+        t0 = time.perf_counter()
+        self.model.learn(steps, reset_num_timesteps=False)
+        seconds = time.perf_counter() - t0
+        self.steps += steps
+        self.total_seconds += seconds
+        self.part_seconds.append(seconds)
+        return seconds
+
+    def result(self) -> dict[str, Any]:
+        """The parts of every :meth:`learn` so far: seconds, shares, env steps/s, updates made."""
+        model, total = self.model, self.total_seconds
+        s = dict(self.clock.seconds)
+        # Nested parts: sampling holds the relabelling; train holds sampling, relabelling and the D phase.
+        sample_total = s.pop("replay sample", 0.0)
+        train_total = s.pop("train", 0.0)
+        s["replay sample"] = sample_total - s.get("reward relabelling", 0.0)
+        s["SAC update"] = train_total - sample_total - s.get("D update", 0.0)
+        s["env step"] = s.get("env step", 0.0) - s.get("point-cloud wrapper", 0.0)
+        s["other"] = total - sum(v for k, v in s.items() if k != "other")
+        parts = {p: s.get(p, 0.0) for p in PARTS}
+        return {"n_envs": model.get_env().num_envs, "steps": self.steps, "total_seconds": total,
+                "env_steps_per_s": self.steps / total, "seconds": parts, "share": {p: v / total for p, v in parts.items()},
+                "sac_updates": int(model._n_updates) - self._updates0,
+                "disc_updates": int(model.adversary.disc_updates_done) - self._disc0}
+
+
 def timed_learn(model: Any, steps: int) -> dict[str, Any]:
-    """``model.learn(steps)`` with its wall time split into :data:`PARTS` (no change to the library)."""
-    clock = Clock()
-    venv = model.get_env()
-    clock.wrap(venv, "step_wait", "env step")
-    for env in getattr(venv, "envs", []):
-        cur = env
-        while cur is not None:
-            if type(cur).__name__ == "PointCloudObservationWrapper":
-                clock.wrap(cur, "observation", "point-cloud wrapper")
-            cur = getattr(cur, "env", None)
-    clock.wrap(model.policy, "predict", "policy inference")
-    clock.wrap(model.replay_buffer, "add", "replay add")
-    clock.wrap(model.replay_buffer, "sample", "replay sample")
-    clock.wrap(model.adversary, "observe", "B_G add")
-    clock.wrap(model.adversary, "reward", "reward relabelling")
-    model._attach_reward()  # the replay buffer holds the bound method: hand it the timed one
-    clock.wrap(model.adversary, "train", "D update")
-    clock.wrap(model, "train", "train")
-    if model.self_imitation_callback is not None:
-        clock.wrap(model.self_imitation_callback, "_finish_episode", "self-imitation pushes")
-    clock.wrap(model.logger, "dump", "logging")
-    updates0, disc0 = int(model._n_updates), int(model.adversary.disc_updates_done)
-    t0 = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    total = time.perf_counter() - t0
-    s = dict(clock.seconds)
-    # Nested parts: sampling holds the relabelling; train holds sampling, relabelling and the D phase.
-    sample_total = s.pop("replay sample", 0.0)
-    train_total = s.pop("train", 0.0)
-    s["replay sample"] = sample_total - s.get("reward relabelling", 0.0)
-    s["SAC update"] = train_total - sample_total - s.get("D update", 0.0)
-    s["env step"] = s.get("env step", 0.0) - s.get("point-cloud wrapper", 0.0)
-    s["other"] = total - sum(v for k, v in s.items() if k != "other")
-    parts = {p: s.get(p, 0.0) for p in PARTS}
-    return {"n_envs": venv.num_envs, "steps": steps, "total_seconds": total, "env_steps_per_s": steps / total,
-            "seconds": parts, "share": {p: v / total for p, v in parts.items()},
-            "sac_updates": int(model._n_updates) - updates0, "disc_updates": int(model.adversary.disc_updates_done) - disc0}
+    """``model.learn(steps)`` with its wall time split into :data:`PARTS` (see :class:`LearnTimer`)."""
+    timer = LearnTimer(model)
+    timer.learn(steps)
+    return timer.result()
 
 
 ENCODERS = ("separate", "shared")

@@ -141,7 +141,7 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
     if t:
         for r in t["runs"]:
             sh = r["profile"]["share"]
-            rand = sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
+            rand = r.get("random_pooled_steps_per_s") or sum(r["random_steps_per_s"]) / len(r["random_steps_per_s"])
             out.append(_row(f"GAILSAC ({r['method']}) / random-action env steps/s, {r['task']}, {r['source']} source, "
                             f"{r['n_points']} points, {r['robot']}, official cadence, width-32 nets on the CPU, "
                             f"{r.get('torch_threads', 1)} torch thread(s), {r.get('encoder', 'separate')} encoder(s), "
@@ -275,8 +275,9 @@ def write(out: Path, results: dict[str, Any], quick: bool, ran: Optional[dict[st
     t = results.get("training_share")
     if t:
         lines += ["", "## Training beside the env, SAPIEN tasks", "",
-                  f"`benchmarks/training_share.py` on `{t['config']}`'s settings, {t['steps']} env steps per side "
-                  "(random actions, GAILSAC, random actions again); the parts as above (`training_share.png`).", "",
+                  f"`benchmarks/training_share.py` on `{t['config']}`'s settings, {t['steps']} env steps of training per "
+                  f"layout, in {t.get('rounds', 1)} round(s) by turns with random actions (as many random env steps in all "
+                  "as twice that); the parts as above (`training_share.png`).", "",
                   t["table"]]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return summary

@@ -2,21 +2,24 @@
 
 For each SAPIEN task, on ``zoo_configs/opencabinetdrawer.yml``'s settings (mesh source, 256 points,
 width-32 nets on the CPU, 8 envs in one process, the authors' cadence: 4 SAC updates per 64 env
-steps, a D phase per >= 8 episodes) with the task's id swapped in, one process times, in turn:
+steps, a D phase per >= 8 episodes) with the task's id swapped in, one process times, by turns,
+in ``--rounds`` rounds (default 4):
 
 1. random actions through a vector env built as the model's (the same config, 8 envs in one
-   process, resets included) for ``steps`` env steps;
-2. ``GAILSAC.learn`` for ``steps`` env steps after the warm-up, split into parts as
-   :mod:`benchmarks.profile_breakdown` splits them;
-3. random actions again (the two random rates are averaged, so a drift in the machine's speed
-   lands on both sides).
+   process, resets included);
+2. ``GAILSAC.learn`` for ``steps / rounds`` more env steps (after an untimed warm-up), split into
+   parts as :mod:`benchmarks.profile_breakdown` splits them;
 
-The share is (2) / mean(1, 3): 1.0 means training costs nothing beside the env; the goal is >= 0.5.
+and random actions once more at the end, ``2 * steps`` random env steps in all. A drift in the
+machine's speed (it moves by up to 2x here within a session) so lands on both sides of each round.
+
+The share is GAILSAC's env steps/s over the random actions' (each pooled over its rounds): 1.0 means
+training costs nothing beside the env; the goal is >= 0.5. Each round's own share (its training over
+the mean of the random actions before and after it) is reported too, as the spread.
 With ``--encoders separate shared`` step (2) is done once per encoder layout of the policy
 (separate extractors and ``shared_critic_encoder=True``; ``shared-next-target`` adds
-``next_action_from_target_encoder=True``), by turns, between
-the same two random-action measurements. The point-cloud wrapper's own time
-(``PointCloudObservationWrapper.observation``) is clocked in the random-action runs too and
+``next_action_from_target_encoder=True``), by turns within each round, the order flipped every round.
+The point-cloud wrapper's own time (``PointCloudObservationWrapper.observation``) is clocked in the random-action runs too and
 reported per env step and as a share of the random-action time.
 ``--threads 1 2`` times each task with each torch thread count (the env steps in this one
 process either way; SB3's vector env runs the 8 scenes in turn).
@@ -25,7 +28,7 @@ process of its own (``spawn``): glibc's defaults, then the heap kept (:func:`sb3
 ``sb3-gasil`` and the study's runs use), so that a setting made in one never reaches the other.
 
     python -m benchmarks.training_share [--quick] [--tasks GASIL-OpenCabinetDrawer-v0 ...] [--steps 2048] [--threads 1]
-        [--encoders separate shared] [--heaps default kept]
+        [--encoders separate shared] [--heaps default kept] [--rounds 4]
 
 Writes ``training_share.{json,md}`` and ``training_share.png`` (the parts of each task's run) to ``--out``.
 """
@@ -39,7 +42,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.profile_breakdown import PARTS, Clock, build, timed_learn
+from benchmarks.profile_breakdown import CADENCES, PARTS, Clock, LearnTimer, build
 from benchmarks.profile_breakdown import plot as plot_parts
 from benchmarks.summary import write_result
 
@@ -52,6 +55,8 @@ ENCODERS = {"separate": dict(shared_critic_encoder=False),
             "shared-next-target": dict(shared_critic_encoder=True, next_action_from_target_encoder=True)}
 #: the malloc settings timed: glibc's own, and :func:`sb3_gasil.keep_heap`'s
 HEAPS = ("default", "kept")
+#: rounds of random actions and training by turns (``--quick``: 2)
+ROUNDS = 4
 
 
 def wrap_pointcloud_wrappers(venv: Any, clock: Clock) -> int:
@@ -79,15 +84,28 @@ def random_rate(venv: Any, steps: int, seed: int = 0) -> float:
     return n * max(1, steps // n) / (time.perf_counter() - t0)
 
 
+def _chunk(total: int, parts: int, multiple: int) -> int:
+    """``total / parts`` rounded to a multiple of ``multiple`` (at least one)."""
+    return max(1, round(total / parts / multiple)) * multiple
+
+
 def measure(task: str, steps: int, method: str = "V", learning_starts: int = 1000,
             demos_per_instance: int = 1, threads: int = 1, encoders: Sequence[str] = ("separate",),
-            reverse: bool = False) -> list[dict[str, Any]]:
-    """One task: random actions, GAILSAC with each encoder layout in turn (``reverse``: the other order),
-    random actions again; one result per encoder layout."""
+            reverse: bool = False, rounds: int = ROUNDS) -> list[dict[str, Any]]:
+    """One task, in ``rounds`` rounds: random actions, then GAILSAC with each encoder layout in turn (the
+    order flips every round; ``reverse`` flips the first), and random actions once more at the end; one
+    result per encoder layout."""
     import torch as th
 
     from sb3_gasil.zoo import ExperimentConfig
 
+    if rounds < 1:
+        raise ValueError(f"training_share: rounds must be >= 1, got {rounds}")
+    official = CADENCES["official"]
+    rollout = official["n_envs"] * official["hyper"]["train_freq"]  # env steps between two SAC phases
+    if steps % rounds or (steps // rounds) % rollout:
+        raise ValueError(f"training_share: {steps} env steps do not split into {rounds} rounds of whole "
+                         f"rollouts ({rollout} env steps each); pick --steps as a multiple of {rollout * rounds}")
     config = ExperimentConfig.from_yaml(CONFIG).replace(env_id=task)
     models, setup = {}, {}
     for encoder in encoders:
@@ -101,28 +119,43 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
     venv.reset()
     clock = Clock()
     n_wrappers = wrap_pointcloud_wrappers(venv, clock)
-    t0 = time.perf_counter()
-    before = random_rate(venv, steps)
-    random_seconds = time.perf_counter() - t0
-    trained = {e: timed_learn(models[e], steps) for e in (list(encoders)[::-1] if reverse else encoders)}
-    t0 = time.perf_counter()
-    after = random_rate(venv, steps, seed=1)
-    random_seconds += time.perf_counter() - t0
+    random_chunk = _chunk(2 * steps, rounds + 1, venv.num_envs)  # as many random env steps as before, in all
+    timers = {e: LearnTimer(models[e]) for e in encoders}
+    random_rates, random_seconds = [], 0.0
+    order = list(encoders)[::-1] if reverse else list(encoders)
+    for k in range(rounds + 1):
+        t0 = time.perf_counter()
+        random_rates.append(random_rate(venv, random_chunk, seed=k))
+        random_seconds += time.perf_counter() - t0
+        if k < rounds:
+            for e in order:
+                timers[e].learn(steps // rounds)
+            order.reverse()
     wrapper_seconds = clock.seconds.get("point-cloud wrapper", 0.0)
     venv.close()
-    rand = (before + after) / 2
-    random_steps = 2 * venv.num_envs * max(1, steps // venv.num_envs)
+    random_steps = (rounds + 1) * random_chunk
+    pooled = random_steps / random_seconds
     wrapper = {"wrappers": n_wrappers, "ms_per_env_step": 1e3 * wrapper_seconds / random_steps,
                "share_of_random_actions": wrapper_seconds / random_seconds}
-    return [{"task": task, "method": method, "encoder": e, "torch_threads": threads, "robot": config.env_kwargs.get("robot"),
-             "n_points": config.env_kwargs.get("n_points"), "source": config.env_kwargs.get("source"),
-             "random_steps_per_s": [before, after], "gailsac_steps_per_s": trained[e]["env_steps_per_s"],
-             "share": trained[e]["env_steps_per_s"] / rand, "setup_seconds": setup[e], "profile": trained[e],
-             "wrapper_in_random_actions": wrapper} for e in encoders]
+    results = []
+    for e in encoders:
+        trained = timers[e].result()
+        per_round = [(steps // rounds) / sec / ((random_rates[k] + random_rates[k + 1]) / 2)
+                     for k, sec in enumerate(timers[e].part_seconds)]
+        results.append({"task": task, "method": method, "encoder": e, "torch_threads": threads,
+                        "robot": config.env_kwargs.get("robot"), "n_points": config.env_kwargs.get("n_points"),
+                        "source": config.env_kwargs.get("source"), "rounds": rounds,
+                        "random_steps_per_s": random_rates, "random_pooled_steps_per_s": pooled,
+                        "gailsac_steps_per_s": trained["env_steps_per_s"], "share": trained["env_steps_per_s"] / pooled,
+                        "share_per_round": per_round, "seconds_per_round": list(timers[e].part_seconds),
+                        "setup_seconds": setup[e], "profile": trained,
+                        "wrapper_in_random_actions": wrapper})
+    return results
 
 
 def table(results: list[dict[str, Any]]) -> str:
-    lines = ["| task | heap | encoder | torch threads | random actions, env steps/s (before / after) | GAILSAC env steps/s | share (goal >= 0.5) "
+    lines = ["| task | heap | encoder | torch threads | random actions, env steps/s (rounds' range) | GAILSAC env steps/s "
+             "| share (goal >= 0.5; rounds' range) "
              "| env step + wrapper | SAC update | policy inference | relabelling | D update | SAC / D updates "
              "| wrapper, ms / env step (share of random actions) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -132,26 +165,30 @@ def table(results: list[dict[str, Any]]) -> str:
         env = f"{100 * (sh['env step'] + sh['point-cloud wrapper']):.0f}%"
         wr = r.get("wrapper_in_random_actions")
         wrapper = f"{wr['ms_per_env_step']:.2f} ({100 * wr['share_of_random_actions']:.0f}%)" if wr else "-"
-        lines.append(f"| {r['task']} | {r.get('heap', 'default')} | {r.get('encoder', 'separate')} | {r['torch_threads']} | {r['random_steps_per_s'][0]:.0f} / {r['random_steps_per_s'][1]:.0f} "
-                     f"| {r['gailsac_steps_per_s']:.0f} | {r['share']:.2f} | {env} | {pct['SAC update']} "
+        rates, rounds = r["random_steps_per_s"], r["share_per_round"]
+        lines.append(f"| {r['task']} | {r.get('heap', 'default')} | {r.get('encoder', 'separate')} | {r['torch_threads']} "
+                     f"| {r['random_pooled_steps_per_s']:.0f} ({min(rates):.0f}-{max(rates):.0f}) "
+                     f"| {r['gailsac_steps_per_s']:.0f} | {r['share']:.2f} ({min(rounds):.2f}-{max(rounds):.2f}) | {env} | {pct['SAC update']} "
                      f"| {pct['policy inference']} | {pct['reward relabelling']} | {pct['D update']} "
                      f"| {r['profile']['sac_updates']} / {r['profile']['disc_updates']} | {wrapper} |")
     return "\n".join(lines)
 
 
 def measure_all(tasks: Sequence[str], steps: int, learning_starts: int, threads: Sequence[int],
-                encoders: Sequence[str], heap: str) -> list[dict[str, Any]]:
+                encoders: Sequence[str], heap: str, rounds: int = ROUNDS) -> list[dict[str, Any]]:
     """Every task at every thread count, in this process, with its heap set to ``heap`` first."""
     from sb3_gasil import heap as heap_settings
 
     kept = heap_settings.apply(heap)
     return [dict(r, heap="kept" if kept else "default") for i, t in enumerate(tasks) for n in threads
-            for r in measure(t, steps, learning_starts=learning_starts, threads=n, encoders=encoders, reverse=i % 2 == 1)]
+            for r in measure(t, steps, learning_starts=learning_starts, threads=n, encoders=encoders, reverse=i % 2 == 1,
+                             rounds=rounds)]
 
 
 def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optional[int] = None,
         out: Optional[Path] = None, threads: Sequence[int] = (1,),
-        encoders: Sequence[str] = ("separate", "shared"), heaps: Sequence[str] = HEAPS) -> dict[str, Any]:
+        encoders: Sequence[str] = ("separate", "shared"), heaps: Sequence[str] = HEAPS,
+        rounds: Optional[int] = None) -> dict[str, Any]:
     """Each of ``heaps`` in a fresh process of its own, one after the other (see the module's docstring)."""
     import multiprocessing as mp
 
@@ -159,11 +196,13 @@ def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optio
 
     tasks = list(tasks or (TASK_IDS[:1] if quick else TASK_IDS))
     steps = int(steps or (256 if quick else 2048))
+    rounds = int(rounds or (2 if quick else ROUNDS))
     results = []
     for heap in heaps:
         with mp.get_context("spawn").Pool(1) as pool:
-            results += pool.apply(measure_all, (tasks, steps, 256 if quick else 1000, tuple(threads), tuple(encoders), heap))
-    res = {"config": CONFIG.name, "steps": steps, "goal": GOAL, "heaps": list(heaps), "runs": results,
+            results += pool.apply(measure_all, (tasks, steps, 256 if quick else 1000, tuple(threads), tuple(encoders), heap,
+                                                 rounds))
+    res = {"config": CONFIG.name, "steps": steps, "rounds": rounds, "goal": GOAL, "heaps": list(heaps), "runs": results,
            "table": table(results)}
     if out is not None:
         write(res, out)
@@ -190,9 +229,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                         help="the policy's encoder layouts to time, by turns")
     parser.add_argument("--heaps", nargs="+", choices=HEAPS, default=list(HEAPS),
                         help="the malloc settings to time, each in a process of its own")
+    parser.add_argument("--rounds", type=int, default=None,
+                        help=f"rounds of random actions and training by turns (default {ROUNDS}; --quick: 2)")
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args(argv)
-    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders, args.heaps)
+    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders, args.heaps, args.rounds)
     print(res["table"])
 
 

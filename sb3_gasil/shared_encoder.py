@@ -105,6 +105,8 @@ class SharedEncoder(BaseFeaturesExtractor):
         self._actor_gradients = False
         #: on the target's encoder: the features of s' handed to the actor, kept for the target critic's call
         self._handed: Optional[_Entry] = None
+        #: on the online encoder: the target's encoder, which encodes s' for the actor (:meth:`read_next_from`)
+        self._target: Optional[SharedEncoder] = None
 
     # --- the network --------------------------------------------------------------
     def forward(self, observations: Any) -> th.Tensor:  # type: ignore[override]
@@ -121,7 +123,7 @@ class SharedEncoder(BaseFeaturesExtractor):
     @property
     def next_action_from_target(self) -> bool:
         """Whether the actor's features of s' (under ``no_grad``, in an update) come from the target's encoder."""
-        return self.__dict__.get("_target") is not None
+        return self._target is not None
 
     def read_next_from(self, target: Optional[SharedEncoder]) -> None:
         """Hand the actor's no-grad features of s' from ``target`` (the target critic's encoder), or, with
@@ -208,7 +210,7 @@ class SharedEncoder(BaseFeaturesExtractor):
             with th.no_grad():
                 return self._encode(obs)
         key, entry = self._lookup(obs)
-        target = self.__dict__.get("_target")
+        target = self._target
         if entry is None and target is not None and not th.is_grad_enabled():
             return target._hand_over(obs)  # s', for a': the target critic's call on it reuses these features
         if entry is None:
@@ -220,7 +222,7 @@ class SharedEncoder(BaseFeaturesExtractor):
         """Features for the online critic: with their graph (the critic loss trains the encoder), except
         on a batch encoded before the critic's last optimizer step (the actor loss's call): detached. On the
         target's encoder, the features of s' handed to the actor when these are the same tensors."""
-        if self.__dict__.get("_handed") is not None:
+        if self._handed is not None:
             handed = self._take_handed(obs)
             if handed is not None:
                 return handed
@@ -251,9 +253,8 @@ class SharedEncoder(BaseFeaturesExtractor):
 
     def after_actor_step(self, *_: Any) -> None:
         self.clear()
-        target = self.__dict__.get("_target")
-        if target is not None:
-            target._handed = None
+        if self._target is not None:
+            self._target._handed = None
 
     def attach(self, critic_optimizer: th.optim.Optimizer, actor_optimizer: th.optim.Optimizer) -> None:
         """Memoise, bounded by the two optimizer steps of an SAC update."""

@@ -89,13 +89,19 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
                                                                     ("kept", "separate"), ("kept", "shared")]
     for r in result["runs"]:
         assert r["task"] == "GASIL-OpenCabinetDrawer-v0" and r["n_points"] == 256 and r["source"] == "mesh"
+        # Two rounds by turns (--quick): random actions before, between and after the training parts.
+        assert r["rounds"] == 2 and len(r["random_steps_per_s"]) == 3 and len(r["share_per_round"]) == 2
         assert all(rate > 0 for rate in r["random_steps_per_s"])
-        rand = sum(r["random_steps_per_s"]) / 2
-        assert r["share"] == pytest.approx(r["gailsac_steps_per_s"] / rand)
+        assert min(r["random_steps_per_s"]) <= r["random_pooled_steps_per_s"] <= max(r["random_steps_per_s"])
+        assert r["share"] == pytest.approx(r["gailsac_steps_per_s"] / r["random_pooled_steps_per_s"])
+        rates = r["random_steps_per_s"]
+        for k, (share, sec) in enumerate(zip(r["share_per_round"], r["seconds_per_round"])):
+            assert share == pytest.approx(64 / sec / ((rates[k] + rates[k + 1]) / 2))
+        assert sum(r["seconds_per_round"]) == pytest.approx(r["profile"]["total_seconds"])
         prof = r["profile"]
         assert abs(sum(prof["seconds"].values()) - prof["total_seconds"]) < 1e-6
         assert prof["seconds"]["point-cloud wrapper"] > 0 and prof["seconds"]["SAC update"] > 0
-        assert prof["sac_updates"] == 128 // 64 * 4  # the authors' cadence: 4 updates per 64 env steps
+        assert prof["steps"] == 128 and prof["sac_updates"] == 128 // 64 * 4  # the authors' cadence: 4 updates per 64 env steps
         wrapper = r["wrapper_in_random_actions"]
         assert wrapper["wrappers"] == 8 and 0 < wrapper["share_of_random_actions"] < 1
     share_rows = [x for x in rows({"training_share": result}) if x["row"].startswith("GAILSAC (V) / random-action")]
@@ -110,6 +116,15 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
         assert f"{encoder} encoder(s)" in row["row"] and row["value"] == pytest.approx(k["gailsac_steps_per_s"] / d["gailsac_steps_per_s"])
     assert (tmp_path / "training_share.png").stat().st_size > 0
     assert "| GASIL-OpenCabinetDrawer-v0 | kept | shared |" in (tmp_path / "training_share.md").read_text()
+
+
+def test_training_share_rejects_steps_that_do_not_split_into_whole_rollouts():
+    from benchmarks import training_share
+
+    with pytest.raises(ValueError, match="do not split into 4 rounds of whole rollouts .64 env steps each.*multiple of 256"):
+        training_share.measure("GASIL-OpenCabinetDrawer-v0", 320, rounds=4)
+    with pytest.raises(ValueError, match="rounds must be >= 1"):
+        training_share.measure("GASIL-OpenCabinetDrawer-v0", 256, rounds=0)
 
 
 def test_shared_encoder_update_timing_runs_both_layouts_by_turns():
