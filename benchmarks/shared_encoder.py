@@ -262,24 +262,24 @@ def plot_learning(summary: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for i, variant in enumerate(VARIANTS):
+    present = [v for v in VARIANTS if any(r["variant"] == v for r in summary["runs"])]
+    for i, variant in enumerate(present):
         mine = [r for r in summary["runs"] if r["variant"] == variant]
-        if not mine:
-            continue
+        color = f"C{VARIANTS.index(variant)}"  # a variant keeps its colour from plot to plot
         for j, key in enumerate(("success_heldout", "success_heldout_stoch")):
-            x = (len(VARIANTS) + 1) * j + i
+            x = (len(present) + 1) * j + i
             values = [r[key] for r in mine]
-            axes[0].bar(x, statistics.fmean(values), color=f"C{i}", alpha=0.5,
-                        label=variant if j == 0 else None)
-            axes[0].scatter([x] * len(values), values, color=f"C{i}", zorder=3)
+            axes[0].bar(x, statistics.fmean(values), color=color, alpha=0.5, label=variant if j == 0 else None)
+            axes[0].scatter([x] * len(values), values, color=color, zorder=3)
         seconds = [r["train_seconds"] for r in mine]
-        axes[1].bar(i, statistics.fmean(seconds), color=f"C{i}", alpha=0.5)
-        axes[1].scatter([i] * len(seconds), seconds, color=f"C{i}", zorder=3)
-    axes[0].set_xticks([(len(VARIANTS) - 1) / 2, (len(VARIANTS) - 1) / 2 + len(VARIANTS) + 1], ["held-out, det", "held-out, stoch"])
+        axes[1].bar(i, statistics.fmean(seconds), color=color, alpha=0.5)
+        axes[1].scatter([i] * len(seconds), seconds, color=color, zorder=3)
+    middle = (len(present) - 1) / 2
+    axes[0].set_xticks([middle, middle + len(present) + 1], ["held-out, det", "held-out, stoch"])
     axes[0].set_ylabel("success")
     axes[0].set_ylim(0, 1)
     axes[0].legend()
-    axes[1].set_xticks(range(len(VARIANTS)), VARIANTS, fontsize=8)
+    axes[1].set_xticks(range(len(present)), present, fontsize=8)
     axes[1].set_ylabel("training seconds")
     fig.suptitle(f"Method I, {summary['profile']}, {summary['steps']} env steps, seeds {summary['seeds']}")
     fig.tight_layout()

@@ -94,34 +94,6 @@ def _last_hidden(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor |
     return (th.relu(h) if keep else h.relu_()), pre
 
 
-#: points per group in :func:`_max_at`'s first stage
-_MAX_GROUP = 16
-
-
-def _max_at(v: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-    """``v.max(dim=1)`` of a ``(B, n, C)`` tensor (values and arg-max indices), in two stages.
-
-    On a CPU, ``max`` with indices over the middle dimension is many times slower than ``amax``
-    (about 25x at ``256 x 256 x 32``). So each group of :data:`_MAX_GROUP` points is reduced by
-    ``amax`` first; ``max`` with indices then runs over the groups' maxima, and over the points of
-    each channel's best group only. Among equal values any of their indices may come back, as
-    with ``max``.
-    """
-    n, g = v.shape[1], _MAX_GROUP
-    m = n // g
-    if m < 2:
-        return v.max(dim=1)
-    best, group = v[:, : m * g].unflatten(1, (m, g)).amax(dim=2).max(dim=1)
-    start = group * g
-    within = v.gather(1, start.unsqueeze(1) + th.arange(g, device=v.device).view(1, g, 1)).max(dim=1)[1]
-    at = start + within
-    if m * g < n:  # the last points, fewer than a group
-        tail, tail_at = v[:, m * g:].max(dim=1)
-        later = tail > best
-        best, at = th.where(later, tail, best), th.where(later, tail_at + m * g, at)
-    return best, at
-
-
 class _PointNetMax(th.autograd.Function):
     """A PointNet on rows of points, max-pooled per sample, with a backward on the arg-max rows only.
 
@@ -185,7 +157,7 @@ def _pointnet_max(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor 
         laid_out = feats.index_select(0, layout.reshape(-1)).view(*layout.shape, feats.shape[-1])
     rows = None
     if want_rows:
-        pooled, at = _max_at(laid_out)
+        pooled, at = laid_out.max(dim=1)
         if isinstance(layout, int):
             rows = at + layout * th.arange(at.shape[0], device=at.device).unsqueeze(1)
         else:

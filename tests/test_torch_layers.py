@@ -172,23 +172,8 @@ def test_part_rows_list_each_samples_part_points_in_order_padded_with_its_first(
     assert 0 <= int(rows.min()) and int(rows.max()) < flat.numel()
 
 
-@pytest.mark.parametrize("shape", [(3, 5, 4), (2, 31, 3), (4, 32, 3), (2, 33, 5), (7, 47, 6), (3, 256, 32), (2, 1200, 8)])
-def test_two_stage_max_gives_max_values_and_indices(shape):
-    from sb3_gasil.torch_layers import _max_at
-
-    v = th.randn(*shape, generator=th.Generator().manual_seed(sum(shape)))
-    if shape[1] > 40:  # padding that must never win, in the last group and the tail
-        v[:, -20:] = float("-inf")
-    values, at = _max_at(v)
-    want = v.max(dim=1)
-    assert th.equal(values, want.values) and th.equal(at, want.indices)
-    # A channel whose max lies in the points after the last whole group.
-    v[0, -1, 0] = 1e6
-    assert int(_max_at(v)[1][0, 0]) == shape[1] - 1
-
-
 @pytest.mark.parametrize("hidden", [(), (6,), (6, 5)])
-@pytest.mark.parametrize("batch,n", [(1, 5), (3, 1), (3, 7), (2, 45)])
+@pytest.mark.parametrize("batch,n", [(1, 5), (3, 1), (3, 7)])
 @pytest.mark.parametrize("by_rows", [False, True])
 def test_pointnet_max_equals_autograd_through_the_layers_and_max(hidden, batch, n, by_rows):
     from sb3_gasil.torch_layers import PointNet
