@@ -115,9 +115,13 @@ class LearnTimer:
             clock.wrap(model.self_imitation_callback, "_finish_episode", "self-imitation pushes")
         clock.wrap(model.logger, "dump", "logging")
         self._updates0, self._disc0 = int(model._n_updates), int(model.adversary.disc_updates_done)
-        self.steps, self.total_seconds = 0, 0.0
+        self.steps = 0
         #: wall seconds of each :meth:`learn` call
         self.part_seconds: list[float] = []
+
+    @property
+    def total_seconds(self) -> float:
+        return sum(self.part_seconds)
 
     def learn(self, steps: int) -> float:
         """``steps`` more env steps of training; their wall seconds."""
@@ -125,7 +129,6 @@ class LearnTimer:
         self.model.learn(steps, reset_num_timesteps=False)
         seconds = time.perf_counter() - t0
         self.steps += steps
-        self.total_seconds += seconds
         self.part_seconds.append(seconds)
         return seconds
 

@@ -80,18 +80,20 @@ def _point_input(x: th.Tensor, weight: th.Tensor, bias: Optional[th.Tensor], ter
 
 def _last_hidden(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor | int, weights: Sequence[th.Tensor],
                  biases: Sequence[th.Tensor], keep: bool) -> tuple[th.Tensor, list[th.Tensor]]:
-    """The rows' input to a PointNet's last layer, and (``keep``) each hidden layer's pre-activation."""
-    pre: list[th.Tensor] = []
+    """The rows' input to a PointNet's last layer, and (``keep``) each hidden layer's activation (after ReLU)."""
+    acts: list[th.Tensor] = []
     if len(weights) == 1:
-        return x, pre  # the last layer is the first: it takes the points
+        return x, acts  # the last layer is the first: it takes the points
     h = _point_input(x, weights[0], biases[0], term, of_sample) if term is not None else th.addmm(biases[0], x, weights[0].t())
     for weight, bias in zip(weights[1:-1], biases[1:-1]):
+        a = th.relu(h) if keep else h.relu_()
         if keep:
-            pre.append(h)
-        h = th.addmm(bias, th.relu(h) if keep else h.relu_(), weight.t())
+            acts.append(a)
+        h = th.addmm(bias, a, weight.t())
+    a = th.relu(h) if keep else h.relu_()
     if keep:
-        pre.append(h)
-    return (th.relu(h) if keep else h.relu_()), pre
+        acts.append(a)
+    return a, acts
 
 
 class _PointNetMax(th.autograd.Function):
@@ -124,7 +126,7 @@ class _PointNetMax(th.autograd.Function):
         batch, width = grad.shape
         flat = rows.reshape(-1)  # row (b, c): sample b's arg-max point of channel c
         x_sel = x.index_select(0, flat)
-        h, pre = _last_hidden(x_sel, term if ctx.term_given else None, width, weights, biases, keep=True)
+        h, acts = _last_hidden(x_sel, term if ctx.term_given else None, width, weights, biases, keep=True)
         grads: list[Optional[th.Tensor]] = [None] * len(params)
         last = len(weights) - 1
         grads[2 * last] = (grad.unsqueeze(-1) * h.view(batch, width, -1)).sum(dim=0)
@@ -133,8 +135,8 @@ class _PointNetMax(th.autograd.Function):
         g = (grad.unsqueeze(-1) * weights[last].unsqueeze(0)).reshape(batch * width, -1)
         grad_term = grad if last == 0 and ctx.term_given else None
         for k in range(last - 1, -1, -1):
-            g = g * (pre[k] > 0)
-            inp = th.relu(pre[k - 1]) if k > 0 else x_sel
+            g = g * (acts[k] > 0)  # ReLU's gradient: where its output is positive
+            inp = acts[k - 1] if k > 0 else x_sel
             grads[2 * k] = inp.t().mm(g).t()
             grads[2 * k + 1] = g.sum(dim=0)
             if k == 0 and ctx.term_given:
