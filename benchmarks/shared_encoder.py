@@ -36,13 +36,21 @@ UPDATE_PROFILES: dict[str, dict[str, Any]] = {
     "SAPIEN drawer, mesh, 256 points": dict(config=ZOO / "opencabinetdrawer.yml", env_kwargs={}),
 }
 GOAL = 1.8
-#: separate extractors; the shared encoder; the shared encoder with the actor's a' on the target's features of s'
-VARIANTS = ("separate", "shared", "shared-next-target")
+#: the encoder layouts and their policy options: separate extractors; the shared encoder; the shared encoder with
+#: the actor's a' on the target's features of s'; the shared encoder with the target Q on the online features of s'
+VARIANT_KWARGS: dict[str, dict[str, bool]] = {
+    "separate": dict(shared_critic_encoder=False),
+    "shared": dict(shared_critic_encoder=True),
+    "shared-next-target": dict(shared_critic_encoder=True, next_action_from_target_encoder=True),
+    "shared-online-next": dict(shared_critic_encoder=True, target_q_on_online_encoder=True),
+}
+VARIANTS = tuple(VARIANT_KWARGS)
 
 
 def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
-    return {**config.hyperparams.get("policy_kwargs", {}), "shared_critic_encoder": variant != "separate",
-            "next_action_from_target_encoder": variant == VARIANTS[2]}
+    kwargs = {k: v for k, v in config.hyperparams.get("policy_kwargs", {}).items()
+              if k not in ("next_action_from_target_encoder", "target_q_on_online_encoder")}
+    return {**kwargs, **VARIANT_KWARGS[variant]}
 
 
 def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
@@ -118,7 +126,7 @@ def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[
     seconds = _time_by_turns({v: update(m) for v, m in models.items()}, rounds)
     per_update = {v: statistics.median(s) / updates_per_round for v, s in seconds.items()}
     ratios = [a / b for a, b in zip(seconds["separate"], seconds["shared"])]
-    target = VARIANTS[2]
+    target, online = VARIANTS[2], VARIANTS[3]
     return {"profile": name, "n_points": config.env_kwargs.get("n_points"), "batch_size": batch_size,
             "width": config.hyperparams["policy_kwargs"]["features_extractor_kwargs"]["width"],
             "rounds": rounds, "updates_per_round": updates_per_round,
@@ -126,17 +134,24 @@ def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[
             "ratio": per_update["separate"] / per_update["shared"], "ratio_per_round": ratios, "goal": GOAL,
             "shared_next_from_target_ms_per_update": 1e3 * per_update[target],
             "shared_over_next_from_target": per_update["shared"] / per_update[target],
-            "separate_over_next_from_target": per_update["separate"] / per_update[target]}
+            "separate_over_next_from_target": per_update["separate"] / per_update[target],
+            "shared_online_next_ms_per_update": 1e3 * per_update[online],
+            "shared_over_online_next": per_update["shared"] / per_update[online],
+            "separate_over_online_next": per_update["separate"] / per_update[online]}
 
 
 def update_table(results: list[dict[str, Any]]) -> str:
     lines = ["| profile | batch | separate, ms / update | shared, ms / update | separate / shared (goal >= 1.8) "
-             "| per round (min-max) | shared with a' from the target, ms / update | shared / that | separate / that |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| per round (min-max) | shared with a' from the target, ms / update | shared / that | separate / that "
+             "| shared with Q' on the online features, ms / update | shared / that | separate / that |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
-        nxt = r.get("shared_next_from_target_ms_per_update")
-        extra = (f"| {nxt:.1f} | {r['shared_over_next_from_target']:.2f} | {r['separate_over_next_from_target']:.2f} |"
-                 if nxt is not None else "| - | - | - |")
+        extra = ""
+        for key, over in (("next_from_target", "next_from_target"), ("online_next", "online_next")):
+            ms = r.get(f"shared_{key}_ms_per_update")
+            extra += (f"| {ms:.1f} | {r[f'shared_over_{over}']:.2f} | {r[f'separate_over_{over}']:.2f} "
+                      if ms is not None else "| - | - | - ")
+        extra += "|"
         lines.append(f"| {r['profile']} | {r['batch_size']} | {r['separate_ms_per_update']:.1f} "
                      f"| {r['shared_ms_per_update']:.1f} | {r['ratio']:.2f} "
                      f"| {min(r['ratio_per_round']):.2f}-{max(r['ratio_per_round']):.2f} " + extra)

@@ -163,6 +163,11 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
                                 f"{r['profile']}, batch {r['batch_size']}", r["shared_over_next_from_target"], "report", None,
                                 f"{r['shared_ms_per_update']:.1f} / {r['shared_next_from_target_ms_per_update']:.1f} ms per update; "
                                 f"separate / it {r['separate_over_next_from_target']:.2f}"))
+            if r.get("shared_online_next_ms_per_update") is not None:
+                out.append(_row(f"SAC update time, shared / shared with the target Q on the online encoder, "
+                                f"{r['profile']}, batch {r['batch_size']}", r["shared_over_online_next"], "report", None,
+                                f"{r['shared_ms_per_update']:.1f} / {r['shared_online_next_ms_per_update']:.1f} ms per update; "
+                                f"separate / it {r['separate_over_online_next']:.2f}"))
     w = results.get("wrapper_cost")
     if w:
         for r in w["rows"]:

@@ -18,7 +18,8 @@ training costs nothing beside the env; the goal is >= 0.5. Each round's own shar
 the mean of the random actions before and after it) is reported too, as the spread.
 With ``--encoders separate shared`` step (2) is done once per encoder layout of the policy
 (separate extractors and ``shared_critic_encoder=True``; ``shared-next-target`` adds
-``next_action_from_target_encoder=True``), by turns within each round, the order flipped every round.
+``next_action_from_target_encoder=True``, ``shared-online-next`` ``target_q_on_online_encoder=True``), by turns
+within each round, the order flipped every round.
 The point-cloud wrapper's own time (``PointCloudObservationWrapper.observation``) is clocked in the random-action runs too and
 reported per env step and as a share of the random-action time.
 ``--threads 1 2`` times each task with each torch thread count (the env steps in this one
@@ -44,15 +45,15 @@ import numpy as np
 
 from benchmarks.profile_breakdown import CADENCES, PARTS, Clock, LearnTimer, build
 from benchmarks.profile_breakdown import plot as plot_parts
+from benchmarks.shared_encoder import VARIANT_KWARGS
 from benchmarks.summary import write_result
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "opencabinetdrawer.yml"
 GOAL = 0.5
 #: the policy's encoder layouts: ``PointCloudPolicy``'s ``shared_critic_encoder`` off and on, and on with
-#: ``next_action_from_target_encoder`` (s' encoded once, by the target's encoder)
-ENCODERS = {"separate": dict(shared_critic_encoder=False),
-            "shared": dict(shared_critic_encoder=True),
-            "shared-next-target": dict(shared_critic_encoder=True, next_action_from_target_encoder=True)}
+#: ``next_action_from_target_encoder`` (s' encoded once, by the target's encoder) or with
+#: ``target_q_on_online_encoder`` (s' encoded once, by the online encoder)
+ENCODERS = VARIANT_KWARGS
 #: the malloc settings timed: glibc's own, and :func:`sb3_gasil.keep_heap`'s
 HEAPS = ("default", "kept")
 #: rounds of random actions and training by turns (``--quick``: 2)

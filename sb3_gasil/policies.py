@@ -142,12 +142,17 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     ``next_action_from_target_encoder=True`` (with the shared encoder only) encodes s' once per update, by
     the target's encoder, for the actor's next action and the target Q alike (one backbone pass fewer; the
     actor then acts on the Polyak average of its features there).
+    ``target_q_on_online_encoder=True`` (with the shared encoder only; DrQ-v2's target) takes the target Q on the
+    online encoder's features of s', those the actor's next action came from (one backbone pass fewer; the
+    target's Q-networks stay the Polyak average, its encoder copy goes unused).
 
     :param critic_action_per_point: the critics' extractor takes the action on every point (the paper's critic)
     :param critic_layer_norm: a LayerNorm after each hidden layer of each Q-network
     :param shared_critic_encoder: one encoder, trained by the critic, shared with the actor (DrQ / SAC-AE style)
     :param next_action_from_target_encoder: with the shared encoder, the actor's next action from the target
         encoder's features of s' (those of the target Q)
+    :param target_q_on_online_encoder: with the shared encoder, the target Q on the online encoder's features
+        of s' (those of the actor's next action)
     """
 
     def __init__(
@@ -160,6 +165,7 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         critic_layer_norm: bool = False,
         shared_critic_encoder: bool = False,
         next_action_from_target_encoder: bool = False,
+        target_q_on_online_encoder: bool = False,
         **kwargs: Any,
     ) -> None:
         if shared_critic_encoder and share_features_extractor:
@@ -168,7 +174,14 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         if next_action_from_target_encoder and not shared_critic_encoder:
             raise ValueError("next_action_from_target_encoder=True needs shared_critic_encoder=True (separate extractors "
                              "have no target encoder the actor could read)")
+        if target_q_on_online_encoder and not shared_critic_encoder:
+            raise ValueError("target_q_on_online_encoder=True needs shared_critic_encoder=True (separate extractors "
+                             "have no online encoder the target critic could read)")
+        if target_q_on_online_encoder and next_action_from_target_encoder:
+            raise ValueError("next_action_from_target_encoder=True and target_q_on_online_encoder=True: expected at "
+                             "most one (each encodes s' once, by the target's encoder or by the online one)")
         self.next_action_from_target_encoder = next_action_from_target_encoder
+        self.target_q_on_online_encoder = target_q_on_online_encoder
         self._init_layer_norm(critic_layer_norm)
         self.shared_critic_encoder = shared_critic_encoder
         self.critic_action_per_point = critic_action_per_point and not share_features_extractor and not shared_critic_encoder
@@ -185,6 +198,7 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         data["critic_action_per_point"] = self.critic_action_per_point
         data["shared_critic_encoder"] = self.shared_critic_encoder
         data["next_action_from_target_encoder"] = self.next_action_from_target_encoder
+        data["target_q_on_online_encoder"] = self.target_q_on_online_encoder
         return data
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -202,6 +216,8 @@ class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
         self.shared_encoder.attach(self.critic.optimizer, self.actor.optimizer)
         if self.next_action_from_target_encoder:
             self.shared_encoder.read_next_from(cast(SharedEncoder, self.critic_target.features_extractor))
+        if self.target_q_on_online_encoder:
+            cast(SharedEncoder, self.critic_target.features_extractor).delegate_to(self.shared_encoder)
 
     @property
     def shared_encoder(self) -> SharedEncoder:

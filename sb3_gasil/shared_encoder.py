@@ -36,6 +36,12 @@ target Q (the target keeps them for that one call). The actor then picks ``a'`` 
 features it was trained on, not on the features themselves: one backbone pass fewer per update, and a
 change of the learner (off by default).
 
+With :meth:`SharedEncoder.delegate_to` (:class:`~sb3_gasil.policies.PointCloudPolicy`'s
+``target_q_on_online_encoder``) step 3 reads the *online* encoder instead, as DrQ-v2 does: the target Q is
+taken on the online encoder's features of ``s'`` (without a graph), which are those step 2 already computed
+for ``a'``. ``s'`` is then encoded once, by the online encoder, and the target's encoder copy, still
+Polyak-averaged, goes unused; only the target's Q-networks are the moving average (off by default).
+
 One caller may train the encoder through the actor: inside :meth:`SharedEncoder.actor_gradients` the
 actor's features are encoded afresh *with* their graph and nothing is kept, so that a loss on the actor's
 output (the behaviour-cloning term's ``bc_encoder_coef``, :mod:`sb3_gasil.bc_term`) reaches the encoder.
@@ -107,6 +113,8 @@ class SharedEncoder(BaseFeaturesExtractor):
         self._handed: Optional[_Entry] = None
         #: on the online encoder: the target's encoder, which encodes s' for the actor (:meth:`read_next_from`)
         self._target: Optional[SharedEncoder] = None
+        #: on the target's encoder: the online encoder, which encodes s' for the target Q (:meth:`delegate_to`)
+        self._online: Optional[SharedEncoder] = None
 
     # --- the network --------------------------------------------------------------
     def forward(self, observations: Any) -> th.Tensor:  # type: ignore[override]
@@ -129,6 +137,29 @@ class SharedEncoder(BaseFeaturesExtractor):
         """Hand the actor's no-grad features of s' from ``target`` (the target critic's encoder), or, with
         ``None``, from this encoder (see the module's docstring)."""
         object.__setattr__(self, "_target", target)  # not a submodule: its parameters stay out of this one's
+
+    @property
+    def delegates(self) -> bool:
+        """On the target's encoder: whether the target Q's features come from the online encoder."""
+        return self._online is not None
+
+    def delegate_to(self, online: Optional[SharedEncoder]) -> None:
+        """On the target's encoder: take the target Q's features from ``online`` (the online critic's
+        encoder, without a graph), or, with ``None``, from this encoder (see the module's docstring)."""
+        if online is self:
+            raise ValueError("delegate_to: the target's encoder cannot delegate to itself")
+        object.__setattr__(self, "_online", online)  # not a submodule: its parameters stay out of this one's
+
+    def features_for_target(self, obs: Any) -> th.Tensor:
+        """On the online encoder: features of ``obs`` without a graph for the target Q. Within an update they are
+        the kept features the actor's ``a'`` came from (encoded afresh when none are kept for the current
+        parameters)."""
+        if self._active():
+            _, entry = self._lookup(obs)
+            if entry is not None and not entry.behind_critic_step:
+                return entry.features.detach()
+        with th.no_grad():
+            return self._encode(obs)
 
     def _hand_over(self, obs: Any) -> th.Tensor:
         """On the target's encoder: encode s' without a graph and keep the features for the target critic's call."""
@@ -221,7 +252,10 @@ class SharedEncoder(BaseFeaturesExtractor):
     def critic_features(self, obs: Any) -> th.Tensor:
         """Features for the online critic: with their graph (the critic loss trains the encoder), except
         on a batch encoded before the critic's last optimizer step (the actor loss's call): detached. On the
-        target's encoder, the features of s' handed to the actor when these are the same tensors."""
+        target's encoder, the features of s' handed to the actor when these are the same tensors, or, when it
+        delegates, the online encoder's features without a graph."""
+        if self._online is not None:
+            return self._online.features_for_target(obs)
         if self._handed is not None:
             handed = self._take_handed(obs)
             if handed is not None:

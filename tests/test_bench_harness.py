@@ -138,8 +138,10 @@ def test_shared_encoder_update_timing_runs_both_layouts_by_turns():
     (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, separate / shared")]
     assert row["value"] == r["ratio"] and row["met"] == (r["ratio"] >= 1.8)
     assert r["shared_next_from_target_ms_per_update"] > 0
-    (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, shared / shared with")]
+    (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, shared / shared with the next")]
     assert row["value"] == pytest.approx(r["shared_ms_per_update"] / r["shared_next_from_target_ms_per_update"])
+    (row,) = [x for x in rows({"shared_encoder": result}) if x["row"].startswith("SAC update time, shared / shared with the target Q")]
+    assert row["value"] == pytest.approx(r["shared_ms_per_update"] / r["shared_online_next_ms_per_update"])
 
 
 def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(tmp_path):

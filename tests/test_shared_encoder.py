@@ -64,6 +64,10 @@ def test_share_features_extractor_cannot_be_combined():
         _sac(share_features_extractor=True)
     with pytest.raises(ValueError, match="next_action_from_target_encoder=True needs shared_critic_encoder=True"):
         _sac(shared_critic_encoder=False, next_action_from_target_encoder=True)
+    with pytest.raises(ValueError, match="target_q_on_online_encoder=True needs shared_critic_encoder=True"):
+        _sac(shared_critic_encoder=False, target_q_on_online_encoder=True)
+    with pytest.raises(ValueError, match="next_action_from_target_encoder=True and target_q_on_online_encoder=True"):
+        _sac(next_action_from_target_encoder=True, target_q_on_online_encoder=True)
 
 
 def test_the_target_hands_its_features_of_s_prime_only_for_the_same_tensors_and_parameters():
@@ -89,6 +93,39 @@ def test_the_target_hands_its_features_of_s_prime_only_for_the_same_tensors_and_
         assert target.critic_features(batch.next_observations) is not handed
 
 
+def test_the_target_q_reads_the_online_encoders_features_of_s_prime(tmp_path):
+    model = _sac(target_q_on_online_encoder=True)
+    model.learn(24)
+    online, target = model.policy.shared_encoder, model.critic_target.features_extractor
+    assert target.delegates and not online.delegates and not online.next_action_from_target
+    batch = model.replay_buffer.sample(8)
+    online_calls = _count_calls(online.extractor)
+    model.policy.set_training_mode(True)
+    with th.no_grad():
+        model.actor.action_log_prob(batch.next_observations)
+        # The target critic's call reuses the features the actor's a' came from: no pass of its own.
+        kept = next(iter(online._entries.values())).features
+        got = target.critic_features(batch.next_observations)
+        assert got.data_ptr() == kept.data_ptr() and online_calls[0] == 1
+    # Other tensors, or a call with gradients on: fresh online features, never a graph.
+    other = {k: v.clone() for k, v in batch.next_observations.items()}
+    fresh = target.critic_features(other)
+    assert online_calls[0] == 2 and not fresh.requires_grad
+    with th.no_grad():
+        th.testing.assert_close(fresh, online.extractor(preprocess_obs(other, model.observation_space)))
+    # The online parameters moved: the kept features are stale and are not handed on.
+    with th.no_grad():
+        next(online.parameters()).add_(0.5)
+    # (the third pass was the check's own reference)
+    assert target.critic_features(batch.next_observations).data_ptr() != kept.data_ptr() and online_calls[0] == 4
+    # A loaded model keeps the delegation.
+    model.save(tmp_path / "model.zip")
+    loaded = SAC.load(tmp_path / "model.zip", env=make_env(**SMALL_CLOUD), device="cpu")
+    assert loaded.policy.target_q_on_online_encoder
+    assert loaded.critic_target.features_extractor.__dict__["_online"] is loaded.policy.shared_encoder
+    loaded.learn(8)
+
+
 def _actor_head(actor, features):
     latent = actor.latent_pi(features)
     log_std = th.clamp(actor.log_std(latent), -20, 2)
@@ -99,9 +136,16 @@ def _q_values(critic, features, actions):
     return [q(th.cat([features, actions], dim=1)) for q in critic.q_networks]
 
 
-def _reference_update(model: SAC, batch, next_from_target: bool = False) -> None:
+#: where the features of s' come from, for a' and for the target Q': the policy's options for each
+NEXT_LAYOUTS = {"online-target": dict(),
+                "target-target": dict(next_action_from_target_encoder=True),
+                "online-online": dict(target_q_on_online_encoder=True)}
+
+
+def _reference_update(model: SAC, batch, layout: str = "online-target") -> None:
     """The DrQ update written out: s encoded once for the critic (actor and actor loss on it detached),
-    s' by the online encoder for a' (``next_from_target``: by the target's) and by the target's encoder for Q'."""
+    s' by the online encoder for a' and by the target's encoder for Q' (``layout`` names the encoder of
+    each: ``"target-target"`` both by the target's, ``"online-online"`` both by the online one, DrQ-v2's)."""
     policy = model.policy
     online, target = policy.critic.features_extractor.extractor, policy.critic_target.features_extractor.extractor
 
@@ -111,9 +155,9 @@ def _reference_update(model: SAC, batch, next_from_target: bool = False) -> None
     features = online(prep(batch.observations))
     actions_pi, log_prob = _actor_head(policy.actor, features.detach())
     with th.no_grad():
-        next_encoder = target if next_from_target else online
-        next_actions, next_log_prob = _actor_head(policy.actor, next_encoder(prep(batch.next_observations)))
-        next_q = th.cat(_q_values(policy.critic_target, target(prep(batch.next_observations)), next_actions), dim=1)
+        for_action, for_q = ({"online": online, "target": target}[name] for name in layout.split("-"))
+        next_actions, next_log_prob = _actor_head(policy.actor, for_action(prep(batch.next_observations)))
+        next_q = th.cat(_q_values(policy.critic_target, for_q(prep(batch.next_observations)), next_actions), dim=1)
         next_q = next_q.min(dim=1, keepdim=True).values - ENT_COEF * next_log_prob.reshape(-1, 1)
         target_q = batch.rewards + (1 - batch.dones) * model.gamma * next_q
     critic_loss = 0.5 * sum(F.mse_loss(q, target_q) for q in _q_values(policy.critic, features, batch.actions))
@@ -128,9 +172,9 @@ def _reference_update(model: SAC, batch, next_from_target: bool = False) -> None
     polyak_update(policy.critic.parameters(), policy.critic_target.parameters(), model.tau)
 
 
-@pytest.mark.parametrize("next_from_target", [False, True])
-def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once(next_from_target):
-    model = _sac(next_action_from_target_encoder=next_from_target)
+@pytest.mark.parametrize("layout", list(NEXT_LAYOUTS))
+def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once(layout):
+    model = _sac(**NEXT_LAYOUTS[layout])
     model.learn(24)
     batch = model.replay_buffer.sample(8)
     model.replay_buffer.sample = lambda *args, **kwargs: batch  # type: ignore[method-assign]
@@ -142,10 +186,12 @@ def test_an_sb3_update_is_the_drq_update_with_each_batch_encoded_once(next_from_
     th.manual_seed(7)
     model.train(gradient_steps=1, batch_size=8)
     th.manual_seed(7)
-    _reference_update(reference, batch, next_from_target)
+    _reference_update(reference, batch, layout)
     # One update: s and s' through the online encoder once each, s' through the target's once; with the
-    # next action from the target's features, s' only through the target's, once for a' and Q'.
-    assert (online_calls[0], target_calls[0]) == ((1, 1) if next_from_target else (2, 1))
+    # next action from the target's features, s' only through the target's, once for a' and Q'; with the
+    # target Q on the online features, s' only through the online encoder, once for a' and Q'.
+    assert (online_calls[0], target_calls[0]) == {"online-target": (2, 1), "target-target": (1, 1),
+                                                  "online-online": (2, 0)}[layout]
     assert model.policy.shared_encoder.n_entries == 0  # the actor's step ended the update
     assert model.critic_target.features_extractor._handed is None
     got, expected = model.policy.state_dict(), reference.policy.state_dict()
