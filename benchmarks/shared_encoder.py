@@ -48,8 +48,8 @@ VARIANTS = tuple(VARIANT_KWARGS)
 
 
 def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
-    kwargs = {k: v for k, v in config.hyperparams.get("policy_kwargs", {}).items()
-              if k not in ("next_action_from_target_encoder", "target_q_on_online_encoder")}
+    layout_keys = set().union(*VARIANT_KWARGS.values())  # a config's own layout options give way to the variant's
+    kwargs = {k: v for k, v in config.hyperparams.get("policy_kwargs", {}).items() if k not in layout_keys}
     return {**kwargs, **VARIANT_KWARGS[variant]}
 
 
@@ -126,7 +126,7 @@ def update_time(name: str, rounds: int = 8, updates_per_round: int = 8) -> dict[
     seconds = _time_by_turns({v: update(m) for v, m in models.items()}, rounds)
     per_update = {v: statistics.median(s) / updates_per_round for v, s in seconds.items()}
     ratios = [a / b for a, b in zip(seconds["separate"], seconds["shared"])]
-    target, online = VARIANTS[2], VARIANTS[3]
+    target, online = "shared-next-target", "shared-online-next"
     return {"profile": name, "n_points": config.env_kwargs.get("n_points"), "batch_size": batch_size,
             "width": config.hyperparams["policy_kwargs"]["features_extractor_kwargs"]["width"],
             "rounds": rounds, "updates_per_round": updates_per_round,
@@ -147,9 +147,9 @@ def update_table(results: list[dict[str, Any]]) -> str:
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in results:
         extra = ""
-        for key, over in (("next_from_target", "next_from_target"), ("online_next", "online_next")):
+        for key in ("next_from_target", "online_next"):
             ms = r.get(f"shared_{key}_ms_per_update")
-            extra += (f"| {ms:.1f} | {r[f'shared_over_{over}']:.2f} | {r[f'separate_over_{over}']:.2f} "
+            extra += (f"| {ms:.1f} | {r[f'shared_over_{key}']:.2f} | {r[f'separate_over_{key}']:.2f} "
                       if ms is not None else "| - | - | - ")
         extra += "|"
         lines.append(f"| {r['profile']} | {r['batch_size']} | {r['separate_ms_per_update']:.1f} "
