@@ -116,7 +116,11 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
     result: dict[str, Any] = {
         "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
-        "overrides": overrides or {}, "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
+        "overrides": overrides or {},
+        # the settings the run was built from (config and overrides resolved): a rerun that finds the config
+        # file changed since can be pinned back to these
+        "settings": exp.to_dict()[exp.env_id],
+        "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
         "demo_file": str(getattr(demos, "cache_path", "")) or None,
         "validation_demos": {split: len(d) for split, d in validation.items()},
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,

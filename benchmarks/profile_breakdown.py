@@ -164,13 +164,14 @@ def measure(profile: str, steps: int, method: str = "V", cadence: str = "officia
             encoder: str = "separate") -> dict[str, Any]:
     """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts;
     ``encoder``: the point-cloud policy's ``shared_critic_encoder`` off (``"separate"``) or on (``"shared"``)."""
+    from sb3_gasil.policies import ENCODER_LAYOUTS
     from sb3_gasil.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(PROFILES[profile])
     label = profile
     if profile != "state":  # the layout named, whatever the zoo profile's default
         config = config.with_hyperparams(policy_kwargs={**config.hyperparams.get("policy_kwargs", {}),
-                                                        "shared_critic_encoder": encoder == "shared"})
+                                                        **ENCODER_LAYOUTS[encoder]})
         label = f"{profile}, {encoder} encoder{'s' if encoder == 'separate' else ''}"
     model = build(config, steps, method, cadence)
     return {"profile": label, "method": method, "cadence": cadence, "encoder": encoder, **timed_learn(model, steps)}

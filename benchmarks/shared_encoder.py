@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from benchmarks.summary import write_result
+from sb3_gasil.policies import ENCODER_LAYOUTS
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: the profiles of the update timing: zoo config, the env settings changed, and the batch size
@@ -36,21 +37,14 @@ UPDATE_PROFILES: dict[str, dict[str, Any]] = {
     "SAPIEN drawer, mesh, 256 points": dict(config=ZOO / "opencabinetdrawer.yml", env_kwargs={}),
 }
 GOAL = 1.8
-#: the encoder layouts and their policy options: separate extractors; the shared encoder; the shared encoder with
-#: the actor's a' on the target's features of s'; the shared encoder with the target Q on the online features of s'
-VARIANT_KWARGS: dict[str, dict[str, bool]] = {
-    "separate": dict(shared_critic_encoder=False),
-    "shared": dict(shared_critic_encoder=True),
-    "shared-next-target": dict(shared_critic_encoder=True, next_action_from_target_encoder=True),
-    "shared-online-next": dict(shared_critic_encoder=True, target_q_on_online_encoder=True),
-}
+#: the encoder layouts and their policy options (:data:`sb3_gasil.policies.ENCODER_LAYOUTS`, each naming every
+#: layout option, so that a variant is what its name says whatever a config's ``policy_kwargs`` set)
+VARIANT_KWARGS: dict[str, dict[str, bool]] = ENCODER_LAYOUTS
 VARIANTS = tuple(VARIANT_KWARGS)
 
 
 def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
-    layout_keys = set().union(*VARIANT_KWARGS.values())  # a config's own layout options give way to the variant's
-    kwargs = {k: v for k, v in config.hyperparams.get("policy_kwargs", {}).items() if k not in layout_keys}
-    return {**kwargs, **VARIANT_KWARGS[variant]}
+    return {**config.hyperparams.get("policy_kwargs", {}), **VARIANT_KWARGS[variant]}
 
 
 def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:

@@ -123,6 +123,22 @@ class LayerNormMultiInputPolicy(CriticLayerNormMixin, MultiInputPolicy):
         super().__init__(*args, **kwargs)
 
 
+#: The options of :class:`PointCloudPolicy` that decide how observations are encoded for actor and critics.
+LAYOUT_OPTIONS = ("shared_critic_encoder", "next_action_from_target_encoder", "target_q_on_online_encoder")
+
+#: :class:`PointCloudPolicy`'s encoder layouts by name, each giving all of :data:`LAYOUT_OPTIONS`, so that
+#: one merged over a config's ``policy_kwargs`` is that layout whatever the config sets:
+#: ``separate`` extractors; the ``shared`` critic encoder; shared with the actor's ``a'`` from the target
+#: encoder (``shared-next-target``); shared with the target Q on the online encoder (``shared-online-next``).
+ENCODER_LAYOUTS: dict[str, dict[str, bool]] = {
+    name: {option: option in on for option in LAYOUT_OPTIONS}
+    for name, on in (("separate", ()),
+                     ("shared", ("shared_critic_encoder",)),
+                     ("shared-next-target", ("shared_critic_encoder", "next_action_from_target_encoder")),
+                     ("shared-online-next", ("shared_critic_encoder", "target_q_on_online_encoder")))
+}
+
+
 class PointCloudPolicy(CriticLayerNormMixin, MultiInputPolicy):
     """SAC actor and critics on :class:`~sb3_gasil.torch_layers.PointCloudExtractor` features.
 

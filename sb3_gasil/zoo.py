@@ -215,13 +215,39 @@ class ExperimentConfig:
         """These values over the config's, each where the algorithm reads it: SACfD's own (``demo_ratio``,
         its BC term's ``bc_*``) in the ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in
         ``hyperparams`` (a tuned value thus wins over the block's). ``hyperparams``' ``bc_*`` are GAILSAC's:
-        SACfD takes its term from its own block only, so a config shared by both sets them apart."""
+        SACfD takes its term from its own block only, so a config shared by both sets them apart.
+
+        A dotted key sets one entry inside a mapping and keeps the rest of it:
+        ``policy_kwargs.target_q_on_online_encoder=False`` changes that option only, where
+        ``policy_kwargs={...}`` replaces the whole mapping. Plain keys are applied first, dotted ones after."""
         own = self._ALGO_KEYS.get(self.algo, ())
-        block = {k: v for k, v in values.items() if k in own}
-        config = self.with_hyperparams(**{k: v for k, v in values.items() if k not in own})
+        plain = {k: v for k, v in values.items() if "." not in k}
+        block = {k: v for k, v in plain.items() if k in own}
+        config = self.with_hyperparams(**{k: v for k, v in plain.items() if k not in own})
         if block:
             config = config.replace(**{self.algo: {**getattr(self, self.algo), **block}})
+        for key, value in values.items():
+            if "." in key:
+                config = config._with_entry(key, value, self.algo if key.split(".")[0] in own else "hyperparams")
         return config
+
+    def _with_entry(self, key: str, value: Any, block: str) -> ExperimentConfig:
+        """``block``'s mapping with the dotted ``key`` (``policy_kwargs.net_arch``) set to ``value``."""
+        path = key.split(".")
+        if not all(path):
+            raise self._fail(f"{block}.{key}", "expected a dotted key with no empty part, such as policy_kwargs.net_arch")
+
+        def put(mapping: dict[str, Any], depth: int) -> dict[str, Any]:
+            name = path[depth]
+            if depth == len(path) - 1:
+                return {**mapping, name: value}
+            inner = mapping.get(name, {})
+            if not isinstance(inner, dict):
+                where = ".".join(path[:depth + 1])
+                raise self._fail(f"{block}.{where}", f"is {inner!r}, not a mapping: cannot set {key} inside it")
+            return {**mapping, name: put(inner, depth + 1)}
+
+        return self.replace(**{block: put(getattr(self, block), 0)})
 
     @property
     def budget(self) -> int:
@@ -318,7 +344,9 @@ class ExperimentConfig:
         bc_cfg = _with_schedules({k: v for k, v in self.bc.items() if k != "n_updates"})
         bc_shared: dict[str, Any] = {k: shared[k] for k in ("learning_rate", "batch_size", "policy_kwargs") if k in shared}
         if "policy_kwargs" in bc_shared:  # no critic in BC to train a shared encoder: the actor keeps its own
-            bc_shared["policy_kwargs"] = {k: v for k, v in bc_shared["policy_kwargs"].items() if k != "shared_critic_encoder"}
+            from sb3_gasil.policies import LAYOUT_OPTIONS
+
+            bc_shared["policy_kwargs"] = {k: v for k, v in bc_shared["policy_kwargs"].items() if k not in LAYOUT_OPTIONS}
         return BC(self.policy, venv, expert_demos=demos, seed=seed, verbose=verbose, **{**bc_shared, **bc_cfg})
 
     def write_run_files(self, out: Union[str, Path], **run: Any) -> dict[str, Any]:
