@@ -194,7 +194,7 @@ def test_wrapper_cost_times_the_wrapper_with_and_without_its_pose_reader_by_turn
 def _fake_learning_run(calls):
     def run_one(method, seed, steps, profile, extra=None, eval_freq=None):
         shared = extra["policy_kwargs"]["shared_critic_encoder"]
-        calls.append((seed, shared))
+        calls.append((seed, shared, extra["policy_kwargs"]["target_q_on_online_encoder"]))
         return {"method": method, "seed": seed, "steps": steps, "profile": profile, "gradient_updates": steps // 2,
                 "train_seconds": 50.0 if shared else 100.0, "success_heldout": 0.1 * seed,
                 "success_heldout_stoch": 0.2, "success_train": 0.3}
@@ -207,10 +207,12 @@ def test_the_shared_encoder_learning_study_resumes_and_merges_seeds_run_side_by_
     calls = []
     monkeypatch.setattr(learning, "run_one", _fake_learning_run(calls))
     shared_encoder.main(["learning", "--seeds", "0", "--steps", "100", "--out", str(tmp_path), "--name", "s0"])
-    assert calls == [(0, False), (0, True)]
+    # Each variant is its own layout whatever the profile sets (fastdrawer_pointcloud.yml: the target Q on the
+    # online features): "shared" is the shared encoder with the target's own copy.
+    assert calls == [(0, False, False), (0, True, False)]
     # Resumed with one more seed: seed 0 is kept, not run again.
     shared_encoder.main(["learning", "--seeds", "0", "1", "--steps", "100", "--out", str(tmp_path), "--name", "s0"])
-    assert calls[2:] == [(1, False), (1, True)]
+    assert calls[2:] == [(1, False, False), (1, True, False)]
     shared_encoder.main(["learning", "--seeds", "2", "--steps", "100", "--out", str(tmp_path), "--name", "s2"])
     merged = shared_encoder.merge([tmp_path / "s0.json", tmp_path / "s2.json"], tmp_path, "all")
     assert [(r["variant"], r["seed"]) for r in merged["runs"]] == [

@@ -176,6 +176,12 @@ def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_
     with_term = paper_regime.run_one("SACfD", "logit", 0, str(tmp_path / "term"), config=str(tiny_config), steps=400,
                                      overrides={"bc_coef": 5.0})
     assert with_term["overrides"] == {"bc_coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
+    # The resolved settings are recorded: they rebuild the run's config without the file.
+    from sb3_gasil.zoo import ExperimentConfig
+
+    rebuilt = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", with_term["settings"])
+    assert rebuilt.algo == "sacfd" and rebuilt.sacfd["bc_coef"] == 5.0 and rebuilt.n_timesteps == 900
+    assert json.loads((tmp_path / "term" / "result.json").read_text())["settings"] == with_term["settings"]
     assert "train/bc_loss" in columns(tmp_path / "term") and "train/bc_loss" not in columns(tmp_path / "plain")
 
 

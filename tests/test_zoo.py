@@ -108,21 +108,59 @@ def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, ac
     assert model.num_timesteps >= 120 and model.action_space.shape == (action_dim,) and model._n_updates > 0
 
 
+POINTCLOUD_PROFILES = ("fastdrawer_pointcloud.yml", "opencabinetdrawer.yml", "opencabinetdrawer_balanced.yml",
+                       "opencabinetdrawer_mobile_pointcloud.yml", "opencabinetdrawer_no_velocities.yml",
+                       "opencabinetdrawer_noisy_demos.yml", "opencabinetdrawer_tcp.yml",
+                       "opencabinetdrawer_tcp_no_velocities.yml", "pushchair_mobile.yml")
+
+
 def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
+    from sb3_gasil.policies import ENCODER_LAYOUTS, LAYOUT_OPTIONS
     from sb3_gasil.torch_layers import PointCloudExtractor
 
-    def shared(name):
-        return ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"]["shared_critic_encoder"]
+    def layout(name):
+        kwargs = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"]
+        return {option: kwargs.get(option, False) for option in LAYOUT_OPTIONS}
 
-    # The CPU-sized point-cloud profiles share the critic's encoder; paper.yml keeps the paper's per-point critic.
-    assert shared("fastdrawer_pointcloud.yml") is True and shared("opencabinetdrawer.yml") is True
-    assert shared("paper.yml") is False
-    assert shared("opencabinetdrawer_balanced.yml") is True and shared("pushchair_mobile.yml") is True
-    base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
-    config = base.with_hyperparams(policy_kwargs={**base.hyperparams["policy_kwargs"], "shared_critic_encoder": True})
+    # The CPU-sized point-cloud profiles share the critic's encoder and take the target Q on its online features;
+    # paper.yml keeps the paper's per-point critic.
+    for name in POINTCLOUD_PROFILES:
+        assert layout(name) == ENCODER_LAYOUTS["shared-online-next"], name
+    assert layout("paper.yml") == ENCODER_LAYOUTS["separate"]
     # BC has no critic to train that encoder: the zoo builds it with the actor's own extractor.
-    bc = config.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
+    base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
+    bc = base.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
     assert isinstance(bc.policy.actor.features_extractor, PointCloudExtractor)
+    # A committed row made before the profile's default changed is pinned back by one dotted override.
+    pinned = base.with_method("I").replace(n_envs=1).with_overrides(**{"policy_kwargs.target_q_on_online_encoder": False})
+    model = pinned.build_model(0, None, verbose=0)
+    assert model.policy.shared_critic_encoder and not model.policy.target_q_on_online_encoder
+    assert model.policy.critic_target.features_extractor._online is None
+
+
+def test_a_dotted_override_sets_one_entry_of_a_mapping_and_keeps_the_rest(tmp_path):
+    config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "hyperparams": {
+        **TINY["hyperparams"], "policy_kwargs": {"net_arch": [32], "optimizer_kwargs": {"weight_decay": 1e-5}}}}))
+    changed = config.with_overrides(**{"policy_kwargs.optimizer_kwargs.eps": 1e-6, "policy_kwargs.n_critics": 3})
+    assert changed.hyperparams["policy_kwargs"] == {"net_arch": [32], "n_critics": 3,
+                                                     "optimizer_kwargs": {"weight_decay": 1e-5, "eps": 1e-6}}
+    assert config.hyperparams["policy_kwargs"] == {"net_arch": [32], "optimizer_kwargs": {"weight_decay": 1e-5}}
+    # Plain keys first, dotted ones over them, whatever their order; a missing mapping is made.
+    both = config.with_overrides(**{"policy_kwargs.n_critics": 3, "policy_kwargs": {"net_arch": [8]}})
+    assert both.hyperparams["policy_kwargs"] == {"net_arch": [8], "n_critics": 3}
+    assert both.with_method("I").build_model(0, None, verbose=0).policy.net_arch == [8]
+    assert config.with_overrides(**{"disc_kwargs.mlp_hidden": [16]}).hyperparams["disc_kwargs"] == {"mlp_hidden": [16]}
+    with pytest.raises(ConfigError, match=r"cfg.yml: GASIL-FastDrawer-v0.hyperparams.policy_kwargs.net_arch: is \[32\], "
+                                          r"not a mapping: cannot set policy_kwargs.net_arch.x inside it"):
+        config.with_overrides(**{"policy_kwargs.net_arch.x": 1})
+    with pytest.raises(ConfigError, match=r"hyperparams.policy_kwargs..x: expected a dotted key with no empty part"):
+        config.with_overrides(**{"policy_kwargs..x": 1})
+    with pytest.raises(ConfigError, match=r"hyperparams.n_disc_updatez: not an argument of GAILSAC"):
+        config.with_overrides(**{"n_disc_updatez.x": 1})
+    # SACfD's own keys go to its block, dotted or not.
+    sacfd = config.replace(algo="sacfd", sacfd={"bc_coef": 1.0})
+    with pytest.raises(ConfigError, match=r"sacfd.bc_coef: is 1.0, not a mapping"):
+        sacfd.with_overrides(**{"bc_coef.x": 2.0})
 
 
 def test_overrides_go_where_the_algorithm_reads_them(tmp_path, state_demos):
