@@ -219,7 +219,9 @@ class ExperimentConfig:
 
         A dotted key sets one entry inside a mapping and keeps the rest of it:
         ``policy_kwargs.target_q_on_online_encoder=False`` changes that option only, where
-        ``policy_kwargs={...}`` replaces the whole mapping. Plain keys are applied first, dotted ones after."""
+        ``policy_kwargs={...}`` replaces the whole mapping. A dotted key that starts with one of the config's
+        own blocks sets an entry of that block: ``demos.execution_noise=0.1``, ``env_kwargs.n_points=128``,
+        ``bc.n_updates=20000``, ``hyperparams.gamma=0.9``. Plain keys are applied first, dotted ones after."""
         own = self._ALGO_KEYS.get(self.algo, ())
         plain = {k: v for k, v in values.items() if "." not in k}
         block = {k: v for k, v in plain.items() if k in own}
@@ -227,8 +229,13 @@ class ExperimentConfig:
         if block:
             config = config.replace(**{self.algo: {**getattr(self, self.algo), **block}})
         for key, value in values.items():
-            if "." in key:
-                config = config._with_entry(key, value, self.algo if key.split(".")[0] in own else "hyperparams")
+            if "." not in key:
+                continue
+            head, rest = key.split(".", 1)
+            if head in _DICT_KEYS:
+                config = config._with_entry(rest, value, head)
+            else:
+                config = config._with_entry(key, value, self.algo if head in own else "hyperparams")
         return config
 
     def _with_entry(self, key: str, value: Any, block: str) -> ExperimentConfig:

@@ -163,6 +163,23 @@ def test_a_dotted_override_sets_one_entry_of_a_mapping_and_keeps_the_rest(tmp_pa
         sacfd.with_overrides(**{"bc_coef.x": 2.0})
 
 
+def test_a_dotted_override_that_names_a_block_sets_that_block(tmp_path):
+    config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "demos": {"episodes_per_instance": 2}}))
+    changed = config.with_overrides(**{"demos.execution_noise": [0.1, 0.0], "env_kwargs.n_train": 2,
+                                       "bc.n_updates": 50, "hyperparams.gamma": 0.9, "eval.episodes_per_instance": 4})
+    assert changed.demos == {"episodes_per_instance": 2, "execution_noise": [0.1, 0.0]}
+    assert changed.env_kwargs == {**config.env_kwargs, "n_train": 2} != config.env_kwargs
+    assert changed.bc == {**config.bc, "n_updates": 50} and changed.hyperparams["gamma"] == 0.9
+    assert changed.eval["episodes_per_instance"] == 4 and "demos" not in changed.hyperparams
+    # Each block's own checks still apply.
+    with pytest.raises(ConfigError, match=r"demos.execution_noise: expected a standard deviation >= 0"):
+        config.with_overrides(**{"demos.execution_noise": -1.0})
+    with pytest.raises(ConfigError, match=r"demos: unknown keys \['episodes'\]"):
+        config.with_overrides(**{"demos.episodes": 3})
+    with pytest.raises(ConfigError, match=r"demos..x: expected a dotted key with no empty part"):
+        config.with_overrides(**{"demos..x": 3})
+
+
 def test_overrides_go_where_the_algorithm_reads_them(tmp_path, state_demos):
     """hyperparams' bc_* are GAILSAC's; SACfD's term is set in its own block, where --set puts it."""
     config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "algo": "sacfd",
