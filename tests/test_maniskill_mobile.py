@@ -5,6 +5,7 @@ succeeds, resets are seeded, the SB3 env passes ``check_env``; Fetch is the defa
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.env_checker import check_env
 
 from sb3_gasil.envs.maniskill import make_env
@@ -109,3 +110,32 @@ def test_make_env_names_the_robot_it_resolved():
     assert task_env_kwargs("GASIL-OpenCabinetDoor-v0", {"n_points": 5}) == {"n_points": 5, "robot": "fetch"}
     assert task_env_kwargs("GASIL-OpenCabinetDoor-v0", {"robot": "panda_fixed"}) == {"robot": "panda_fixed"}
     assert task_env_kwargs("PickCube-v1", {}) == {}, "ManiSkill's own tasks are left alone"
+
+
+def test_the_robot_frame_turns_points_and_state_with_the_base():
+    """``point_origin="robot"``: the tcp origin's points turned by the base's yaw; the state without the base's world
+    pose and with the TCP relative to the base; on the fixed Panda it is the tcp origin."""
+    from sb3_gasil.envs.maniskill.frames import turn_into
+
+    for robot, base_dims in (("fetch", 3), ("panda_fixed", 0)):
+        obs = {}
+        for origin in ("tcp", "robot"):
+            env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, robot=robot,
+                           point_origin=origin, robot_velocities=False)
+            obs[origin] = env.reset(seed=3)[0]
+            if origin == "robot":
+                base = env.unwrapped.robot_base_pose()[0]
+                tcp = env.unwrapped.agent.tcp.pose.p[0]
+            env.close()
+        assert obs["robot"]["state"].shape[0] == obs["tcp"]["state"].shape[0] - base_dims, robot
+        turned = turn_into(torch.as_tensor(obs["tcp"]["xyz"])[None], base[None, 2])[0].numpy()
+        np.testing.assert_allclose(obs["robot"]["xyz"], turned, atol=1e-5)
+        expected_tcp = turn_into((tcp - torch.cat([base[:2], torch.zeros(1)]))[None], base[None, 2])[0].numpy()
+        np.testing.assert_allclose(obs["robot"]["state"][-7:-4], expected_tcp, atol=1e-5)
+        if robot == "fetch":
+            assert abs(float(base[2])) > 0.1, "a start turned away from the world's axes"
+            # Fetch's hand rests 0.62 m ahead of the base's centre and 0.26 m to its right
+            np.testing.assert_allclose(obs["robot"]["state"][-7:-5], [0.62, -0.26], atol=0.03)
+        else:
+            np.testing.assert_allclose(obs["robot"]["xyz"], obs["tcp"]["xyz"], atol=1e-6)
+            np.testing.assert_allclose(obs["robot"]["state"], obs["tcp"]["state"], atol=1e-6)

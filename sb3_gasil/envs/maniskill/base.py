@@ -27,6 +27,7 @@ from mani_skill.utils import sapien_utils
 from mani_skill.utils.building.ground import build_ground
 
 from sb3_gasil.envs.category import check_split
+from sb3_gasil.envs.maniskill.frames import base_pose, robot_parts
 from sb3_gasil.envs.maniskill.instances import InstanceSplit
 
 #: ``robot="mobile"``, every task's default: the task's mobile robot
@@ -192,15 +193,19 @@ class CategoryTaskEnv(BaseEnv):
         return qpos + noise
 
     # --- observations ------------------------------------------------------
-    def robot_state(self, velocities: bool = True) -> torch.Tensor:
+    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
         """Proprioception of every arm: joint positions, joint velocities (unless ``velocities=False``), TCP
-        pose; ``(B, D)``."""
+        pose; ``(B, D)``. ``frame="robot"`` gives them in the robot base's frame
+        (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
         agents = getattr(self.agent, "agents", [self.agent])
         parts = []
         for agent in agents:
-            qvel = [agent.robot.get_qvel()] if velocities else []
-            parts += [agent.robot.get_qpos(), *qvel, agent.tcp.pose.raw_pose]
+            parts += robot_parts(agent.robot, [agent.tcp], velocities, frame)
         return torch.cat(parts, dim=-1).float()
+
+    def robot_base_pose(self) -> torch.Tensor:
+        """``(B, 3)``: the (first) robot's base ``(x, y, yaw)`` in the world, the frame of ``"robot"`` observations."""
+        return base_pose(getattr(self.agent, "agents", [self.agent])[0].robot)
 
     @property
     def _default_sensor_configs(self):

@@ -45,6 +45,7 @@ from mani_skill.utils.structs import Actor, Articulation, Pose
 from sb3_gasil.envs.maniskill.base import MOBILE, PANDA_FIXED, CategoryTaskEnv, yaw_pose
 from sb3_gasil.envs.maniskill.builders import BuiltBucket, BuiltChair, build_bucket, build_chair
 from sb3_gasil.envs.maniskill.experts import BucketExpert, ChairExpert, MobileBucketExpert, MobileChairExpert
+from sb3_gasil.envs.maniskill.frames import robot_parts, turn_into
 from sb3_gasil.envs.maniskill.instances import BucketInstance, ChairInstance
 from sb3_gasil.envs.maniskill.mobile_dual_panda import ARM_REST, BASE_COLLISION_BIT
 
@@ -145,12 +146,10 @@ class _TwoArmEnv(CategoryTaskEnv):
         """``(B, 3)``: the mobile base's ``(x, y, yaw)``."""
         return self.agent.robot.get_qpos()[:, :3]
 
-    def robot_state(self, velocities: bool = True) -> torch.Tensor:
+    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
         if not self.mobile:
-            return super().robot_state(velocities)
-        robot = self.agent.robot
-        qvel = [robot.get_qvel()] if velocities else []
-        return torch.cat([robot.get_qpos(), *qvel, *[link.pose.raw_pose for link in self.tcp_links()]], dim=-1).float()
+            return super().robot_state(velocities, frame)
+        return torch.cat(robot_parts(self.agent.robot, self.tcp_links(), velocities, frame), dim=-1).float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / 5.0
@@ -193,8 +192,12 @@ class PushChairEnv(_TwoArmEnv):
             _place_at_rest(self.chair, env_idx, ps, qs)
             self._reset_arms(len(env_idx), [self._batched_episode_rng[i] for i in env_idx.tolist()])
 
-    def robot_state(self, velocities: bool = True) -> torch.Tensor:
-        return torch.cat([super().robot_state(velocities), self.goal[:, :2]], dim=-1)
+    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
+        goal = self.goal[:, :2]
+        if frame == "robot":  # the goal from the base, along its heading
+            base = self.robot_base_pose()
+            goal = turn_into(goal - base[:, :2], base[:, 2])
+        return torch.cat([super().robot_state(velocities, frame), goal], dim=-1)
 
     def chair_xy(self) -> torch.Tensor:
         return self.chair.pose.p[:, :2]

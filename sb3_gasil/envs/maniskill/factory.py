@@ -78,7 +78,7 @@ def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out.
 
     ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`), ``point_origin`` its
-    ``origin`` (``"world"`` or ``"tcp"``), ``robot_velocities`` its ``velocities``."""
+    ``origin`` (``"world"``, ``"tcp"`` or ``"robot"``), ``robot_velocities`` its ``velocities``."""
     check_sampling(sampling)
     check_origin(point_origin)
     sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
@@ -106,8 +106,10 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     :param sampling: which points are kept: ``"balanced"`` (the default: 2/3 of them on the task masks, each mask
         at least ceil(N / 24)) or ``"area"`` (the earlier uniform draw, by surface area for the mesh source), see
         :mod:`sb3_gasil.point_sampling`
-    :param point_origin: ``"world"`` (the default: points in the world frame) or ``"tcp"`` (each point minus the
-        gripper's TCP position, the mean of the TCPs for two arms; the axes stay the world's)
+    :param point_origin: ``"world"`` (the default: points in the world frame), ``"tcp"`` (each point minus the
+        gripper's TCP position, the mean of the TCPs for two arms; the axes stay the world's) or ``"robot"`` (from
+        the TCP along the robot base's heading axes, and the state in the base's frame: what a mobile robot's
+        actions are taken in; :mod:`~sb3_gasil.envs.maniskill.frames`)
     :param robot_velocities: the point-cloud observation's ``state`` holds the joint velocities (the default);
         ``False`` leaves them out (joint positions and TCP poses, plus a task's goal), so that a policy cannot
         copy its own last motion from them (docs/pointcloud_sampling.md, "The copycat")

@@ -19,7 +19,10 @@ surface area for the mesh source), kept so that results made with it can be repr
 Where the points are measured from follows ``origin``: ``"world"`` (the default) keeps the world frame;
 ``"tcp"`` moves every point by minus the gripper's TCP position (the mean of the arms' TCPs on two-arm
 robots), the axes unturned, so that the handle's points say directly where it is from the hand
-(docs/pointcloud_sampling.md, "Points from the hand"). The masks are taken before the shift.
+(docs/pointcloud_sampling.md, "Points from the hand"); ``"robot"`` measures them from the TCP along the
+robot base's heading axes, and gives the state in the base's frame too (:mod:`~sb3_gasil.envs.maniskill.frames`:
+no world pose of the base, the TCP pose relative to it), the frame a mobile robot's actions are taken in. On a
+fixed robot standing at the origin, ``"robot"`` is ``"tcp"``. The masks are taken before the shift.
 """
 
 from __future__ import annotations
@@ -31,28 +34,34 @@ import numpy as np
 import torch
 from gymnasium.vector.utils import batch_space
 
+from sb3_gasil.envs.maniskill.frames import base_pose, robot_parts, turn_into
 from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, Points
 from sb3_gasil.envs.maniskill.parts import TaskPart, default_parts, part_masks
 from sb3_gasil.point_sampling import AREA, BALANCED, balanced_indices, check_sampling
 from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
+WORLD, TCP, ROBOT = "world", "tcp", "robot"
+ORIGINS = (WORLD, TCP, ROBOT)
 
-def robot_state(env: Any, velocities: bool = True) -> torch.Tensor:
+
+def robot_state(env: Any, velocities: bool = True, frame: str = WORLD) -> torch.Tensor:
     """Proprioception ``(B, D)``: the env's ``robot_state()`` if it has one, else qpos, qvel and TCP pose of each arm;
-    with ``velocities=False`` no joint velocities."""
+    with ``velocities=False`` no joint velocities; ``frame="robot"``: in the robot base's frame
+    (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
     if hasattr(env, "robot_state"):
-        return env.robot_state(velocities=velocities)
+        return env.robot_state(velocities=velocities, frame=frame)
     agents = getattr(env.agent, "agents", [env.agent])
     parts = []
     for agent in agents:
-        parts += [agent.robot.get_qpos(), *([agent.robot.get_qvel()] if velocities else [])]
-        if hasattr(agent, "tcp"):
-            parts.append(agent.tcp.pose.raw_pose)
+        parts += robot_parts(agent.robot, [agent.tcp] if hasattr(agent, "tcp") else [], velocities, frame)
     return torch.cat(parts, dim=-1).float()
 
 
-WORLD, TCP = "world", "tcp"
-ORIGINS = (WORLD, TCP)
+def robot_base_pose(env: Any) -> torch.Tensor:
+    """``(B, 3)``: the robot base's ``(x, y, yaw)``, the env's ``robot_base_pose()`` if it has one."""
+    if hasattr(env, "robot_base_pose"):
+        return env.robot_base_pose()
+    return base_pose(getattr(env.agent, "agents", [env.agent])[0].robot)
 
 
 def check_origin(origin: str) -> str:
@@ -229,7 +238,8 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
     :param seed: seeds the point subsampling (the mesh pool is reseeded on every scene build)
     :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (the earlier uniform draw);
         see :mod:`sb3_gasil.point_sampling`
-    :param origin: ``"world"`` (points in the world frame) or ``"tcp"`` (each point minus the TCP's position)
+    :param origin: ``"world"`` (points in the world frame), ``"tcp"`` (each point minus the TCP's position) or
+        ``"robot"`` (from the TCP, along the robot base's heading; the state in the base's frame)
     :param velocities: the state holds the joint velocities (``False``: joint positions and TCP poses only; a
         policy that sees its own last motion in them can copy it instead of reading the scene)
     """
@@ -255,9 +265,10 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self.point_source = POINT_SOURCES[source](base, self.pool_factor * self.n_points, self._seed, self.point_draw)
         self._parts_fn = parts or default_parts
         self._parts: list[TaskPart] = []
-        if self.origin == TCP:
+        if self.origin != WORLD:
             tcp_origin(base)  # fails now, not at the first step, for a robot without a TCP
-        state_dim = int(robot_state(base, self.velocities).shape[-1])
+        self._frame = ROBOT if self.origin == ROBOT else WORLD
+        state_dim = int(robot_state(base, self.velocities, self._frame).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
         self.layout = PointCloudLayout(self.n_points, n_masks, state_dim)
         self.single_observation_space = self.layout.space()
@@ -291,11 +302,13 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         device = base.device
         masks = part_masks(self._parts, xyz, seg).to(device)
         xyz = xyz.to(device)
-        if self.origin == TCP:
+        if self.origin != WORLD:
             xyz = xyz - tcp_origin(base).to(device).unsqueeze(1)
+        if self.origin == ROBOT:
+            xyz = turn_into(xyz, robot_base_pose(base)[:, 2].to(device))
         return {
             XYZ_KEY: xyz,
             RGB_KEY: rgb.to(device),
             MASK_KEY: masks,
-            STATE_KEY: robot_state(base, self.velocities).to(device),
+            STATE_KEY: robot_state(base, self.velocities, self._frame).to(device),
         }
