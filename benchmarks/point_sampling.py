@@ -34,6 +34,7 @@ STEPS_PER_RESET = 3
 BLOCK = 25
 TIMED_STEPS = {"mesh": 300, "camera": 50}
 QUICK_STEPS = {"mesh": 50, "camera": 25}
+SPEED_GOAL = 0.9  # balanced / area steps/s, mesh source
 
 
 def mask_counts(task: str, robot: str, source: str, sampling: str, n_points: int, resets: int = RESETS,
@@ -117,8 +118,12 @@ def markdown(result: dict[str, Any]) -> str:
                      f"{r['steps_per_s']['balanced']:.1f} | {r['speed_ratio']:.2f} |")
     ratios = [r["speed_ratio"] for r in result["rows"]]
     if ratios:
+        mesh = [r["speed_ratio"] for r in result["rows"] if r["source"] == "mesh"]
         lines += ["", f"Speed ratio balanced / area: geometric mean {math.exp(np.mean(np.log(ratios))):.3f}, "
                   f"lowest {min(ratios):.3f}."]
+        if mesh:
+            lines.append(f"Goal: the balanced draw keeps >= {SPEED_GOAL} of the area draw's steps/s on the mesh source: "
+                         f"{'met' if min(mesh) >= SPEED_GOAL else 'missed'} (lowest {min(mesh):.3f}).")
     return "\n".join(lines)
 
 

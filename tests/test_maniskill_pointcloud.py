@@ -4,7 +4,6 @@ on every task, robot and source.
 Checks that hold on any robot run on the tasks' default (the mobile robots); those whose sizes are the fixed
 Panda's (state sizes, 7-D actions) pin ``robot="panda_fixed"``."""
 
-import time
 
 import numpy as np
 import pytest
@@ -278,27 +277,3 @@ def test_the_same_seed_gives_the_same_points(balanced_frames, source):
         runs.append(env.step(action)[0]["xyz"])
     np.testing.assert_array_equal(runs[0], runs[1])
     assert not np.array_equal(runs[0], runs[2])
-
-
-def test_balanced_sampling_keeps_at_least_nine_tenths_of_the_env_speed(balanced_frames):
-    """The fixed-Panda drawer at 256 mesh points (zoo_configs/opencabinetdrawer.yml): the two draws' envs stepped by
-    turns, 15 steps at a time with the same actions; the median of the blocks' speed ratios."""
-    balanced, _ = balanced_frames("GASIL-OpenCabinetDrawer-v0", "panda_fixed", "mesh")
-    area = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=N_BALANCED, robot="panda_fixed",
-                    sampling="area")
-    try:
-        actions = np.random.default_rng(0).uniform(-1, 1, (6, 15, 7)).astype(np.float32)
-        for env in (area, balanced):
-            env.reset(seed=0)
-        ratios = []
-        for block in actions:
-            seconds = []
-            for env in (area, balanced):
-                t0 = time.perf_counter()
-                for a in block:
-                    env.step(a)
-                seconds.append(time.perf_counter() - t0)
-            ratios.append(seconds[0] / seconds[1])  # balanced steps/s over area steps/s
-        assert float(np.median(ratios)) >= 0.9, ratios
-    finally:
-        area.close()

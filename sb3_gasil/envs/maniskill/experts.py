@@ -104,6 +104,9 @@ class CabinetExpert(_Expert):
     fixed Panda's base, which is the world's; Fetch's torso), so the same waypoints serve either robot.
     """
 
+    #: on Fetch, how far (the cosine between the fingers' axes) the other grasp must be nearer before the hand turns to it
+    GRASP_FLIP = 0.5
+
     def _inst(self) -> CabinetInstance:
         return self.env.instances[0]
 
@@ -137,7 +140,12 @@ class CabinetExpert(_Expert):
         else:
             y = np.array([0.0, 0.0, 1.0])
         if self.env.mobile:
-            if np.dot(y, self._tcp()[1][:, 1]) < 0:  # the gripper is symmetric: take the nearer of the two grasps
+            # The gripper is symmetric, so the hand may grasp with its fingers either way round: it turns to the
+            # other grasp only when that one is clearly nearer. Fetch's fingers rest closing across, exactly
+            # between the two grasps of a horizontal handle or a knob; taking whichever is nearer there would
+            # split those episodes by the arm's start noise into two opposite rolls, labels that behaviour
+            # cloning averages into no roll at all.
+            if np.dot(y, self._tcp()[1][:, 1]) < -self.GRASP_FLIP:
                 y = -y
             return np.stack([approach, y, np.cross(approach, y)], axis=1)
         return np.stack([np.cross(y, approach), y, approach], axis=1)
