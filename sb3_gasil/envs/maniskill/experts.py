@@ -224,6 +224,10 @@ class MobileCabinetExpert(CabinetExpert):
     FOLLOW_GAIN = 2.0  # turn rate (rad/s) per radian of a door handle's bearing off the base's heading
     MAX_SKEW = 0.3  # the most the base's way in to a drawer is turned from the handle's normal (rad)
     MAX_SPEED, MAX_TURN = 1.0, 3.14  # m/s and rad/s of a unit base action (Fetch's controller limits)
+    # The drive ends this near the stand-off point (the arm reaches the rest): a tighter end makes a base that
+    # stops a little off the point turn on the spot, drive a few centimetres and turn back, a move no demo shows.
+    DRIVE_TOLERANCE = 0.10
+    DRIVE_TURN_GAIN = 4.0  # turn rate (rad/s) per radian of the heading's error from the point, while driving
 
     def reset(self) -> None:
         super().reset()
@@ -278,7 +282,7 @@ class MobileCabinetExpert(CabinetExpert):
         arm = self._ready(handle, base)
         if s.phase == "drive":
             forward, turn, dist = self._steer(base, goal)
-            if dist > 0.04 and s.t <= 40:
+            if dist > self.DRIVE_TOLERANCE and s.t <= 40:
                 return np.r_[arm, self._drive(forward, turn)]
             s.goto("face")
         err = _wrap(goal[2] - base[2])
@@ -287,8 +291,7 @@ class MobileCabinetExpert(CabinetExpert):
             s.goto("align")
         return np.r_[arm, self._drive(0.0, 8.0 * err)]
 
-    @staticmethod
-    def _steer(base: np.ndarray, goal: np.ndarray) -> tuple[float, float, float]:
+    def _steer(self, base: np.ndarray, goal: np.ndarray) -> tuple[float, float, float]:
         """Towards a point: forward speed and turn rate (turning on the spot while facing well away), distance to go.
 
         With the point behind, the base backs up to it.
@@ -298,7 +301,7 @@ class MobileCabinetExpert(CabinetExpert):
         err, sign = _wrap(np.arctan2(delta[1], delta[0]) - base[2]), 1.0
         if abs(err) > np.pi / 2:
             err, sign = _wrap(err - np.pi), -1.0
-        return sign * min(0.8, 3.0 * dist) * max(0.0, np.cos(2 * err)) ** 2, 8.0 * err, dist
+        return sign * min(0.8, 3.0 * dist) * max(0.0, np.cos(2 * err)) ** 2, self.DRIVE_TURN_GAIN * err, dist
 
     def _follow(self) -> np.ndarray:
         """The base's action while the part opens.
