@@ -17,8 +17,12 @@ install: .venv/.installed
 	$(PIP) install -q -e ".[dev]"
 	@touch $@
 
+# The whole suite, spread over TEST_WORKERS processes (pytest-xdist), each test file kept in one process so that
+# its module fixtures are built once; TEST_WORKERS=0 runs it in this process.
+TEST_WORKERS ?= 2
+
 test:
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 test-slow:
 	$(PY) -m pytest -q -m slow tests

@@ -256,12 +256,24 @@ def load_runs(runs_dir: Path) -> list[dict[str, Any]]:
     return [json.loads(p.read_text()) for p in sorted(runs_dir.glob("*/result.json"))]
 
 
+def run_config(result: dict[str, Any], source: str = "result.json") -> Any:
+    """The config a finished run was built from: its recorded ``settings`` (config and overrides resolved), or for a
+    run that has none, its config file with its ``overrides`` (an env override, ``env_kwargs.point_origin``, changes
+    what the policy sees, so an evaluation must use it)."""
+    from sb3_gasil.zoo import ExperimentConfig
+
+    base = ExperimentConfig.from_yaml(result["config"])
+    if "settings" in result:
+        return ExperimentConfig.from_mapping(base.env_id, result["settings"], source=f"{source} (settings)")
+    return base.with_overrides(**result.get("overrides", {}))
+
+
 def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
-    """A finished run's trained model (``model.zip``, of the method's class), its config and its ``result.json``."""
+    """A finished run's trained model (``model.zip``, of the method's class), its config (:func:`run_config`) and its
+    ``result.json``."""
     from sb3_gasil.bc import BC
     from sb3_gasil.gail_sac import GAILSAC
     from sb3_gasil.sacfd import SACfD
-    from sb3_gasil.zoo import ExperimentConfig
 
     result_path, model_path = run_dir / "result.json", run_dir / "model.zip"
     for path in (result_path, model_path):
@@ -270,7 +282,7 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     result = json.loads(result_path.read_text())
     classes = {"BC": BC, "SACfD": SACfD}
     model = classes.get(result["method"], GAILSAC).load(model_path, device="cpu")
-    return model, ExperimentConfig.from_yaml(result["config"]), result
+    return model, run_config(result, str(result_path)), result
 
 
 def borrow_runs(runs: list[dict[str, Any]], source: Path, methods: Sequence[str], seeds: Sequence[int],

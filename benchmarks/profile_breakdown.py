@@ -64,8 +64,9 @@ class Clock:
 
 
 def build(config: Any, steps: int, method: str = "V", cadence: str = "official", learning_starts: int = 1000,
-          demos_per_instance: int = 2) -> Any:
-    """A model of ``config`` at ``cadence``, warmed up to ``learning_starts`` (untimed), logging to nowhere."""
+          demos_per_instance: int = 2, demos: Any = None) -> Any:
+    """A model of ``config`` at ``cadence``, warmed up to ``learning_starts`` (untimed), logging to nowhere; its demos
+    are ``demos`` if given (the same config's, recorded once for several models), else recorded here."""
     import torch as th
     from stable_baselines3.common.logger import configure
 
@@ -78,7 +79,8 @@ def build(config: Any, steps: int, method: str = "V", cadence: str = "official",
     if "progressive_schedule" in config.hyperparams:  # keep alpha moving within the short run
         config = config.with_hyperparams(progressive_schedule=dict(unit="env_steps", stable_steps=steps // 5,
                                                                    growth_steps=steps // 2))
-    demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)
+    if demos is None:
+        demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)
     model = config.build_model(0, demos, verbose=0)
     model.set_logger(configure(None, []))
     model.learn(learning_starts)

@@ -109,11 +109,12 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
                          f"rollouts ({rollout} env steps each); pick --steps as a multiple of {rollout * rounds}")
     config = ExperimentConfig.from_yaml(CONFIG).replace(env_id=task)
     models, setup = {}, {}
+    demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)  # the layouts' demos are the same
     for encoder in encoders:
         policy_kwargs = {**config.hyperparams.get("policy_kwargs", {}), **ENCODERS[encoder]}
         t0 = time.perf_counter()
         models[encoder] = build(config.with_hyperparams(policy_kwargs=policy_kwargs), steps, method, "official",
-                                learning_starts=learning_starts, demos_per_instance=demos_per_instance)
+                                learning_starts=learning_starts, demos=demos)
         setup[encoder] = time.perf_counter() - t0
     th.set_num_threads(threads)  # build() set one
     venv = config.make_train_venv(seed=1)  # its own envs: the model's episodes stay whole

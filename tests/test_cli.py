@@ -212,7 +212,7 @@ def test_unknown_algo_is_refused(tmp_path, capsys):
 TINY_LONG = (
     "GASIL-FastDrawer-v0:\n"
     "  env_kwargs: {obs_mode: state, n_train: 3, n_heldout: 1}\n"
-    "  n_envs: 2\n  n_timesteps: 1600\n  policy: MlpPolicy\n"
+    "  n_envs: 2\n  n_timesteps: 800\n  policy: MlpPolicy\n"
     "  demos: {episodes_per_instance: 1}\n"
     "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 3000,\n"
     "                slot_capacity: 300, policy_kwargs: {net_arch: [32]},\n"
@@ -243,14 +243,14 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     assert "interrupted at" in err and "--resume" in err
     last = latest_checkpoint(run / "checkpoints")
     manifest = read_manifest(last)
-    assert 200 <= manifest["num_timesteps"] < 1600 and not manifest["envs_saved"]
+    assert 200 <= manifest["num_timesteps"] < 800 and not manifest["envs_saved"]
     assert not (run / "results.json").exists()
     res = subprocess.run([sys.executable, "-m", "sb3_gasil.cli", "train", "--resume", str(run)], capture_output=True,
                          text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert f"resuming from {last} at {manifest['num_timesteps']} of 1600 steps" in res.stdout
+    assert f"resuming from {last} at {manifest['num_timesteps']} of 800 steps" in res.stdout
     results = json.loads((run / "results.json").read_text())
-    assert results["method"] == "V" and results["timesteps"] == 1600
+    assert results["method"] == "V" and results["timesteps"] == 800
     run_info = json.loads((run / "run.json").read_text())
     assert run_info["method"] == "V" and run_info["seed"] == 0
 

@@ -270,6 +270,16 @@ def test_tsne_input_takes_demo_and_pushed_samples_of_either_observation_kind(obs
     assert np.isfinite(np.asarray(tsne["demo"]["features"] + tsne["self"]["features"])).all()
 
 
+def test_a_finished_runs_config_is_the_one_it_was_built_from(tiny_config):
+    """What the later looks at a run (reevaluate, expert_gap) rebuild: its overrides too, env ones included."""
+    result = {"config": str(tiny_config), "overrides": {"env_kwargs.n_heldout": 1, "gamma": 0.9}}
+    exp = paper_regime.run_config(result)
+    assert exp.env_kwargs["n_heldout"] == 1 and exp.hyperparams["gamma"] == 0.9
+    # A recorded resolution wins over the file, which may have changed since.
+    recorded = {"config": str(tiny_config), "overrides": {}, "settings": exp.to_dict()[exp.env_id]}
+    assert paper_regime.run_config(recorded) == exp != paper_regime.run_config({"config": str(tiny_config)})
+
+
 def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(finished_runs, tmp_path):
     from benchmarks import reevaluate
 
