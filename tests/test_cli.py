@@ -156,7 +156,7 @@ def test_mobile_configs_train_method_i_a_few_steps_through_the_cli(tmp_path, nam
     scene rebuilds (every instance of both splits, twice: about 0.37 s a reset), hence slow; test_zoo runs the
     same configs' training in the default run."""
     (env_id, settings), = yaml.safe_load((ROOT / "zoo_configs" / name).read_text()).items()
-    assert settings["env_kwargs"]["robot"] == "mobile" and settings["method"] == "I"
+    assert settings["env_kwargs"]["robot"] == "mobile"
     iid, action_dim = MOBILE_CONFIGS[name]
     demos = tmp_path / "demos.h5"
     env_kwargs = [f"{k}={v}" for k, v in settings["env_kwargs"].items()]
@@ -168,8 +168,8 @@ def test_mobile_configs_train_method_i_a_few_steps_through_the_cli(tmp_path, nam
     cfg = tmp_path / name
     cfg.write_text(yaml.safe_dump({env_id: settings}))
     run = tmp_path / "run"
-    assert main(["train", "--config", str(cfg), "--demos", str(demos), "--total-timesteps", "200", "--eval-freq",
-                 "100000", "--out", str(run)]) == 0
+    assert main(["train", "--config", str(cfg), "--method", "I", "--demos", str(demos), "--total-timesteps", "200",
+                 "--eval-freq", "100000", "--out", str(run)]) == 0
     results = json.loads((run / "results.json").read_text())
     assert results["method"] == "I" and results["timesteps"] == 200 and results["gradient_updates"] > 0
     assert 0.0 <= results["success_heldout"] <= 1.0 and 0.0 <= results["success_train"] <= 1.0

@@ -97,8 +97,8 @@ def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, ac
     """Method I on the mobile robots as shipped, sized down (test_cli runs them through ``sb3-gasil train``)."""
     from sb3_gasil.demos import record_expert_demos
 
-    shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name)
-    assert shipped.env_kwargs["robot"] == "mobile" and shipped.method == "I"
+    shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).with_method("I")
+    assert shipped.env_kwargs["robot"] == "mobile"
     config = shipped.replace(n_envs=1).with_hyperparams(learning_starts=60, batch_size=16, disc_batch_size=16,
                                                         buffer_size=1000, disc_train_freq=[1, "episode"])
     demos = record_expert_demos(config.make_env(), 1, instance_ids=[instance])
@@ -111,7 +111,8 @@ def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, ac
 POINTCLOUD_PROFILES = ("fastdrawer_pointcloud.yml", "opencabinetdrawer.yml", "opencabinetdrawer_balanced.yml",
                        "opencabinetdrawer_mobile_pointcloud.yml", "opencabinetdrawer_no_velocities.yml",
                        "opencabinetdrawer_noisy_demos.yml", "opencabinetdrawer_tcp.yml",
-                       "opencabinetdrawer_tcp_no_velocities.yml", "pushchair_mobile.yml")
+                       "opencabinetdrawer_tcp_no_velocities.yml", "pushchair_mobile.yml",
+                       "opencabinetdoor_mobile_pointcloud.yml", "movebucket_mobile_pointcloud.yml")
 
 
 def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():

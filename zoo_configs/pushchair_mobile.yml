@@ -1,24 +1,27 @@
-# GASIL-PushChair-v0 on its default robot, the dual-arm mobile Panda (robot: mobile; two Pandas on
-# one holonomic base that starts 0.9-1.3 m behind the chair; 11-D actions; the goal 0.5-1.0 m beyond
-# the chair: random actions solved none of 204 episodes), Method I (GAIL + SAC) on mesh-sampled point clouds
-# (256 points, K = 2 masks: seat and back; robot state 58-D: 21 joint positions, base x, y, yaw
-# first, 21 velocities, both TCP poses, the goal's x, y), sized for a CPU as
-# zoo_configs/opencabinetdrawer.yml is for the fixed Panda's drawers, at the authors' ratios: 8 envs
-# x train_freq 8 = 64 env steps per iteration, 4 SAC updates, one D phase (5 updates) per >= 8
-# finished episodes. The expert needs about 80 of the 150 steps, so 10 demos per instance (26
-# training chairs) are about 21k transitions. (obs_mode: state gives 51-D: joints, velocities, the
-# goal, the chair's pose; zoo_configs/opencabinetdrawer_mobile.yml shows settings for state.)
+# GASIL-PushChair-v0 on its default robot, the dual-arm mobile Panda (robot: mobile; two Pandas on one
+# holonomic base that starts 0.9-1.3 m behind the chair; 11-D actions: per arm 3 + gripper, then the base's 3;
+# the goal 0.5-1.0 m beyond the chair: random actions solved none of 204 episodes), Method V from
+# the point-cloud observation of the mobile drawer's config (zoo_configs/opencabinetdrawer_mobile_pointcloud.yml,
+# which says why): 256 part-balanced mesh points (the seat and the back on the masks) measured from the mean of
+# the two TCPs, and a state without joint velocities (21 joint positions, base x, y, yaw first, both TCP poses,
+# the goal's x, y). Networks and cadence as the drawer's: 8 envs x train_freq 8 = 64 env steps per iteration,
+# 4 SAC updates, one D phase (5 updates) per >= 8 finished episodes. The expert needs about 80 of the 150
+# steps, so 10 demos per instance (26 training chairs) are about 21k transitions. (obs_mode: state gives 51-D:
+# joints, velocities, the goal, the chair's pose; zoo_configs/opencabinetdrawer_mobile.yml shows settings for
+# state.)
 GASIL-PushChair-v0:
   env_kwargs:
     robot: mobile
     source: mesh
     n_points: 256
-    sampling: area              # pinned: the results quoted for this config were made with the area draw
+    sampling: balanced          # 171 of the 256 points on the seat and the back, each at least 11
+    robot_velocities: false     # state: qpos (21) + both TCP poses (14) + the goal (2), no qvel
+    point_origin: tcp           # each point minus the mean of the two TCPs' positions
     reward_mode: sparse         # ManiSkill's default is normalized_dense; GAILSAC ignores it, SACfD needs sparse
   n_envs: 8
   vec_env: dummy              # subproc runs each SAPIEN scene in its own process
   n_timesteps: 200000
-  method: I                   # --method picks another; II and V grow the point-cloud D
+  method: V                   # the full method; --method (or the study) picks another
   policy: PointCloudPolicy
   demos:
     episodes_per_instance: 10
@@ -39,6 +42,10 @@ GASIL-PushChair-v0:
     disc_learning_rate: 5.0e-4
     disc_weight_decay: 5.0e-6
     disc_reward_form: logit     # episodes end at success: -log D would pay for putting it off
+    progressive_schedule:
+      unit: env_steps
+      stable_steps: 42000
+      growth_steps: 64000
     policy_kwargs:
       net_arch: [128, 128]
       # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates
@@ -62,6 +69,6 @@ GASIL-PushChair-v0:
   sacfd:
     demo_ratio: 0.5
   bc:
-    n_updates: 20000
+    n_updates: 10000           # as the drawer's
   eval:
     episodes_per_instance: 2
