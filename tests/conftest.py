@@ -1,16 +1,29 @@
-"""Shared fixtures: small FastDrawer categories and demos recorded on the spot."""
+"""Shared fixtures: small FastDrawer categories and demos recorded on the spot; the suite's process layout."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
-import gymnasium as gym
-import numpy as np
-import pytest
+# Under pytest-xdist (make test) each worker's torch, and the processes it starts (the CLI, notebook kernels, study
+# workers), gets its share of the cores: torch's default of every core in every worker would put several threads
+# on each core, which slows torch's parallel loops many times over.
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
+    _threads = str(max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+    for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_name, _threads)
 
-import sb3_gasil  # noqa: F401  (registers envs and policy aliases)
-from sb3_gasil.demos import DemoDataset, record_expert_demos, save_demos
-from sb3_gasil.envs import FAST_DRAWER_ID
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+import sb3_gasil  # noqa: E402,F401  (registers envs and policy aliases)
+from sb3_gasil.demos import DemoDataset, record_expert_demos, save_demos  # noqa: E402
+from sb3_gasil.envs import FAST_DRAWER_ID  # noqa: E402
+
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
+    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 SMALL_STATE = dict(obs_mode="state", n_train=4, n_heldout=2)
 SMALL_CLOUD = dict(obs_mode="pointcloud", n_points=96, n_train=4, n_heldout=2)
@@ -45,3 +58,14 @@ def state_demo_file(state_demos: DemoDataset, tmp_path: Path) -> Path:
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+# The files that take longest (pytest --durations), run first: make test hands whole files to its workers in
+# collection order, and a long file dealt out last would leave one worker running it alone.
+LONGEST_FIRST = ("test_cli.py", "test_bench_harness.py", "test_notebooks.py", "test_maniskill_pointcloud.py",
+                 "test_tuning_postgres.py", "test_paper_regime.py", "test_maniskill_tasks.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order
