@@ -139,3 +139,16 @@ def test_the_robot_frame_turns_points_and_state_with_the_base():
         else:
             np.testing.assert_allclose(obs["robot"]["xyz"], obs["tcp"]["xyz"], atol=1e-6)
             np.testing.assert_allclose(obs["robot"]["state"], obs["tcp"]["state"], atol=1e-6)
+
+
+def test_without_the_fingers_the_state_leaves_out_fetchs_two_finger_joints():
+    obs = {}
+    for fingers in (True, False):
+        env = make_env("GASIL-OpenCabinetDrawer-v0", source="mesh", n_points=64, robot="fetch", robot_velocities=False,
+                       robot_fingers=fingers)
+        obs[fingers] = env.reset(seed=3)[0]["state"]
+        env.close()
+    # qpos: base 3, torso, head pan, shoulder pan, head tilt, 6 more arm joints, then the two fingers; the TCP pose
+    assert obs[True].shape == (22,) and obs[False].shape == (20,)
+    np.testing.assert_array_equal(obs[False], np.r_[obs[True][:13], obs[True][15:]])
+    np.testing.assert_allclose(obs[True][13:15], [0.04, 0.04], atol=0.011)  # open fingers at the reset

@@ -193,14 +193,14 @@ class CategoryTaskEnv(BaseEnv):
         return qpos + noise
 
     # --- observations ------------------------------------------------------
-    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
+    def robot_state(self, velocities: bool = True, frame: str = "world", fingers: bool = True) -> torch.Tensor:
         """Proprioception of every arm: joint positions, joint velocities (unless ``velocities=False``), TCP
-        pose; ``(B, D)``. ``frame="robot"`` gives them in the robot base's frame
-        (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
+        pose; ``(B, D)``. ``frame="robot"`` gives them in the robot base's frame, ``fingers=False`` without the
+        finger joints (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
         agents = getattr(self.agent, "agents", [self.agent])
         parts = []
         for agent in agents:
-            parts += robot_parts(agent.robot, [agent.tcp], velocities, frame)
+            parts += robot_parts(agent.robot, [agent.tcp], velocities, frame, fingers)
         return torch.cat(parts, dim=-1).float()
 
     def robot_base_pose(self) -> torch.Tensor:

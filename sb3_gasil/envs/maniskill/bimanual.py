@@ -146,10 +146,10 @@ class _TwoArmEnv(CategoryTaskEnv):
         """``(B, 3)``: the mobile base's ``(x, y, yaw)``."""
         return self.agent.robot.get_qpos()[:, :3]
 
-    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
+    def robot_state(self, velocities: bool = True, frame: str = "world", fingers: bool = True) -> torch.Tensor:
         if not self.mobile:
-            return super().robot_state(velocities, frame)
-        return torch.cat(robot_parts(self.agent.robot, self.tcp_links(), velocities, frame), dim=-1).float()
+            return super().robot_state(velocities, frame, fingers)
+        return torch.cat(robot_parts(self.agent.robot, self.tcp_links(), velocities, frame, fingers), dim=-1).float()
 
     def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self.compute_dense_reward(obs, action, info) / 5.0
@@ -192,12 +192,12 @@ class PushChairEnv(_TwoArmEnv):
             _place_at_rest(self.chair, env_idx, ps, qs)
             self._reset_arms(len(env_idx), [self._batched_episode_rng[i] for i in env_idx.tolist()])
 
-    def robot_state(self, velocities: bool = True, frame: str = "world") -> torch.Tensor:
+    def robot_state(self, velocities: bool = True, frame: str = "world", fingers: bool = True) -> torch.Tensor:
         goal = self.goal[:, :2]
         if frame == "robot":  # the goal from the base, along its heading
             base = self.robot_base_pose()
             goal = turn_into(goal - base[:, :2], base[:, 2])
-        return torch.cat([super().robot_state(velocities, frame), goal], dim=-1)
+        return torch.cat([super().robot_state(velocities, frame, fingers), goal], dim=-1)
 
     def chair_xy(self) -> torch.Tensor:
         return self.chair.pose.p[:, :2]

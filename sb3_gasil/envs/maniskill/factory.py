@@ -73,12 +73,13 @@ def task_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs_mode: str, pointcloud_seed: int,
                      sampling: str = BALANCED, point_origin: str = WORLD, robot_velocities: bool = True,
-                     **env_kwargs: Any) -> gym.Env:
+                     robot_fingers: bool = True, **env_kwargs: Any) -> gym.Env:
     """``gym.make(env_id)`` with ``num_envs`` scenes -> (flattened actions for several arms) ->
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out.
 
     ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`), ``point_origin`` its
-    ``origin`` (``"world"``, ``"tcp"`` or ``"robot"``), ``robot_velocities`` its ``velocities``."""
+    ``origin`` (``"world"``, ``"tcp"`` or ``"robot"``), ``robot_velocities`` its ``velocities``, ``robot_fingers``
+    its ``fingers``."""
     check_sampling(sampling)
     check_origin(point_origin)
     sim_obs_mode = "state" if obs_mode == "state" else ("pointcloud" if source == "camera" else "none")
@@ -87,14 +88,14 @@ def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs
         env = FlattenActionSpaceWrapper(env)
     if obs_mode == "pointcloud":
         env = PointCloudObservationWrapper(env, source=source, n_points=n_points, seed=pointcloud_seed, sampling=sampling,
-                                           origin=point_origin, velocities=robot_velocities)
+                                           origin=point_origin, velocities=robot_velocities, fingers=robot_fingers)
     return env
 
 
 def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir: Optional[str] = None,
              trajectory_name: Optional[str] = None, pointcloud_seed: int = 0, obs_mode: str = "pointcloud",
              sampling: str = BALANCED, point_origin: str = WORLD, robot_velocities: bool = True,
-             **env_kwargs: Any) -> gym.Env:
+             robot_fingers: bool = True, **env_kwargs: Any) -> gym.Env:
     """A ManiSkill task with point-cloud (or flat privileged-state) observations, ready for Stable-Baselines3.
 
     Chain: :func:`make_batched_env` with one scene -> (``RecordEpisode`` when ``record_dir`` is given)
@@ -113,6 +114,9 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     :param robot_velocities: the point-cloud observation's ``state`` holds the joint velocities (the default);
         ``False`` leaves them out (joint positions and TCP poses, plus a task's goal), so that a policy cannot
         copy its own last motion from them (docs/pointcloud_sampling.md, "The copycat")
+    :param robot_fingers: the ``state`` holds the gripper's finger joints (the default); ``False`` leaves them out
+        (in demos the fingers move only once the gripper is told to close, so a policy can take a finger's first
+        twitch for that order)
     :param obs_mode: ``"pointcloud"`` (the project's layout) or ``"state"``: ManiSkill's flat state
         vector (robot qpos, qvel, TCP pose and the task's privileged extras: for the cabinets the
         target part's pose, the handle position, the TCP-to-handle vector and the open fraction),
@@ -128,7 +132,7 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
         raise ValueError(f"obs_mode: expected one of {OBS_MODES}, got {obs_mode!r}")
     env_kwargs.setdefault("sim_backend", "physx_cpu")
     env = make_batched_env(env_id, 1, source, n_points, obs_mode, pointcloud_seed, sampling, point_origin,
-                           robot_velocities, **env_kwargs)
+                           robot_velocities, robot_fingers, **env_kwargs)
     if record_dir is not None:
         env = RecordEpisode(
             env, output_dir=record_dir, save_trajectory=True, trajectory_name=trajectory_name, save_video=False,

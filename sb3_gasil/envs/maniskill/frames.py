@@ -9,7 +9,7 @@ heading, and no world pose of the base at all (it tells nothing about where the 
 A base is planar: ``(x, y, yaw)`` about the world's z axis. A mobile robot's comes from its three virtual root
 joints (:data:`BASE_JOINTS`, as ManiSkill's Fetch and the project's dual-arm base name them), composed with its
 root link's pose; a fixed robot's is its root link's pose (the fixed Panda's is the world's origin, so its
-robot frame is the world frame).
+robot frame is the world frame). :func:`robot_parts` is a robot's proprioception in either frame.
 """
 
 from __future__ import annotations
@@ -75,29 +75,30 @@ def pose_in_base(raw_pose: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
     return torch.cat([turn_into(p, base[:, 2]), _quat_mul(undo_yaw, raw_pose[:, 3:].float())], dim=-1)
 
 
-def robot_parts(robot: Any, tcp_links: Sequence[Any], velocities: bool, frame: str) -> list[torch.Tensor]:
+def finger_joint_indices(robot: Any) -> list[int]:
+    """Where ``robot``'s gripper finger joints (every active joint with ``finger`` in its name) sit in its qpos."""
+    return [i for i, joint in enumerate(robot.get_active_joints()) if "finger" in joint.name]
+
+
+def robot_parts(robot: Any, tcp_links: Sequence[Any], velocities: bool, frame: str,
+                fingers: bool = True) -> list[torch.Tensor]:
     """One robot's proprioception: joint positions, joint velocities (unless not ``velocities``), each TCP's pose.
 
     In the ``"world"`` frame as the simulator gives them. In the ``"robot"`` frame a mobile base's world ``x, y,
     yaw`` leave the joint positions, its velocities are given along its heading (forward, leftward, turn rate),
-    and each TCP pose is relative to the base (:func:`pose_in_base`).
+    and each TCP pose is relative to the base (:func:`pose_in_base`). Without ``fingers`` the gripper's finger
+    joints leave the positions and velocities: in demos the fingers move only once the gripper is told to close,
+    so a policy that sees them can take a finger's first twitch for the order to close.
     """
     qpos = robot.get_qpos().float()
     qvel = robot.get_qvel().float()
-    if frame != "robot":
-        return [qpos, *([qvel] if velocities else []), *[link.pose.raw_pose.float() for link in tcp_links]]
-    base = base_pose(robot)
-    idx = base_joint_indices(robot)
-    parts = []
-    if idx is None:
-        parts.append(qpos)
-    else:
-        keep = [i for i in range(qpos.shape[-1]) if i not in idx]
-        parts.append(qpos[:, keep])
-    if velocities:
-        if idx is not None:
-            qvel = qvel.clone()
-            qvel[:, idx[:2]] = turn_into(qvel[:, idx[:2]], base[:, 2])
-        parts.append(qvel)
-    parts += [pose_in_base(link.pose.raw_pose, base) for link in tcp_links]
-    return parts
+    base, idx = (base_pose(robot), base_joint_indices(robot)) if frame == "robot" else (None, None)
+    if velocities and base is not None and idx is not None:
+        qvel = qvel.clone()
+        qvel[:, idx[:2]] = turn_into(qvel[:, idx[:2]], base[:, 2])
+    fingers_out = set() if fingers else set(finger_joint_indices(robot))
+    qpos = qpos[:, [i for i in range(qpos.shape[-1]) if i not in fingers_out | set(idx or ())]]
+    qvel = qvel[:, [i for i in range(qvel.shape[-1]) if i not in fingers_out]]
+    parts = [qpos, *([qvel] if velocities else [])]
+    return parts + [link.pose.raw_pose.float() if base is None else pose_in_base(link.pose.raw_pose, base)
+                    for link in tcp_links]

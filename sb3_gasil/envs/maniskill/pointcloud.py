@@ -44,16 +44,16 @@ WORLD, TCP, ROBOT = "world", "tcp", "robot"
 ORIGINS = (WORLD, TCP, ROBOT)
 
 
-def robot_state(env: Any, velocities: bool = True, frame: str = WORLD) -> torch.Tensor:
+def robot_state(env: Any, velocities: bool = True, frame: str = WORLD, fingers: bool = True) -> torch.Tensor:
     """Proprioception ``(B, D)``: the env's ``robot_state()`` if it has one, else qpos, qvel and TCP pose of each arm;
-    with ``velocities=False`` no joint velocities; ``frame="robot"``: in the robot base's frame
-    (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
+    with ``velocities=False`` no joint velocities; ``frame="robot"``: in the robot base's frame; ``fingers=False``:
+    no finger joints (:func:`~sb3_gasil.envs.maniskill.frames.robot_parts`)."""
     if hasattr(env, "robot_state"):
-        return env.robot_state(velocities=velocities, frame=frame)
+        return env.robot_state(velocities=velocities, frame=frame, fingers=fingers)
     agents = getattr(env.agent, "agents", [env.agent])
     parts = []
     for agent in agents:
-        parts += robot_parts(agent.robot, [agent.tcp] if hasattr(agent, "tcp") else [], velocities, frame)
+        parts += robot_parts(agent.robot, [agent.tcp] if hasattr(agent, "tcp") else [], velocities, frame, fingers)
     return torch.cat(parts, dim=-1).float()
 
 
@@ -242,11 +242,13 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         ``"robot"`` (from the TCP, along the robot base's heading; the state in the base's frame)
     :param velocities: the state holds the joint velocities (``False``: joint positions and TCP poses only; a
         policy that sees its own last motion in them can copy it instead of reading the scene)
+    :param fingers: the state holds the gripper's finger joints (``False``: without them; a policy can take a
+        finger's first twitch, which in demos follows the order to close, for that order)
     """
 
     def __init__(self, env: gym.Env, source: str = "mesh", n_points: int = 1200,
                  parts: Optional[Callable[[Any], list[TaskPart]]] = None, pool_factor: int = 4, seed: int = 0,
-                 sampling: str = BALANCED, origin: str = WORLD, velocities: bool = True) -> None:
+                 sampling: str = BALANCED, origin: str = WORLD, velocities: bool = True, fingers: bool = True) -> None:
         super().__init__(env)
         if source not in SOURCES:
             raise ValueError(f"source: expected one of {SOURCES}, got {source!r}")
@@ -259,6 +261,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         self.sampling = check_sampling(sampling)
         self.origin = check_origin(origin)
         self.velocities = bool(velocities)
+        self.fingers = bool(fingers)
         self._seed = int(seed)
         self._gen = torch.Generator(device=base.device).manual_seed(self._seed)
         self.point_draw = PointDraw(self.n_points, self.sampling, self._gen)
@@ -268,7 +271,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
         if self.origin != WORLD:
             tcp_origin(base)  # fails now, not at the first step, for a robot without a TCP
         self._frame = ROBOT if self.origin == ROBOT else WORLD
-        state_dim = int(robot_state(base, self.velocities, self._frame).shape[-1])
+        state_dim = int(robot_state(base, self.velocities, self._frame, self.fingers).shape[-1])
         n_masks = int(getattr(base, "N_MASKS", 2))
         self.layout = PointCloudLayout(self.n_points, n_masks, state_dim)
         self.single_observation_space = self.layout.space()
@@ -310,5 +313,5 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
             XYZ_KEY: xyz,
             RGB_KEY: rgb.to(device),
             MASK_KEY: masks,
-            STATE_KEY: robot_state(base, self.velocities, self._frame).to(device),
+            STATE_KEY: robot_state(base, self.velocities, self._frame, self.fingers).to(device),
         }

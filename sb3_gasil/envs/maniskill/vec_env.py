@@ -152,14 +152,16 @@ class ManiSkillVecEnv(VecEnv):
 
 def make_vec_env(env_id: str, num_envs: int, source: str = "mesh", n_points: int = 1200, obs_mode: str = "pointcloud",
                  sim_backend: str = "physx_cuda", pointcloud_seed: int = 0, sampling: str = "balanced",
-                 point_origin: str = "world", robot_velocities: bool = True, **env_kwargs: Any) -> ManiSkillVecEnv:
+                 point_origin: str = "world", robot_velocities: bool = True, robot_fingers: bool = True,
+                 **env_kwargs: Any) -> ManiSkillVecEnv:
     """``num_envs`` scenes of ``env_id`` in one batched simulation, as one SB3 VecEnv.
 
     Each scene holds its own instance (drawn at build, kept for the run: ``reconfiguration_freq=0``).
     Needs ManiSkill's GPU backend for ``num_envs > 1``. ``sampling`` picks the point-sampling rule
-    (:mod:`sb3_gasil.point_sampling`), ``point_origin`` where the points are measured from (``"world"``, ``"tcp"``),
-    ``robot_velocities`` whether the state holds the joint velocities.
+    (:mod:`sb3_gasil.point_sampling`), ``point_origin`` where the points are measured from (``"world"``, ``"tcp"``,
+    ``"robot"``), ``robot_velocities`` and ``robot_fingers`` whether the state holds the joint velocities and the
+    finger joints.
     """
     env = make_batched_env(env_id, num_envs, source, n_points, obs_mode, pointcloud_seed, sampling, point_origin,
-                           robot_velocities, sim_backend=sim_backend, **env_kwargs)
+                           robot_velocities, robot_fingers, sim_backend=sim_backend, **env_kwargs)
     return ManiSkillVecEnv(env)
