@@ -188,8 +188,9 @@ def plot(summary: dict[str, Any], path: Path) -> None:
                 ax.plot(curves[0][:n, 0], ys, marker="o", ms=3, label=f"{method} + term")
         ax.set_title(task)
         ax.set_xlabel("env steps")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     np.atleast_1d(axes)[0].set_ylabel("held-out success (det)")
-    np.atleast_1d(axes)[-1].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
