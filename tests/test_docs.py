@@ -16,7 +16,7 @@ def test_the_site_builds_without_warnings_and_the_gailsac_page_lists_expert_demo
     gailsac = (out / "api" / "gailsac.html").read_text()
     assert "expert_demos" in gailsac and "sb3_gasil.gail_sac.GAILSAC" in gailsac
     for page in ("install", "main_job", "quickstart", "methods", "demos", "maniskill_tasks", "experiments",
-                 "checkpoints", "faults", "vulkan", "results/benchmarks", "results/paper_regime", "results/sapien",
+                 "checkpoints", "faults", "vulkan", "results/benchmarks", "results/paper_regime", "results/sapien", "results/four_tasks",
                  "api/zoo", "api/demos", "api/envs"):
         assert (out / f"{page}.html").is_file(), page
     assert "ExperimentConfig" in (out / "api" / "zoo.html").read_text()
