@@ -26,6 +26,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
+from sb3_gasil.arguments import check_arguments
 from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
 from sb3_gasil.policies import PointCloudPolicy
@@ -66,6 +67,7 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         device: Union[th.device, str] = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        check_arguments(BC, {k: v for k, v in locals().items() if k not in ("self", "__class__")})
         super().__init__(policy, env, learning_rate, policy_kwargs=policy_kwargs, verbose=verbose, device=device,
                          seed=seed, support_multi_env=True, supported_action_spaces=(spaces.Box,))
         if batch_size < 1:

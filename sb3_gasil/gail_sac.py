@@ -25,6 +25,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
+from sb3_gasil.arguments import check_arguments
 from sb3_gasil.gail import GAIL_ARGS, METHODS, AdversarialImitationMixin, DemoSource, DiscTrainFreq
 from sb3_gasil.policies import PointCloudPolicy
 
@@ -165,6 +166,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         _init_setup_model: bool = True,
     ) -> None:
         passed = locals()  # the arguments (no other local exists yet)
+        check_arguments(GAILSAC, {k: v for k, v in passed.items() if k != "self"})
         self._init_adversarial(**{name: passed[name] for name in GAIL_ARGS})
         SAC.__init__(self, policy, env, **{name: passed[name] for name in _SAC_ARGS}, _init_setup_model=False)  # type: ignore[arg-type]
         if _init_setup_model:

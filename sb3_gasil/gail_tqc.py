@@ -12,6 +12,7 @@ from sb3_contrib import TQC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_gasil.arguments import check_arguments
 from sb3_gasil.gail import GAIL_ARGS, AdversarialImitationMixin, DemoSource
 
 
@@ -33,6 +34,8 @@ class GAILTQC(AdversarialImitationMixin, TQC):
         **kwargs: Any,
     ) -> None:
         gail_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in GAIL_ARGS}
+        check_arguments(AdversarialImitationMixin._init_adversarial, {"expert_demos": expert_demos, **gail_kwargs})
+        check_arguments(TQC, kwargs, skip=("self", "policy", "env", "_init_setup_model"))
         self._init_adversarial(expert_demos=expert_demos, **gail_kwargs)
         TQC.__init__(self, policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:

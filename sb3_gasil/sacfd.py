@@ -36,6 +36,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_gasil.arguments import check_arguments
 from sb3_gasil.atomic import AtomicSaveMixin
 from sb3_gasil.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
 from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
@@ -85,6 +86,7 @@ class SACfD(AtomicSaveMixin, SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        check_arguments(SACfD, {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")} | kwargs)
         if not 0.0 <= demo_ratio <= 1.0:
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
         check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size,

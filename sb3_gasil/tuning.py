@@ -86,6 +86,51 @@ def sample_bc_params(trial: optuna.Trial) -> dict[str, Any]:
     }
 
 
+def check_search_space(config: ExperimentConfig, sampler: Callable[[optuna.Trial], dict[str, Any]]) -> int:
+    """Every value a search space can give, checked against the config before a trial runs.
+
+    The sampler is run once on a throwaway in-memory study, which names its distributions; then each
+    categorical choice, and each end of a numeric range, is given to the sampler again through an
+    :class:`optuna.trial.FixedTrial` (the other parameters kept), and what it returns goes through
+    :meth:`~sb3_gasil.zoo.ExperimentConfig.with_overrides`, which checks it. A value that opens a branch of the
+    space with parameters of its own has those parameters drawn from the first sample where they exist.
+
+    :returns: the number of combinations checked
+    :raises ConfigError: naming the parameter and the value the config refuses
+    """
+    from sb3_gasil.zoo import ConfigError
+
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # no "new study created" line for the throwaway study
+    try:
+        probe = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    finally:
+        optuna.logging.set_verbosity(verbosity)
+    sampled = sampler(probe)
+    base = dict(probe.params)
+    try:
+        config.with_overrides(**sampled)
+    except ConfigError as err:
+        raise ConfigError(f"search space: {', '.join(f'{k}={v!r}' for k, v in base.items())}: {err}") from None
+    checked = 1
+    for name, dist in probe.distributions.items():
+        if isinstance(dist, optuna.distributions.CategoricalDistribution):
+            values = list(dist.choices)
+        else:
+            values = [dist.low, dist.high]  # type: ignore[attr-defined]
+        for value in values:
+            try:
+                sampled = sampler(optuna.trial.FixedTrial({**base, name: value}))
+            except ValueError:  # a branch whose parameters the first sample did not draw
+                continue
+            try:
+                config.with_overrides(**sampled)
+            except ConfigError as err:
+                raise ConfigError(f"search space: {name}={value!r}: {err}") from None
+            checked += 1
+    return checked
+
+
 class TrialEvalCallback(BaseCallback):
     """Every ``eval_freq`` env steps, report held-out success to the trial and stop if Optuna prunes it.
 
@@ -138,7 +183,8 @@ def make_objective(
     :param n_timesteps: budget per trial (default: the config's; for BC, gradient updates)
     :param eval_freq: env steps (BC: gradient updates) between intermediate evaluations (Optuna's pruning points)
     :param episodes_per_instance: evaluation episodes per held-out instance
-    :param sampler: maps a trial to the model's keyword arguments (default: :func:`search_space` of the config)
+    :param sampler: maps a trial to the model's keyword arguments (default: :func:`search_space` of the config);
+        every value it can give is checked first (:func:`check_search_space`)
 
     A trial whose training produces a non-finite number (:class:`~sb3_gasil.guards.NonFiniteError`)
     is pruned, with the error as its ``diverged`` user attribute, rather than ending the study.
@@ -151,6 +197,7 @@ def make_objective(
 
     budget = int(n_timesteps or config.budget)
     sample = sampler or search_space(config, budget)
+    check_search_space(config, sample)
 
     def objective(trial: optuna.Trial) -> float:
         trial.set_user_attr("worker", f"{socket.gethostname()}:{os.getpid()}")

@@ -72,10 +72,26 @@ def _methods() -> dict[str, dict[str, bool]]:
     return METHODS
 
 
-def _gailsac_args() -> set[str]:
-    from sb3_gasil.gail_sac import GAILSAC
+def _hyperparam_choices() -> dict[str, tuple[Any, ...]]:
+    """The names a ``str`` argument of GAILSAC or SACfD may take (for the frequencies, their unit's)."""
+    from sb3_gasil.bc_term import BC_LOSSES, BC_SOURCES, BC_WEIGHTINGS
+    from sb3_gasil.discriminator import REWARD_FORMS
+    from sb3_gasil.gail import DISC_FREQ_UNITS, SELF_IMITATION_ACTIONS
+    from sb3_gasil.guards import NAN_POLICIES
 
-    return {p for p in inspect.signature(GAILSAC.__init__).parameters if p not in ("self", "policy", "env")}
+    return {"train_freq": DISC_FREQ_UNITS, "disc_train_freq": DISC_FREQ_UNITS, "disc_reward_form": REWARD_FORMS, "nan_policy": NAN_POLICIES, "bc_loss": BC_LOSSES,
+            "bc_weighting": BC_WEIGHTINGS, "bc_source": BC_SOURCES, "self_imitation_actions": SELF_IMITATION_ACTIONS}
+
+
+def _default(cls: type, name: str) -> Any:
+    """The default of keyword ``name`` in the first ``__init__`` up ``cls``'s MRO that has it."""
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is not None:
+            param = inspect.signature(init).parameters.get(name)
+            if param is not None and param.default is not param.empty:
+                return param.default
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,21 +154,26 @@ class ExperimentConfig:
             if not isinstance(value, dict):
                 raise self._fail(key, f"expected a mapping, got {type(value).__name__} {value!r}")
             allowed = _SUB_KEYS.get(key)
-            if allowed is not None and set(value) - allowed:
-                raise self._fail(key, f"unknown keys {sorted(set(value) - allowed)}; known: {sorted(allowed)}")
+            unknown = sorted(set(value) - allowed) if allowed is not None else []
+            if unknown:
+                raise self._fail(f"{key}.{unknown[0]}", f"unknown key (unknown: {unknown}); known: {sorted(allowed or ())}")
         for key in ("n_envs", "n_timesteps", "log_interval"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise self._fail(key, f"expected a positive integer, got {value!r}")
         for key, n in (("demos.episodes_per_instance", self.demos.get("episodes_per_instance", 5)),
                        ("eval.episodes_per_instance", self.eval.get("episodes_per_instance", 3)),
-                       ("eval.min_episodes", self.eval.get("min_episodes", 1))):
+                       ("eval.min_episodes", self.eval.get("min_episodes", 1)),
+                       ("eval.freq", self.eval.get("freq", 1))):
             if isinstance(n, bool) or not isinstance(n, int) or n < 1:
                 raise self._fail(key, f"expected a positive integer, got {n!r}")
         noise = self.demos.get("execution_noise", 0.0)
         values = noise if isinstance(noise, list) else [noise]
         if not values or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 0 for v in values):
             raise self._fail("demos.execution_noise", f"expected a standard deviation >= 0 or a list of them, got {noise!r}")
+        for key in ("method", "algo", "vec_env", "policy"):
+            if not isinstance(getattr(self, key), str):
+                raise self._fail(key, f"expected a name, got {getattr(self, key)!r} ({type(getattr(self, key)).__name__})")
         methods = _methods()
         if self.method not in methods:
             raise self._fail("method", f"expected one of {sorted(methods)}, got {self.method!r}")
@@ -162,10 +183,6 @@ class ExperimentConfig:
             raise self._fail("vec_env", f"expected one of {VEC_ENVS}, got {self.vec_env!r}")
         if not isinstance(self.policy, str):
             raise self._fail("policy", f"expected a policy name such as 'PointCloudPolicy', got {self.policy!r}")
-        known = _gailsac_args() - {"expert_demos", "seed", "verbose", "_init_setup_model"}
-        unknown = sorted(set(self.hyperparams) - known)
-        if unknown:
-            raise self._fail(f"hyperparams.{unknown[0]}", f"not an argument of GAILSAC (unknown: {unknown})")
         by_method = sorted(set(self.hyperparams) & set(methods[self.method]))
         if by_method:
             raise self._fail(f"hyperparams.{by_method[0]}", "is set by `method` (Methods I-V); remove it from hyperparams")
@@ -183,6 +200,63 @@ class ExperimentConfig:
                     learning_rate(settings["learning_rate"])
                 except ValueError as err:
                     raise self._fail(f"{block}.learning_rate", str(err)) from None
+        from sb3_gasil.arguments import ArgumentError
+
+        try:
+            self._check_arguments()
+        except ArgumentError as err:
+            raise ConfigError(f"{self.source}: {self.env_id}.{err}") from None
+
+    def _check_arguments(self) -> None:
+        """Every entry of the blocks that become keyword arguments, against what takes it
+        (:func:`sb3_gasil.arguments.check_arguments`): names, types, ranges and choices, nested mappings too."""
+        from sb3_gasil.arguments import ArgumentError, check_arguments, check_value
+        from sb3_gasil.envs import env_arguments
+
+        params, open_ended, env_choices = env_arguments(self.env_id)
+        for block in ("env_kwargs", "eval_env_kwargs"):
+            for key, value in getattr(self, block).items():
+                if key not in params and not open_ended:
+                    raise ArgumentError(f"{block}.{key}: not a keyword of {self.env_id}; it takes {sorted(params)}")
+                check_value(f"{block}.{key}", value, params.get(key, Any), choices=env_choices.get(key))
+        from sb3_gasil.bc import BC
+        from sb3_gasil.gail_sac import GAILSAC
+        from sb3_gasil.sacfd import SACfD
+
+        skip = ("self", "policy", "env", "expert_demos", "seed", "verbose", "_init_setup_model")
+        hyper = _with_schedules(self.hyperparams)
+        check_arguments(GAILSAC, hyper, "hyperparams", skip=skip, choices=_hyperparam_choices())
+        check_arguments(SACfD, _with_schedules(self.sacfd), "sacfd", skip=skip, choices=_hyperparam_choices())
+        check_arguments(BC, _with_schedules({k: v for k, v in self.bc.items() if k != "n_updates"}), "bc", skip=skip)
+        if "n_updates" in self.bc:
+            check_value("bc.n_updates", self.bc["n_updates"], int)
+        algo_class = {"gailsac": GAILSAC, "sacfd": SACfD, "bc": BC}[self.algo]
+        policy_class = algo_class.policy_aliases.get(self.policy)
+        if policy_class is None:
+            raise ArgumentError(f"policy: expected one of {sorted(algo_class.policy_aliases)} for algo {self.algo}, "
+                                f"got {self.policy!r}")
+        policy_kwargs = hyper.get("policy_kwargs") or {}
+        if True:
+            check_arguments(policy_class, policy_kwargs, "hyperparams.policy_kwargs",
+                            skip=("self", "observation_space", "action_space", "lr_schedule"))
+            extractor = policy_kwargs.get("features_extractor_class") or _default(policy_class, "features_extractor_class")
+            if isinstance(extractor, type):
+                from sb3_gasil.torch_layers import HEADS
+
+                check_arguments(extractor, policy_kwargs.get("features_extractor_kwargs") or {},
+                                "hyperparams.policy_kwargs.features_extractor_kwargs",
+                                skip=("self", "observation_space"), choices={"head": HEADS})
+            optimizer = policy_kwargs.get("optimizer_class") or _default(policy_class, "optimizer_class")
+            if isinstance(optimizer, type):
+                check_arguments(optimizer, policy_kwargs.get("optimizer_kwargs") or {},
+                                "hyperparams.policy_kwargs.optimizer_kwargs", skip=("self", "params"))
+        from sb3_gasil.discriminator import Discriminator
+        from sb3_gasil.schedules import UNITS, ProgressiveSchedule
+
+        check_arguments(Discriminator, hyper.get("disc_kwargs") or {}, "hyperparams.disc_kwargs",
+                        skip=("self", "observation_space", "action_space"))
+        check_arguments(ProgressiveSchedule, hyper.get("progressive_schedule") or {}, "hyperparams.progressive_schedule",
+                        choices={"unit": UNITS})
 
     # --- variants -------------------------------------------------------------------------
     def replace(self, **changes: Any) -> ExperimentConfig:

@@ -32,7 +32,7 @@ def _write(tmp_path: Path, settings: dict, env_id: str = "GASIL-FastDrawer-v0") 
     ({"method": "VI"}, r"GASIL-FastDrawer-v0.method: expected one of"),
     ({"vec_env": "ray"}, r"GASIL-FastDrawer-v0.vec_env: expected one of \('dummy', 'subproc'\)"),
     ({"env_kwargs": [1, 2]}, r"GASIL-FastDrawer-v0.env_kwargs: expected a mapping, got list"),
-    ({"demos": {"episodes": 3}}, r"GASIL-FastDrawer-v0.demos: unknown keys \['episodes'\]"),
+    ({"demos": {"episodes": 3}}, r"GASIL-FastDrawer-v0.demos.episodes: unknown key"),
     ({"eval": {"episodes_per_instance": -1}}, r"eval.episodes_per_instance: expected a positive integer, got -1"),
     ({"eval": {"min_episodes": 0}}, r"eval.min_episodes: expected a positive integer, got 0"),
     ({"demos": {"execution_noise": -0.1}}, r"demos.execution_noise: expected a standard deviation >= 0"),
@@ -175,7 +175,7 @@ def test_a_dotted_override_that_names_a_block_sets_that_block(tmp_path):
     # Each block's own checks still apply.
     with pytest.raises(ConfigError, match=r"demos.execution_noise: expected a standard deviation >= 0"):
         config.with_overrides(**{"demos.execution_noise": -1.0})
-    with pytest.raises(ConfigError, match=r"demos: unknown keys \['episodes'\]"):
+    with pytest.raises(ConfigError, match=r"demos.episodes: unknown key"):
         config.with_overrides(**{"demos.episodes": 3})
     with pytest.raises(ConfigError, match=r"demos..x: expected a dotted key with no empty part"):
         config.with_overrides(**{"demos..x": 3})

@@ -50,6 +50,45 @@ def _env_class(env_id: str) -> Optional[type]:
     return entry if isinstance(entry, type) else None
 
 
+def env_arguments(env_id: str) -> tuple[dict[str, Any], bool, dict[str, tuple[Any, ...]]]:
+    """What :func:`make` takes for ``env_id``, for checking a config's ``env_kwargs`` before any env is made.
+
+    :returns: the keyword parameters (name -> annotation) of :func:`make`'s chain for this id (the point-cloud
+        factory and the task's class for a ManiSkill id, the registered class otherwise, ``gym.make``'s own
+        keywords for both), whether it takes other keywords too (an id whose class is not known), and the names a
+        ``str`` parameter may take (``source``, ``obs_mode``, ``split``, ``robot``...)
+    """
+    from sb3_gasil.arguments import accepted
+    from sb3_gasil.envs.category import SPLITS
+
+    params, open_ended = accepted(gym.make, skip=("id", "kwargs"))
+    params.pop("kwargs", None)
+    choices: dict[str, tuple[Any, ...]] = {"split": SPLITS}
+    maniskill = is_maniskill_id(env_id)
+    if maniskill:
+        import sb3_gasil.envs.maniskill  # noqa: F401  (registers the project's tasks with ManiSkill)
+        from sb3_gasil.envs.maniskill.base import CategoryTaskEnv
+        from sb3_gasil.envs.maniskill.factory import OBS_MODES, make_env
+        from sb3_gasil.envs.maniskill.pointcloud import ORIGINS, SOURCES
+        from sb3_gasil.point_sampling import SAMPLINGS
+
+        factory, _ = accepted(make_env, skip=("env_id",))
+        params.update(factory)
+        choices.update(source=SOURCES, obs_mode=OBS_MODES, sampling=SAMPLINGS, point_origin=ORIGINS)
+    if not has_instances(env_id):
+        params["split"] = str  # read and dropped by make
+    cls = _env_class(env_id)
+    if cls is None:
+        return params, True, choices
+    own, open_ended = accepted(cls, skip=("self", "num_envs", "obs_mode") if maniskill else ("self",))
+    params.update({k: v for k, v in own.items() if k not in params})
+    if maniskill and issubclass(cls, CategoryTaskEnv):
+        choices["robot"] = cls.robot_options()
+    elif not maniskill:
+        choices["obs_mode"] = ("pointcloud", "state")
+    return params, open_ended, choices
+
+
 def has_instances(env_id: str) -> bool:
     """Whether ``env_id`` is a category of instances (its env offers ``instance_ids(split)``, like the project's
     tasks), rather than a single task such as ManiSkill's ``PushCube-v1``. An env whose registration names no
@@ -81,6 +120,6 @@ def make(env_id: str, **kwargs: Any) -> gym.Env:
     return SingleInstance(env) if single else env
 
 
-__all__ = ["FAST_DRAWER_ID", "MANISKILL_TASK_IDS", "SINGLE_INSTANCE_ID", "has_instances", "is_maniskill_id", "make",
+__all__ = ["FAST_DRAWER_ID", "env_arguments", "MANISKILL_TASK_IDS", "SINGLE_INSTANCE_ID", "has_instances", "is_maniskill_id", "make",
            "SingleInstance", "CategoryEnv", "DrawerCategory",
            "DrawerInstance", "FastDrawerEnv", "FastDrawerExpert", "ScriptedExpert"]
