@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from sb3_gasil import heap
+from sb3_gasil.errors import DemoFormatError
 from sb3_gasil.zoo import ConfigError, ExperimentConfig
 
 
@@ -100,6 +101,11 @@ def cmd_demos(args: argparse.Namespace) -> int:
     return 0
 
 
+def _with_bad_episode_policy(config: ExperimentConfig, policy: Optional[str]) -> ExperimentConfig:
+    """``--on-bad-episode``: the config's ``demos.on_bad_episode``, for a ``--demos`` file."""
+    return config if policy is None else config.replace(demos={**config.demos, "on_bad_episode": policy})
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     import torch as th
 
@@ -121,6 +127,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 config = config.with_overrides(**_parse_pairs(args.set, "--set"))
             except ConfigError as err:
                 raise SystemExit(f"--set: {err}") from err
+        config = _with_bad_episode_policy(config, args.on_bad_episode)
         seed = args.seed
         out = Path(args.out or f"runs/{config.env_id}_{config.label}_seed{seed}")
     if args.checkpoint_freq and config.algo == "bc":
@@ -147,7 +154,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     config = ExperimentConfig.from_yaml(args.config)
     if args.method:
         config = config.with_method(args.method)
-    demos = load_demos(args.demos) if args.demos else config.record_demos(seed=0)
+    config = _with_bad_episode_policy(config, args.on_bad_episode)
+    demos = load_demos(args.demos, on_bad_episode=config.demos.get("on_bad_episode", "raise")) if args.demos \
+        else config.record_demos(seed=0)
     study = optuna.create_study(
         direction="maximize",
         study_name=args.study_name,
@@ -302,6 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--total-timesteps", type=int, default=None)
     p.add_argument("--demos", default=None, help="a demo .h5; by default demos are recorded first")
+    p.add_argument("--on-bad-episode", choices=["raise", "skip"], default=None,
+                   help="what an episode of the --demos file that cannot be used does: refuse the file (raise, the "
+                        "default) or leave the episode out, named in a warning (skip); the config's demos.on_bad_episode")
     p.add_argument("--demo-cache", default=None, metavar="DIR",
                    help="keep demos recorded on the spot in DIR, and read them there when a run with the same env "
                         "settings, demo count, seed and code recorded them before")
@@ -331,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", default=None, help="an Optuna storage URL, e.g. sqlite:///gasil.db")
     p.add_argument("--study-name", default="sb3-gasil")
     p.add_argument("--demos", default=None)
+    p.add_argument("--on-bad-episode", choices=["raise", "skip"], default=None,
+                   help="what an episode of the --demos file that cannot be used does: refuse the file (raise, the "
+                        "default) or leave the episode out, named in a warning (skip); the config's demos.on_bad_episode")
     p.add_argument("--progress-bar", action="store_true")
     p.set_defaults(func=cmd_tune)
 
@@ -369,8 +384,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     heap.apply(args.heap)
     try:
         return int(args.func(args))
-    except ConfigError as err:
-        # The one place a config error becomes an exit status; the library raises it.
+    except (ConfigError, DemoFormatError) as err:
+        # The one place a config or demo file error becomes an exit status; the library raises it.
         print(f"sb3-gasil {args.command}: {err}", file=sys.stderr)
         return 2
 

@@ -33,6 +33,9 @@ from sb3_gasil.storage import index_obs, stack_obs
 ObsArray = Union[np.ndarray, dict[str, np.ndarray]]
 REQUIRED_KEYS = ("actions", "terminated", "truncated", "obs")
 SUCCESS_CUTS = ("first", "whole")
+BAD_EPISODE_POLICIES = ("raise", "skip")
+SKIP_HINT = (" To load the file's other episodes without it: load_demos(..., on_bad_episode='skip') in Python, "
+             "--on-bad-episode skip on the command line, or demos.on_bad_episode: skip in a config.")
 NO_OBS_HINT = (" (a file recorded with obs_mode='none' holds env states only: replay it into observations with "
                "`sb3-gasil convert-demos`)")
 
@@ -94,8 +97,15 @@ class Trajectory:
                 raise DemoFormatError(source, f"expected {t + 1} observations (T + 1), got {arr.shape[0]}", ep, name)
             if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
                 raise DemoFormatError(source, "expected finite values, found NaN or inf", ep, name)
-        if np.any(self.terminated[:-1]) or np.any(self.truncated[:-1]):
-            raise DemoFormatError(source, "episode ends before its last step", ep, "terminated")
+        early = np.flatnonzero(self.terminated[:-1] | self.truncated[:-1])
+        if len(early):
+            step = int(early[0])
+            if self.terminated[step] and not self.success[step]:
+                raise DemoFormatError(source, f"episode ends before its last step: terminated at step {step} without "
+                                      f"success (ManiSkill's terminated is success or fail: a failure there), and goes "
+                                      f"on to step {t - 1}", ep, "terminated")
+            raise DemoFormatError(source, f"episode ends before its last step (at step {step} of {t})", ep,
+                                  "truncated" if not self.terminated[step] else "terminated")
 
 
 class DemoDataset:
@@ -109,6 +119,8 @@ class DemoDataset:
         if len(trajectories) == 0:
             raise DemoFormatError(source, "expected at least one episode, got none")
         self.source = source
+        #: the episodes :func:`load_demos` left out (``on_bad_episode="skip"``): ``episode_id``, ``key``, ``reason``
+        self.skipped: list[dict[str, Any]] = []
         first = trajectories[0]
         for traj in trajectories:
             traj.validate(source)
@@ -307,12 +319,51 @@ def cut_after_success(actions: np.ndarray, terminated: np.ndarray, truncated: np
     return actions, terminated, truncated_out, success, obs, steps - end
 
 
+def _read_episode(f: h5py.File, episode: Mapping[str, Any], src: str, json_src: str, native: Optional[NativeLayout],
+                  success_cut: str, default_instance_id: Optional[int]) -> Trajectory:
+    """One episode of an open demo file, cut and validated; a fault raises :class:`DemoFormatError` naming it."""
+    eid = int(episode["episode_id"])
+    name = f"traj_{eid}"
+    if name not in f:
+        raise DemoFormatError(src, f"expected group '{name}' listed in the .json, not in the .h5", eid, name)
+    group = f[name]
+    for key in REQUIRED_KEYS:
+        if key not in group:
+            hint = NO_OBS_HINT if key == "obs" and "env_states" in group else ""
+            raise DemoFormatError(src, f"expected key '{key}', found {sorted(group.keys())}{hint}", eid, key)
+    actions = _read_array(group, "actions", src, eid)
+    terminated = _read_array(group, "terminated", src, eid).astype(bool)
+    truncated = _read_array(group, "truncated", src, eid).astype(bool)
+    success = _read_array(group, "success", src, eid).astype(bool) if "success" in group else terminated.copy()
+    obs = (native or NativeLayout()).read(group["obs"], src, eid) if is_native(group["obs"]) else \
+        _read_obs(group["obs"], src, eid)
+    actions, terminated, truncated, success, obs, cut = cut_after_success(
+        actions, terminated, truncated, success, obs, success_cut)
+    traj = Trajectory(
+        obs=obs,
+        actions=np.asarray(actions, dtype=np.float32),
+        terminated=terminated,
+        truncated=truncated,
+        success=success,
+        instance_id=instance_id_of(episode, src, default_instance_id),
+        episode_id=eid,
+        extra={"episode_seed": episode.get("episode_seed")},
+    )
+    traj.validate(src)
+    steps = episode.get("elapsed_steps")
+    if steps is not None and int(steps) != len(traj) + cut:
+        raise DemoFormatError(json_src, f"expected elapsed_steps to equal the {len(traj)} actions in the .h5, got {steps}",
+                              eid, "elapsed_steps")
+    return traj
+
+
 def load_demos(
     path: Union[str, Path],
     default_instance_id: Optional[int] = None,
     native: Optional[NativeLayout] = None,
     success_cut: str = "first",
     max_episode_steps: Optional[int] = None,
+    on_bad_episode: str = "raise",
 ) -> DemoDataset:
     """Read a ManiSkill-format demo file pair, with its observations, into a :class:`DemoDataset`.
 
@@ -325,6 +376,11 @@ def load_demos(
     episode at its first terminated step (the success the project's envs end on);
     ``"whole"`` keeps every step and counts only the last one as terminal. Episodes
     that terminate on their last step only (the project's files) are the same either way.
+
+    ManiSkill's ``terminated`` is success *or failure*. A step flagged terminated without success is a
+    failure: an episode whose flags rise there and fall again later (a failure the recording went on
+    past, as ManiSkill's motion planner's replays can hold) is refused, naming the step; with
+    ``on_bad_episode="skip"`` it is left out and the others load.
 
     Files of a task with no category of instances (ManiSkill's ``PushCube-v1``, ...:
     :func:`sb3_gasil.envs.has_instances` of the file's ``env_info.env_id`` is False) whose
@@ -341,11 +397,17 @@ def load_demos(
     :param success_cut: ``"first"`` or ``"whole"`` (above)
     :param max_episode_steps: the time limit of the env the demos will train (default: the file's
         ``env_info.max_episode_steps``); longer episodes are warned about
-    :return: every episode of the file, validated
+    :param on_bad_episode: what an episode that cannot be used does: ``"raise"`` (the default) refuses the file;
+        ``"skip"`` leaves that episode out and loads the others. Each skipped episode is named, with why, in one
+        warning and in the dataset's ``skipped`` list (``episode_id``, ``key``, ``reason``). A fault of the file
+        itself (unreadable, no episode list) raises either way, and so does a file whose every episode is bad.
+    :return: every episode of the file, validated (``dataset.skipped``: those left out)
     :raises DemoFormatError: for any fault, naming the file, episode and key; nothing is returned then
     :raises FileNotFoundError: if either file is missing
     """
     check_success_cut(success_cut)
+    if on_bad_episode not in BAD_EPISODE_POLICIES:
+        raise ValueError(f"on_bad_episode: expected one of {BAD_EPISODE_POLICIES}, got {on_bad_episode!r}")
     h5_path = Path(path)
     json_path = _json_path(h5_path)
     for p in (h5_path, json_path):
@@ -368,47 +430,29 @@ def load_demos(
         f = h5py.File(h5_path, "r")
     except OSError as err:
         raise DemoFormatError(src, f"expected an HDF5 file, could not open it: {err}") from err
+    skipped: list[dict[str, Any]] = []
     with f:
         for episode in episodes:
             if "episode_id" not in episode:
                 raise DemoFormatError(str(json_path), "expected 'episode_id' in every episode entry", key="episode_id")
-            eid = int(episode["episode_id"])
-            name = f"traj_{eid}"
-            if name not in f:
-                raise DemoFormatError(src, f"expected group '{name}' listed in the .json, not in the .h5", eid, name)
-            group = f[name]
-            for key in REQUIRED_KEYS:
-                if key not in group:
-                    hint = NO_OBS_HINT if key == "obs" and "env_states" in group else ""
-                    raise DemoFormatError(src, f"expected key '{key}', found {sorted(group.keys())}{hint}", eid, key)
-            actions = _read_array(group, "actions", src, eid)
-            terminated = _read_array(group, "terminated", src, eid).astype(bool)
-            truncated = _read_array(group, "truncated", src, eid).astype(bool)
-            success = _read_array(group, "success", src, eid).astype(bool) if "success" in group else terminated.copy()
-            obs = (native or NativeLayout()).read(group["obs"], src, eid) if is_native(group["obs"]) else \
-                _read_obs(group["obs"], src, eid)
-            actions, terminated, truncated, success, obs, cut = cut_after_success(
-                actions, terminated, truncated, success, obs, success_cut)
-            traj = Trajectory(
-                obs=obs,
-                actions=np.asarray(actions, dtype=np.float32),
-                terminated=terminated,
-                truncated=truncated,
-                success=success,
-                instance_id=instance_id_of(episode, src, default_instance_id),
-                episode_id=eid,
-                extra={"episode_seed": episode.get("episode_seed")},
-            )
-            traj.validate(src)
-            steps = episode.get("elapsed_steps")
-            if steps is not None and int(steps) != len(traj) + cut:
-                raise DemoFormatError(
-                    str(json_path), f"expected elapsed_steps to equal the {len(traj)} actions in the .h5, got {steps}",
-                    eid, "elapsed_steps",
-                )
-            trajectories.append(traj)
+            try:
+                trajectories.append(_read_episode(f, episode, src, str(json_path), native, success_cut,
+                                                  default_instance_id))
+            except DemoFormatError as err:
+                if err.episode is None:
+                    raise
+                if on_bad_episode == "raise":
+                    raise DemoFormatError(err.source, err.detail + "." + SKIP_HINT, err.episode, err.key) from None
+                skipped.append({"episode_id": err.episode, "key": err.key, "reason": err.detail})
+    if skipped:
+        listed = "; ".join(f"episode {s['episode_id']} ({s['key']}): {s['reason']}" for s in skipped)
+        if not trajectories:
+            raise DemoFormatError(src, f"every episode is bad, none is left to load: {listed}")
+        warnings.warn(f"{src}: skipped {len(skipped)} of {len(episodes)} episodes (on_bad_episode='skip'): {listed}",
+                      stacklevel=2)
     dataset = DemoDataset(trajectories, source=src)
     dataset.env_info = env_info  # type: ignore[attr-defined]
+    dataset.skipped = skipped
     limit = max_episode_steps if max_episode_steps is not None else env_info.get("max_episode_steps")
     if limit is not None:
         warn_if_longer_than(dataset, int(limit), "max_episode_steps" if max_episode_steps is not None

@@ -11,13 +11,14 @@ class DemoFormatError(ValueError):
     :param source: the file (or ``"<memory>"``)
     :param episode: the episode id, if the fault belongs to one
     :param key: the key at fault, if any
-    :param message: what was expected and what was found
+    :param message: what was expected and what was found (kept as :attr:`detail`)
     """
 
     def __init__(self, source: str, message: str, episode: Optional[int] = None, key: Optional[str] = None) -> None:
         self.source = source
         self.episode = episode
         self.key = key
+        self.detail = message
         where = source
         if episode is not None:
             where += f", episode {episode}"

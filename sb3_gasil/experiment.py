@@ -103,7 +103,8 @@ def run_experiment(
         total = int(total_timesteps or config.budget)
         config.write_run_files(out, seed=seed, timesteps=total)
         if isinstance(demos, (str, Path)):  # checked against the training envs' time limit, where the config sets one
-            demos = load_demos(demos, max_episode_steps=config.env_kwargs.get("max_episode_steps"))
+            demos = load_demos(demos, max_episode_steps=config.env_kwargs.get("max_episode_steps"),
+                               on_bad_episode=config.demos.get("on_bad_episode", "raise"))
         if demos is None:
             say(f"recording demonstrations on the spot ({config.demos_per_instance} per instance)...")
             demos = config.record_demos(seed=seed * 100_000, cache=demo_cache)

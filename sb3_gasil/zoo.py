@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 ALGOS = ("gailsac", "sacfd", "bc")
 VEC_ENVS = ("dummy", "subproc")
 _DICT_KEYS = ("env_kwargs", "eval_env_kwargs", "hyperparams", "demos", "eval", "sacfd", "bc")
-_SUB_KEYS = {"demos": {"episodes_per_instance", "execution_noise"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
+_SUB_KEYS = {"demos": {"episodes_per_instance", "execution_noise", "on_bad_episode"}, "eval": {"episodes_per_instance", "freq", "min_episodes"}}
 
 
 def learning_rate(value: Any) -> Union[float, Callable[[float], float]]:
@@ -174,6 +174,11 @@ class ExperimentConfig:
         for key in ("method", "algo", "vec_env", "policy"):
             if not isinstance(getattr(self, key), str):
                 raise self._fail(key, f"expected a name, got {getattr(self, key)!r} ({type(getattr(self, key)).__name__})")
+        from sb3_gasil.demos import BAD_EPISODE_POLICIES
+
+        if self.demos.get("on_bad_episode", "raise") not in BAD_EPISODE_POLICIES:
+            raise self._fail("demos.on_bad_episode", f"expected one of {list(BAD_EPISODE_POLICIES)} (what an episode "
+                             f"of a --demos file that cannot be used does), got {self.demos['on_bad_episode']!r}")
         methods = _methods()
         if self.method not in methods:
             raise self._fail("method", f"expected one of {sorted(methods)}, got {self.method!r}")

@@ -104,6 +104,39 @@ def test_train_set_overrides_the_configs_hyperparameters_and_the_run_keeps_them(
         main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "bc_coef"])
 
 
+def test_a_demo_file_with_a_bad_episode_is_refused_or_skipped_on_the_users_word(tmp_path, capsys):
+    import h5py
+    import numpy as np
+
+    cfg = tmp_path / "tiny.yml"
+    cfg.write_text(
+        "GASIL-FastDrawer-v0:\n"
+        "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
+        "  n_envs: 2\n  n_timesteps: 100\n  method: I\n  policy: MlpPolicy\n"
+        "  hyperparams: {learning_starts: 50, batch_size: 16, disc_batch_size: 16, buffer_size: 1000}\n"
+        "  eval: {episodes_per_instance: 1}\n"
+    )
+    demos = tmp_path / "demos.h5"
+    assert main(["demos", "--env", "GASIL-FastDrawer-v0", "--episodes-per-instance", "2", "--out", str(demos),
+                 "--env-kwargs", "obs_mode=state", "n_train=2", "n_heldout=1"]) == 0
+    with h5py.File(demos, "r+") as f:  # episode 1: NaN in its actions
+        actions = f["traj_1/actions"][()]
+        actions[0, 0] = np.nan
+        del f["traj_1/actions"]
+        f["traj_1/actions"] = actions
+    capsys.readouterr()
+    assert main(["train", "--config", str(cfg), "--demos", str(demos), "--out", str(tmp_path / "no")]) == 2
+    err = capsys.readouterr().err
+    assert "expected finite values" in err and "episode 1" in err and "--on-bad-episode skip" in err, err
+    assert not (tmp_path / "no" / "model.zip").exists()
+    with pytest.warns(UserWarning, match=r"skipped 1 of 4 episodes .*episode 1 \(actions\)"):
+        assert main(["train", "--config", str(cfg), "--demos", str(demos), "--on-bad-episode", "skip",
+                     "--out", str(tmp_path / "yes")]) == 0
+    assert (tmp_path / "yes" / "results.json").is_file()
+    kept = yaml.safe_load((tmp_path / "yes" / "config.yml").read_text())
+    assert kept["GASIL-FastDrawer-v0"]["demos"]["on_bad_episode"] == "skip"
+
+
 def test_bad_config_is_refused_with_exit_status_2(tmp_path, capsys):
     cfg = tmp_path / "bad.yml"
     cfg.write_text("GASIL-FastDrawer-v0:\n  n_envz: 2\n")

@@ -200,6 +200,57 @@ def test_an_end_flag_that_does_not_hold_to_the_end_is_still_refused(state_demo_f
     assert err.value.episode == 1 and err.value.key == "terminated"
 
 
+def _maniskill_failure_then_success(group, fail_step, success_from):
+    """ManiSkill's flags on an episode that fails for one step, goes on, and succeeds later: terminated at
+    ``fail_step`` alone without success, then terminated and success from ``success_from`` on."""
+    n = len(group["actions"])
+    terminated = np.zeros(n, bool)
+    terminated[fail_step] = True
+    terminated[success_from:] = True
+    success = np.zeros(n, bool)
+    success[success_from:] = True
+    _replace(group, "terminated", lambda a: terminated)
+    _replace(group, "success", lambda a: success)
+
+
+def test_a_failure_flagged_then_gone_on_past_is_refused_naming_it_and_how_to_skip(state_demo_file):
+    _corrupt(state_demo_file, lambda f: _maniskill_failure_then_success(f["traj_1"], 2, len(f["traj_1/actions"]) - 3))
+    for cut in ("first", "whole"):
+        with pytest.raises(DemoFormatError, match=r"terminated at step 2 without success \(ManiSkill's terminated "
+                           r"is success or fail.*on_bad_episode='skip'.*--on-bad-episode skip") as err:
+            load_demos(state_demo_file, success_cut=cut)
+        assert err.value.episode == 1 and err.value.key == "terminated"
+
+
+def test_bad_episodes_are_skipped_on_the_users_word_and_named(state_demo_file, state_demos):
+    def spoil(f):
+        _maniskill_failure_then_success(f["traj_1"], 2, len(f["traj_1/actions"]) - 3)
+        _replace(f["traj_4"], "actions", lambda a: np.where(np.arange(len(a))[:, None] == 1, np.nan, a))
+
+    _corrupt(state_demo_file, spoil)
+    with pytest.warns(UserWarning, match=r"skipped 2 of 8 episodes \(on_bad_episode='skip'\): episode 1 \(terminated\)"
+                      r": .*; episode 4 \(actions\): expected finite values"):
+        loaded = load_demos(state_demo_file, on_bad_episode="skip")
+    assert [t.episode_id for t in loaded] == [0, 2, 3, 5, 6, 7]
+    assert [(s["episode_id"], s["key"]) for s in loaded.skipped] == [(1, "terminated"), (4, "actions")]
+    for kept, original in zip(loaded, [t for i, t in enumerate(state_demos) if i not in (1, 4)]):
+        np.testing.assert_array_equal(kept.actions, original.actions)
+    with pytest.raises(ValueError, match="on_bad_episode: expected one of"):
+        load_demos(state_demo_file, on_bad_episode="ignore")
+
+
+def test_skip_still_refuses_a_file_with_no_good_episode_or_a_fault_of_the_file(state_demo_file):
+    meta_path = state_demo_file.with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    _corrupt(state_demo_file, lambda f: [_replace(f[f"traj_{e['episode_id']}"], "actions",
+                                                  lambda a: np.full_like(a, np.nan)) for e in meta["episodes"]])
+    with pytest.raises(DemoFormatError, match="every episode is bad"):
+        load_demos(state_demo_file, on_bad_episode="skip")
+    meta_path.write_text("{")
+    with pytest.raises(DemoFormatError, match="expected valid JSON"):
+        load_demos(state_demo_file, on_bad_episode="skip")
+
+
 def test_demos_longer_than_the_time_limit_load_with_a_warning_naming_lengths_and_limit(state_demo_file):
     meta_path = state_demo_file.with_suffix(".json")
     meta = json.loads(meta_path.read_text())
