@@ -300,11 +300,14 @@ class SuccessEvalCallback(BaseCallback):
         self.seconds: list[float] = []  # wall time of each evaluation, to keep it out of training time
         #: training wall time (this callback's evaluations left out) at each point of ``curve``
         self.curve_seconds: list[float] = []
+        self._seconds_before = 0.0  # training seconds before this process (a resumed run's)
         self._next = self.eval_freq
         self._started = time.perf_counter()
 
     def _on_training_start(self) -> None:
         self._started = time.perf_counter()
+        # The first multiple of eval_freq ahead: a resumed run does not make up the evaluations before it.
+        self._next = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
 
     def _on_step(self) -> bool:
         if self.num_timesteps >= self._next:
@@ -312,11 +315,25 @@ class SuccessEvalCallback(BaseCallback):
             self.evaluate()
         return True
 
+    def checkpoint_state(self) -> dict[str, Any]:
+        """The curve so far, for a checkpoint (JSON); :meth:`load_checkpoint_state` goes on from it."""
+        return {"curve": [list(p) for p in self.curve], "curve_seconds": list(self.curve_seconds),
+                "train_seconds": self._training_seconds(time.perf_counter())}
+
+    def load_checkpoint_state(self, state: dict[str, Any]) -> None:
+        """Go on from :meth:`checkpoint_state`: the curve keeps its points, the seconds their sums."""
+        self.curve = [(int(s), float(v)) for s, v in state["curve"]]
+        self.curve_seconds = [float(s) for s in state["curve_seconds"]]
+        self._seconds_before = float(state["train_seconds"])
+
+    def _training_seconds(self, now: float) -> float:
+        return self._seconds_before + now - self._started - sum(self.seconds)
+
     def evaluate(self) -> float:
         from sb3_gasil.evaluation import evaluate_success, model_policy
 
         start = time.perf_counter()
-        self.curve_seconds.append(start - self._started - sum(self.seconds))
+        self.curve_seconds.append(self._training_seconds(start))
         rates = evaluate_success(model_policy(self.model, deterministic=True), self.eval_env, self.instance_ids,
                                  self.episodes_per_instance, seed=self.seed)
         success = float(np.mean(list(rates.values())))

@@ -12,6 +12,9 @@ A checkpoint is a directory ``step_<num_timesteps>/`` holding
 - ``state.pkl``: the global RNG states (python, numpy - SB3's replay sampling uses it - and torch),
   the action space's generator, the self-imitation callback's running episodes, and the envs
   themselves where they can be pickled (a ``DummyVecEnv`` of pure-Python envs such as FastDrawer);
+- ``run.<name>``: copies of the run's own files as they stood at this step, where the caller names them
+  (``run_files``: ``progress.csv``, ``best_model.zip``...), so that a resume after a kill at any later moment
+  puts them back as they were here (:func:`restore_run_files`) and rows past this step are not kept twice;
 - ``manifest.json``, written last, naming every file and its size.
 
 Everything is written into a hidden ``.step_<n>.partial-<pid>/`` directory that is renamed into
@@ -34,7 +37,7 @@ import re
 import shutil
 import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -99,8 +102,19 @@ def _set_rng_state(model: BaseAlgorithm, state: dict[str, Any]) -> None:
         th.cuda.set_rng_state_all(state["torch_cuda"])
 
 
+RUN_FILE_PREFIX = "run."
+RUN_STATE = "run_state.json"
+
+
+def read_run_state(checkpoint: Union[str, Path]) -> Optional[dict[str, Any]]:
+    """The ``run_state`` a checkpoint was saved with, or ``None``."""
+    path = Path(checkpoint) / RUN_STATE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
 def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Optional[int] = None,
-                    save_envs: bool = True) -> Path:
+                    save_envs: bool = True, run_files: Sequence[Union[str, Path]] = (),
+                    run_state: Optional[dict[str, Any]] = None) -> Path:
     """Write a whole checkpoint of ``model`` into ``directory/step_<num_timesteps>/``.
 
     Call it between two iterations (:class:`CheckpointCallback` does, at the start of a rollout):
@@ -109,6 +123,11 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
     :param keep: keep only the newest ``keep`` checkpoints in ``directory`` (``None``: all)
     :param save_envs: pickle the envs where possible; ``False`` when the model stopped inside a
         rollout (its envs are then a step ahead of it, and a resume must reset them)
+    :param run_files: files of the run to keep as they are now (those that exist; their names must differ),
+        put back by :func:`restore_run_files`. The model's logger is flushed first, so that its CSV holds
+        every row written so far.
+    :param run_state: what the caller needs to go on besides the model (JSON: its evaluation curves, the
+        training seconds so far...), read back by :func:`read_run_state`
     :return: the checkpoint's directory
     """
     directory = Path(directory)
@@ -138,6 +157,9 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
         }
         with atomic_write(tmp / "state.pkl") as f:
             pickle.dump(state, f, protocol=pickle.HIGHEST_PROTOCOL)
+        kept_run_files = _copy_run_files(model, run_files, tmp)
+        if run_state is not None:
+            atomic_write_text(tmp / RUN_STATE, json.dumps(run_state))
         import stable_baselines3
 
         from sb3_gasil.version import __version__
@@ -147,6 +169,7 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
             "algo": type(model).__name__,
             "num_timesteps": int(model.num_timesteps),
             "envs_saved": envs is not None,
+            "run_files": kept_run_files,
             "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "versions": {"sb3_gasil": __version__, "stable_baselines3": stable_baselines3.__version__,
                          "torch": th.__version__},
@@ -166,6 +189,48 @@ def save_checkpoint(model: BaseAlgorithm, directory: Union[str, Path], keep: Opt
         for old in list_checkpoints(directory)[:-keep]:
             shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+def _copy_run_files(model: BaseAlgorithm, run_files: Sequence[Union[str, Path]], into: Path) -> list[str]:
+    """Copy the run's files that exist into ``into`` as ``run.<name>``; the names of those copied."""
+    logger = getattr(model, "_logger", None)
+    for fmt in getattr(logger, "output_formats", ()):
+        flush = getattr(getattr(fmt, "file", None), "flush", None)
+        if flush is not None:
+            flush()
+    names = [Path(p).name for p in run_files]
+    if len(set(names)) != len(names):
+        raise ValueError(f"run_files: expected distinct file names, got {names}")
+    kept = []
+    for path in map(Path, run_files):
+        if path.is_file():
+            shutil.copyfile(path, into / f"{RUN_FILE_PREFIX}{path.name}")
+            kept.append(path.name)
+    return kept
+
+
+def restore_run_files(checkpoint: Union[str, Path], run_dir: Union[str, Path], names: Sequence[str]) -> list[str]:
+    """Put the run's files back as they were at the checkpoint: each of ``names`` the checkpoint kept is
+    copied into ``run_dir`` (atomically), and each it did not keep is removed there (it was written after the
+    checkpoint, by a run that then died). A checkpoint written before run files were kept changes nothing.
+
+    :returns: the names put back
+    """
+    checkpoint, run_dir = Path(checkpoint), Path(run_dir)
+    manifest = read_manifest(checkpoint)
+    if "run_files" not in manifest:
+        return []
+    kept = set(manifest["run_files"])
+    restored = []
+    for name in names:
+        target = run_dir / name
+        if name in kept:
+            with atomic_write(target) as f:
+                f.write((checkpoint / f"{RUN_FILE_PREFIX}{name}").read_bytes())
+            restored.append(name)
+        elif target.exists():
+            target.unlink()
+    return restored
 
 
 def read_manifest(checkpoint: Union[str, Path]) -> dict[str, Any]:
@@ -263,10 +328,16 @@ class CheckpointCallback(BaseCallback):
     :param save_freq: env steps between checkpoints
     :param directory: where the ``step_<n>/`` directories go
     :param keep: how many of the newest to keep
+    :param run_files: the run's files each checkpoint keeps a copy of (:func:`save_checkpoint`)
+    :param run_state: called at each checkpoint for the caller's own state to keep in it (:func:`save_checkpoint`)
     """
 
-    def __init__(self, save_freq: int, directory: Union[str, Path], keep: Optional[int] = 2, verbose: int = 0) -> None:
+    def __init__(self, save_freq: int, directory: Union[str, Path], keep: Optional[int] = 2, verbose: int = 0,
+                 run_files: Sequence[Union[str, Path]] = (),
+                 run_state: Optional[Callable[[], dict[str, Any]]] = None) -> None:
         super().__init__(verbose)
+        self.run_files = list(run_files)
+        self.run_state = run_state
         if save_freq < 1:
             raise ValueError(f"save_freq: expected >= 1 env steps, got {save_freq}")
         self.save_freq = int(save_freq)
@@ -283,7 +354,8 @@ class CheckpointCallback(BaseCallback):
             self.save()
 
     def save(self) -> Path:
-        path = save_checkpoint(self.model, self.directory, keep=self.keep)
+        path = save_checkpoint(self.model, self.directory, keep=self.keep, run_files=self.run_files,
+                               run_state=self.run_state() if self.run_state is not None else None)
         self.last_saved = self.model.num_timesteps
         self.saved.append(path)
         if self.verbose:

@@ -28,6 +28,9 @@ from sb3_gasil.zoo import ExperimentConfig
 
 RESULTS = "results.json"
 BEST_MODEL = "best_model.zip"
+PROGRESS = "progress.csv"
+#: the run's files that each checkpoint keeps as they were, and a resume puts back (then goes on writing)
+RUN_FILES = (PROGRESS, BEST_MODEL, "best_model.json")
 #: the fewest episodes of an evaluation during training, unless a config's ``eval.min_episodes`` says otherwise
 DEFAULT_MIN_EVAL_EPISODES = 10
 
@@ -84,24 +87,44 @@ def run_experiment(
     from sb3_gasil.demos import load_demos, save_demos
     from sb3_gasil.evaluation import evaluate_success, model_policy
     from sb3_gasil.plotting import plot_training
+    from sb3_gasil.resumed_logs import continue_logs, kept_rows
 
     out = Path(out)
     say = print if verbose else (lambda *a, **k: None)
+    ckpt = None
+    run_state: dict[str, Any] = {}
     if resume:
         if not (out / "run.json").is_file():
             raise FileNotFoundError(f"{out}: no run.json (not a directory that sb3-gasil train wrote)")
         run = json.loads((out / "run.json").read_text())
         config = ExperimentConfig.from_yaml(out / "config.yml")
         seed, total = int(run["seed"]), int(run["timesteps"])
+        # The run's own settings win over what this call was given (a resume names the directory only).
+        checkpoint_freq = run.get("checkpoint_freq", checkpoint_freq)
+        eval_freq = run.get("eval_freq", eval_freq)
+        keep_best_model = run.get("keep_best_model", keep_best_model)
         ckpt = checkpoints.latest_checkpoint(out / "checkpoints")
-        if ckpt is None:
-            raise FileNotFoundError(f"{out}: no whole checkpoint in {out / 'checkpoints'}")
+    if ckpt is not None:
         envs = None if checkpoints.read_manifest(ckpt)["envs_saved"] else config.make_train_venv(seed)
         model = checkpoints.load_checkpoint(ckpt, env=envs)
+        # The run's files as they were at the checkpoint: what a killed run wrote after it is done again.
+        checkpoints.restore_run_files(ckpt, out, RUN_FILES)
+        run_state = checkpoints.read_run_state(ckpt) or {}
         say(f"resuming from {ckpt} at {model.num_timesteps} of {total} steps")
     else:
-        total = int(total_timesteps or config.budget)
-        config.write_run_files(out, seed=seed, timesteps=total)
+        if resume:  # killed before its first checkpoint: it starts again, from its own settings
+            say(f"{out}: no whole checkpoint yet; starting the run again from step 0")
+            demos = demos if demos is not None else run.get("demos")
+            if demos is None and (out / "demos.h5").is_file():
+                demos = out / "demos.h5"
+        total = int(total_timesteps or config.budget) if not resume else total
+        config.write_run_files(out, seed=seed, timesteps=total, checkpoint_freq=checkpoint_freq, eval_freq=eval_freq,
+                               keep_best_model=keep_best_model,
+                               demos=str(demos) if isinstance(demos, (str, Path)) else None)
+        for name in RUN_FILES:  # a run started again keeps nothing of its first try
+            (out / name).unlink(missing_ok=True)
+        for events in out.glob("events.out.tfevents.*"):
+            events.unlink()
         if isinstance(demos, (str, Path)):  # checked against the training envs' time limit, where the config sets one
             demos = load_demos(demos, max_episode_steps=config.env_kwargs.get("max_episode_steps"),
                                on_bad_episode=config.demos.get("on_bad_episode", "raise"))
@@ -111,7 +134,11 @@ def run_experiment(
             save_demos(demos, out / "demos.h5", {"env_id": config.env_id, "env_kwargs": config.env_kwargs})
         model = config.build_model(seed, demos, verbose=verbose)
     formats = [f for f in outputs if verbose or f != "stdout"]
-    model.set_logger(configure(str(out), formats))
+    rows = kept_rows(out / PROGRESS, model.num_timesteps) if ckpt is not None else None  # before configure empties it
+    logger = configure(str(out), formats)
+    if ckpt is not None:
+        continue_logs(logger, rows, model.num_timesteps)
+    model.set_logger(logger)
 
     freq = int(eval_freq or config.eval.get("freq", 0) or max(1, total // 10))
     best_path = out / BEST_MODEL if keep_best_model else None
@@ -122,21 +149,34 @@ def run_experiment(
                                  best_model_save_path=best_path if split == "heldout" else None,
                                  min_episodes=min_episodes)
              for split, env in (("heldout", config.make_env("heldout")), ("train", config.make_env("train")))]
+    for callback in evals:
+        if callback.name in run_state.get("evals", {}):
+            callback.load_checkpoint_state(run_state["evals"][callback.name])
+    seconds_before = float(run_state.get("train_seconds", 0.0))
+    t0 = time.time()
+
+    def state_now() -> dict[str, Any]:
+        """What a checkpoint keeps besides the model: the curves and the training seconds so far."""
+        return {"evals": {e.name: e.checkpoint_state() for e in evals},
+                "train_seconds": seconds_before + time.time() - t0 - sum(sum(e.seconds) for e in evals)}
+
+    run_files = [out / name for name in RUN_FILES]
     callbacks: list[Any] = list(evals)
     if checkpoint_freq:
         if config.algo == "bc":
             raise ValueError("checkpoint_freq: BC never steps an env; its runs are short enough to restart")
-        callbacks.append(checkpoints.CheckpointCallback(checkpoint_freq, out / "checkpoints", keep=2))
+        callbacks.append(checkpoints.CheckpointCallback(checkpoint_freq, out / "checkpoints", keep=2,
+                                                        run_files=run_files, run_state=state_now))
     stop = checkpoints.StopOnSignal()
     callbacks.append(stop)
-    t0 = time.time()
     with stop.installed():
         model.learn(max(0, total - model.num_timesteps), callback=callbacks, progress_bar=progress_bar,
-                    log_interval=500 if config.algo == "bc" else config.log_interval, reset_num_timesteps=not resume)
-    train_s = time.time() - t0 - sum(sum(e.seconds) for e in evals)
+                    log_interval=500 if config.algo == "bc" else config.log_interval, reset_num_timesteps=ckpt is None)
+    train_s = seconds_before + time.time() - t0 - sum(sum(e.seconds) for e in evals)
     if stop.received is not None:
         # Stopped inside a rollout: the envs are one step ahead of the model, so they are not kept.
-        path = checkpoints.save_checkpoint(model, out / "checkpoints", save_envs=False)
+        path = checkpoints.save_checkpoint(model, out / "checkpoints", save_envs=False, run_files=run_files,
+                                           run_state=state_now())
         raise Interrupted(path, model.num_timesteps)
     from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
