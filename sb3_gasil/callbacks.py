@@ -453,3 +453,49 @@ class DemoActionErrorCallback(BaseCallback):
         for d, value in enumerate(per_dim):
             self.logger.record(f"eval/{self.name}_action_mse/{d}", float(value), exclude="stdout")
         return mse
+
+
+class ResidentMemoryCallback(BaseCallback):
+    """The process's resident memory every ``freq`` env steps: logged as ``memory/rss_mb`` and kept in
+    :attr:`trace` as ``(num_timesteps, bytes)``, so that a run that grows (a leak) shows it on its curve.
+
+    :param freq: env steps between two readings (one more at the start and one at the end of training)
+    :param children: add the resident memory of the process's children (a ``SubprocVecEnv``'s workers)
+    """
+
+    def __init__(self, freq: int = 1000, children: bool = False, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if freq < 1:
+            raise ValueError(f"freq: expected >= 1 env steps, got {freq}")
+        import psutil
+
+        self.freq = int(freq)
+        self.children = children
+        self.trace: list[tuple[int, int]] = []
+        self._process = psutil.Process()
+        self._next = 0
+
+    def rss(self) -> int:
+        """Resident bytes now."""
+        total = self._process.memory_info().rss
+        if self.children:
+            total += sum(c.memory_info().rss for c in self._process.children(recursive=True))
+        return int(total)
+
+    def _read(self) -> None:
+        value = self.rss()
+        self.trace.append((int(self.num_timesteps), value))
+        self.logger.record("memory/rss_mb", value / 2**20)
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        self._read()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.freq
+            self._read()
+        return True
+
+    def _on_training_end(self) -> None:
+        self._read()
