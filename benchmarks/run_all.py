@@ -29,6 +29,7 @@ from benchmarks import (
     heap_cost,
     learning,
     maniskill_tasks,
+    memory_flat,
     profile_breakdown,
     scaling,
     shared_encoder,
@@ -61,6 +62,7 @@ def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, 
         "shared_encoder": lambda quick, out: shared_encoder.run(quick=quick),
         "wrapper_cost": lambda quick, out: wrapper_cost.run(quick=quick),
         "training_share": lambda quick, out: training_share.run(quick=quick, out=out, threads=(1,) if quick else threads),
+        "memory_flat": lambda quick, out: memory_flat.run(quick=quick, out=out),
     }
 
 
@@ -68,7 +70,7 @@ def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, 
 BENCHES: dict[str, Callable[[bool, Path], Any]] = benches()
 
 #: the benchmarks whose ``run(out=...)`` writes their json, tables and plots itself
-WRITES_ITSELF = frozenset({"scaling", "training_share"})
+WRITES_ITSELF = frozenset({"scaling", "training_share", "memory_flat"})
 
 #: the benchmarks whose ``run`` leaves their json, tables and plots to the caller (the others: the json only)
 WRITERS: dict[str, Callable[[Any, Path], None]] = {

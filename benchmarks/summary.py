@@ -83,6 +83,12 @@ def rows(results: dict[str, Any]) -> list[dict[str, Any]]:
             out.append(_row(f"GAILSAC / SAC, dense cadence (2 updates per vec step, D every iteration), {label}",
                             r["gailsac_over_sac"], "report", None,
                             f"{r['gailsac_steps_per_s']:.1f} / {r['sac_steps_per_s']:.1f} env steps/s{_spread(r)}"))
+    m = results.get("memory_flat")
+    if m:
+        for case, g in m["growth"].items():
+            out.append(_row(f"resident memory growth from 25% to 100% of a point-cloud GAILSAC run, {case}", g["growth"],
+                            "< 0.10", lambda v: v < 0.10,
+                            f"{g['rss_25_mb']:.0f} -> {g['rss_100_mb']:.0f} MB, of it replay rows {g['replay_rows_mb']:.0f} MB"))
     e = results.get("extractor_speed")
     if e:
         out.append(_row(f"gathered / naive backbone speed, fwd+bwd, batch {e['batch']}, {e['n_points']} points, K = {e['K']}, "

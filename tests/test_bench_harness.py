@@ -301,3 +301,28 @@ def test_backbone_against_a_revision_swaps_the_backbones_by_turns_and_puts_its_o
     assert torch_layers.PointCloudBackbone.forward is own
     with pytest.raises(SystemExit, match="cannot read"):
         backbone_against.load_revision("no-such-revision")
+
+
+def test_memory_flat_reads_growth_from_a_quarter_of_the_run_and_what_the_replay_rows_explain(tmp_path):
+    import numpy as np
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from benchmarks import memory_flat
+
+    buffer = ReplayBuffer(100, spaces.Box(-1, 1, (5,)), spaces.Box(-1, 1, (2,)), n_envs=2)
+    assert memory_flat._row_bytes(buffer) == 2 * (5 + 5 + 2 + 1 + 1 + 1) * 4  # obs, next obs, actions, reward, done, timeout
+    mb = 2**20
+    result = {"steps": 4000, "n_envs": 2, "replay_row_bytes": 1024, "gradient_updates": 10, "config": "c.yml",
+              "method": "I", "trace": [(0, 100 * mb), (1000, 200 * mb), (2000, 205 * mb), (4000, 210 * mb)]}
+    g = memory_flat.growth(result)
+    assert g["rss_25_mb"] == 200 and g["rss_100_mb"] == 210 and abs(g["growth"] - 0.05) < 1e-12
+    assert abs(g["replay_rows_mb"] - 1500 * 1024 / mb) < 1e-12
+    table = memory_flat.markdown({"no_term": result, "bc_term": {**result, "trace": [(0, mb), (1000, mb), (4000, 2 * mb)]}})
+    assert "| no_term | 4000 | 10 | 200 | 210 | 5.0% |" in table and "| 100.0% |" in table and "not met" in table
+    assert memory_flat.plot({"no_term": result}, tmp_path / "m.png").stat().st_size > 0
+    rows = {r["row"]: r for r in __import__("benchmarks.summary", fromlist=["rows"]).rows(
+        {"memory_flat": {"growth": {"no_term": g}}})}
+    (row,) = rows.values()
+    assert row["met"] and abs(row["value"] - 0.05) < 1e-12
+    assert np.isfinite(row["value"])
