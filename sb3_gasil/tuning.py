@@ -11,7 +11,7 @@ baselines' own (``algo: sacfd | bc``).
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, cast
 
 import gymnasium as gym
 import numpy as np
@@ -120,7 +120,7 @@ def check_search_space(config: ExperimentConfig, sampler: Callable[[optuna.Trial
             values = [dist.low, dist.high]  # type: ignore[attr-defined]
         for value in values:
             try:
-                sampled = sampler(optuna.trial.FixedTrial({**base, name: value}))
+                sampled = sampler(cast(optuna.Trial, optuna.trial.FixedTrial({**base, name: value})))
             except ValueError:  # a branch whose parameters the first sample did not draw
                 continue
             try:

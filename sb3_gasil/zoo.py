@@ -235,7 +235,7 @@ class ExperimentConfig:
         check_arguments(BC, _with_schedules({k: v for k, v in self.bc.items() if k != "n_updates"}), "bc", skip=skip)
         if "n_updates" in self.bc:
             check_value("bc.n_updates", self.bc["n_updates"], int)
-        algo_class = {"gailsac": GAILSAC, "sacfd": SACfD, "bc": BC}[self.algo]
+        algo_class: Any = {"gailsac": GAILSAC, "sacfd": SACfD, "bc": BC}[self.algo]
         policy_class = algo_class.policy_aliases.get(self.policy)
         if policy_class is None:
             raise ArgumentError(f"policy: expected one of {sorted(algo_class.policy_aliases)} for algo {self.algo}, "

@@ -100,7 +100,7 @@ def test_sigkill_at_random_moments_then_resume_gives_the_files_of_a_run_that_nev
     for _ in range(2):
         before = saved()
         proc = _start(["--resume", str(killed)])
-        _wait_for(lambda: saved() != before and len(saved()) > 0 and saved()[-1] not in before, proc)
+        _wait_for(lambda before=before: bool(saved()) and saved()[-1] not in before, proc)
         time.sleep(float(rng.uniform(0.0, 1.5)))
         if proc.poll() is not None:
             break  # it finished first: nothing left to kill
