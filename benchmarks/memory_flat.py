@@ -110,7 +110,7 @@ def plot(results: dict[str, dict[str, Any]], path: Path) -> Path:
     ax.axvline(0.25 * first["steps"], color="grey", linestyle=":", linewidth=1)
     ax.set_xlabel("env steps")
     ax.set_ylabel("resident memory (MB)")
-    ax.set_title(f"{first['config']}, method {first['method']}")
+    ax.set_title(f"{Path(first['config']).name}, method {first['method']}", fontsize=10)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
