@@ -63,7 +63,7 @@ def rng() -> np.random.Generator:
 # The files that take longest (pytest --durations), run first: make test hands whole files to its workers in
 # collection order, and a long file dealt out last would leave one worker running it alone.
 LONGEST_FIRST = ("test_cli.py", "test_bench_harness.py", "test_notebooks.py", "test_maniskill_pointcloud.py",
-                 "test_tuning_postgres.py", "test_paper_regime.py", "test_maniskill_tasks.py")
+                 "test_tuning_postgres.py", "test_paper_regime.py", "test_maniskill_tasks.py", "test_kill_resume.py")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
