@@ -211,8 +211,7 @@ def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]])
             "bc_coef > 0 with policy_kwargs shared_critic_encoder=True: the encoder is trained by the critic's loss "
             "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (docs: GAIL "
             "augmented with BC, 'Not with the critic's shared encoder'). Give the actor an encoder of its own "
-            "(shared_critic_encoder=False), or set bc_encoder_coef > 0 to let the term train the shared encoder too "
-            "(the two were level on the SAPIEN drawer's point clouds, 2 seeds)",
+            "(shared_critic_encoder=False), or set bc_encoder_coef > 0 to let the term train the shared encoder too",
             BCTermEncoderWarning, stacklevel=3)
     term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
                                 int(model.bc_batch_size or model.batch_size), sample(),

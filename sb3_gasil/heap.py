@@ -5,9 +5,8 @@ and 256 points a ``(B, N, 32)`` float tensor is 8 MiB, and one update makes doze
 default settings such a block is either mapped afresh from the kernel (``mmap``, above the mmap
 threshold) or, once the threshold has grown past it, carved from the heap whose free top is handed back
 to the kernel (``trim``) as soon as it exceeds twice that block. Either way the next step touches memory
-the kernel must fault in and zero again, page by page: 5,000-12,000 page faults per SAC update of the
-SAPIEN drawer profile here, 5-10% of the update's time in a training process, and up to half of a
-short-lived process's (``docs/heap.md``, ``benchmarks/results/heap_cost.md``).
+the kernel must fault in and zero again, page by page (what that costs is measured in ``docs/heap.md`` and
+``benchmarks/results/heap_cost.md``).
 
 :func:`keep_heap` raises both limits (``mallopt``): blocks up to ``mmap_threshold`` come from the heap,
 and a free top of up to ``trim_threshold`` stays mapped, so a step reuses the pages of the one before.
