@@ -241,20 +241,19 @@ class ExperimentConfig:
             raise ArgumentError(f"policy: expected one of {sorted(algo_class.policy_aliases)} for algo {self.algo}, "
                                 f"got {self.policy!r}")
         policy_kwargs = hyper.get("policy_kwargs") or {}
-        if True:
-            check_arguments(policy_class, policy_kwargs, "hyperparams.policy_kwargs",
-                            skip=("self", "observation_space", "action_space", "lr_schedule"))
-            extractor = policy_kwargs.get("features_extractor_class") or _default(policy_class, "features_extractor_class")
-            if isinstance(extractor, type):
-                from sb3_gasil.torch_layers import HEADS
+        check_arguments(policy_class, policy_kwargs, "hyperparams.policy_kwargs",
+                        skip=("self", "observation_space", "action_space", "lr_schedule"))
+        extractor = policy_kwargs.get("features_extractor_class") or _default(policy_class, "features_extractor_class")
+        if isinstance(extractor, type):
+            from sb3_gasil.torch_layers import HEADS
 
-                check_arguments(extractor, policy_kwargs.get("features_extractor_kwargs") or {},
-                                "hyperparams.policy_kwargs.features_extractor_kwargs",
-                                skip=("self", "observation_space"), choices={"head": HEADS})
-            optimizer = policy_kwargs.get("optimizer_class") or _default(policy_class, "optimizer_class")
-            if isinstance(optimizer, type):
-                check_arguments(optimizer, policy_kwargs.get("optimizer_kwargs") or {},
-                                "hyperparams.policy_kwargs.optimizer_kwargs", skip=("self", "params"))
+            check_arguments(extractor, policy_kwargs.get("features_extractor_kwargs") or {},
+                            "hyperparams.policy_kwargs.features_extractor_kwargs",
+                            skip=("self", "observation_space"), choices={"head": HEADS})
+        optimizer = policy_kwargs.get("optimizer_class") or _default(policy_class, "optimizer_class")
+        if isinstance(optimizer, type):
+            check_arguments(optimizer, policy_kwargs.get("optimizer_kwargs") or {},
+                            "hyperparams.policy_kwargs.optimizer_kwargs", skip=("self", "params"))
         from sb3_gasil.discriminator import Discriminator
         from sb3_gasil.schedules import UNITS, ProgressiveSchedule
 
