@@ -34,8 +34,10 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Optional, Union
 
 
-class ArgumentError(ValueError):
-    """A keyword argument that the callable would not take: an unknown name, a wrong type, a value out of range."""
+class ArgumentError(TypeError, ValueError):
+    """A keyword argument that the callable would not take: an unknown name, a wrong type, a value out of range.
+
+    Both a ``TypeError`` and a ``ValueError``, so that either ``except`` catches it."""
 
 
 @dataclasses.dataclass(frozen=True)

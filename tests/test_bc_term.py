@@ -219,7 +219,7 @@ def test_the_encoder_term_needs_a_term_and_a_shared_encoder(cloud_demos, state_d
         _shared_cloud_model(cloud_demos, bc_encoder_coef=1.0)
     with pytest.raises(ValueError, match="bc_encoder_coef > 0 trains the critic's shared encoder.*has none"):
         GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0, bc_encoder_coef=1.0)
-    with pytest.raises(ValueError, match="bc_encoder_coef: expected a finite number >= 0"):
+    with pytest.raises(ValueError, match="bc_encoder_coef: expected a number >= 0, got -1.0"):
         _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=-1.0)
 
 

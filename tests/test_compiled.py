@@ -40,7 +40,7 @@ def test_compile_true_compiles_the_update_networks_and_saves_plain_state_dicts(s
 
 
 def test_compile_boundary_errors(state_demos, monkeypatch):
-    with pytest.raises(TypeError, match="compile: expected True or False"):
+    with pytest.raises(TypeError, match="compile: expected bool, got 'yes'"):
         _state_model(state_demos, compile="yes")
     monkeypatch.setenv("PATH", "")
     monkeypatch.delenv("CXX", raising=False)
