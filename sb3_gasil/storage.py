@@ -5,8 +5,11 @@
 keeps one observation of the project's layout in about a seventh of its float32 size:
 
 - ``xyz``: int16 multiples of ``XYZ_QUANTUM_M`` (2^-12 m, about 0.24 mm), so the
-  round-trip error is at most half of that, 0.122 mm, for ``|xyz| < 8 m``
-  (coordinates outside are refused at encoding, naming the key);
+  round-trip error is at most half of that, 0.122 mm, for ``|xyz| < 8 m``. A coordinate
+  beyond that (a mobile robot that drove away from the scene, its points measured from
+  its gripper) is stored clipped to +-8 m, with a warning naming the key and the distance
+  the first time; :attr:`PointCloudCodec.clipped` counts the coordinates clipped. A
+  non-finite coordinate is refused;
 - ``rgb``: uint8, lossless;
 - ``mask``: one bit per point and part, lossless;
 - ``state``: float32, unchanged.
@@ -18,6 +21,7 @@ keeps its observations with :class:`PointCloudCodec` too; the flat ones stay in 
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Union
 
 import numpy as np
@@ -64,6 +68,8 @@ class PointCloudCodec:
         self.observation_space = observation_space
         self.layout = PointCloudLayout.from_space(observation_space)
         self._mask_bytes = (self.layout.n_points * self.layout.n_masks + 7) // 8
+        #: coordinates stored clipped to +-XYZ_LIMIT_M so far
+        self.clipped = 0
 
     def empty(self, n: int) -> dict[str, np.ndarray]:
         lay = self.layout
@@ -77,11 +83,18 @@ class PointCloudCodec:
     def encode(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """A batch ``(n, ...)`` of observations to their compact form."""
         xyz = np.asarray(obs[XYZ_KEY], dtype=np.float32)
-        if xyz.size and float(np.abs(xyz).max()) >= XYZ_LIMIT_M:
-            raise ValueError(
-                f"observation key '{XYZ_KEY}': expected coordinates within +-{XYZ_LIMIT_M:.2f} m for compact "
-                f"storage, got {float(np.abs(xyz).max()):.2f} m"
-            )
+        if xyz.size and not np.isfinite(xyz).all():
+            raise ValueError(f"observation key '{XYZ_KEY}': expected finite coordinates for compact storage, got NaN or inf")
+        far = np.abs(xyz) > XYZ_LIMIT_M
+        if far.any():
+            if not self.clipped:
+                warnings.warn(
+                    f"observation key '{XYZ_KEY}': coordinates up to {float(np.abs(xyz).max()):.2f} m, beyond the "
+                    f"+-{XYZ_LIMIT_M:.2f} m that compact storage keeps: they are stored clipped to it (a robot that "
+                    f"drove away from the scene; compact_storage=False keeps them as they are). Counted in the "
+                    f"codec's clipped attribute; this warning is given once per buffer", stacklevel=3)
+            self.clipped += int(far.sum())
+            xyz = np.clip(xyz, -XYZ_LIMIT_M, XYZ_LIMIT_M)
         n = xyz.shape[0]
         mask = np.asarray(obs[MASK_KEY]).reshape(n, -1) > 0
         return {

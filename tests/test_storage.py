@@ -22,11 +22,26 @@ def test_codec_round_trip_bounds(rng):
     assert back["xyz"].dtype == np.float32 and back["mask"].shape == (64, 50, 2)
 
 
-def test_codec_refuses_far_points(rng):
+def test_codec_clips_far_points_with_one_warning_and_counts_them(rng):
+    from sb3_gasil.storage import XYZ_LIMIT_M
+
     codec = PointCloudCodec(LAYOUT.space())
     obs = cloud_obs(rng, 2)
-    obs["xyz"][1, 3, 0] = 9.0
-    with pytest.raises(ValueError, match="'xyz'"):
+    obs["xyz"][1, 3, 0], obs["xyz"][0, 5, 2] = 9.0, -8.05
+    with pytest.warns(UserWarning, match=r"observation key 'xyz': coordinates up to 9.00 m, beyond the \+-8.00 m"):
+        back = codec.decode(codec.encode(obs))
+    assert back["xyz"][1, 3, 0] == pytest.approx(XYZ_LIMIT_M) and back["xyz"][0, 5, 2] == pytest.approx(-XYZ_LIMIT_M)
+    near = np.abs(obs["xyz"]) <= XYZ_LIMIT_M
+    assert np.abs(back["xyz"][near] - obs["xyz"][near]).max() <= XYZ_MAX_ERROR_M + 1e-7
+    assert codec.clipped == 2
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        codec.encode(obs)  # once per codec
+    assert codec.clipped == 4
+    obs["xyz"][0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="'xyz': expected finite coordinates"):
         codec.encode(obs)
 
 
