@@ -72,10 +72,11 @@ BOUNDS: dict[str, Bound] = {
     **{name: POSITIVE for name in (
         "learning_rate", "disc_learning_rate", "batch_size", "disc_batch_size", "bc_batch_size", "buffer_size",
         "generated_buffer_size", "target_update_interval", "stats_window_size", "n_points", "width", "n_heads",
-        "n_disc_updates", "camera_size", "lr", "n_updates", "n_envs", "n_timesteps", "growth_steps")},
+        "camera_size", "lr", "n_updates", "n_envs", "n_timesteps", "growth_steps")},
     **{name: NON_NEGATIVE for name in (
         "learning_starts", "disc_weight_decay", "weight_decay", "bc_coef", "bc_coef_final", "bc_encoder_coef",
         "std_loss_coef", "self_imitation_start", "stable_steps", "flat_tokens", "robot_init_qpos_noise",
+        "n_disc_updates",  # 0: D off
         "execution_noise", "verbose")},
     "gamma": UNIT,
     "tau": Bound(0.0, 1.0, low_open=True),

@@ -1,4 +1,4 @@
-"""Memory stays flat: resident memory over many updates of a tiny point-cloud GAILSAC, and the memory trace."""
+"""Memory stays flat: memory held over many updates of a tiny point-cloud GAILSAC, and the memory trace."""
 
 from __future__ import annotations
 
@@ -18,13 +18,31 @@ LEAK_BYTES_PER_UPDATE = 16 * 1024
 STEPS = 100  # env steps (one SAC update each) per measurement
 
 
+def _in_use() -> int:
+    """Bytes the process holds: glibc's allocated heap and mmapped blocks (``mallinfo2``), which a leak grows even
+    where freed heap pages from earlier tests would hide it from the resident size; elsewhere the resident size."""
+    import ctypes
+    import ctypes.util
+
+    class MallInfo2(ctypes.Structure):
+        _fields_ = [(name, ctypes.c_size_t) for name in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                          "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    mallinfo2 = getattr(libc, "mallinfo2", None)
+    if mallinfo2 is None:
+        return psutil.Process().memory_info().rss
+    mallinfo2.restype = MallInfo2
+    info = mallinfo2()
+    return int(info.uordblks + info.hblkhd)
+
+
 def _growth_per_update(model: GAILSAC) -> float:
-    process = psutil.Process()
     gc.collect()
-    before, updates = process.memory_info().rss, model._n_updates
+    before, updates = _in_use(), model._n_updates
     model.learn(STEPS, reset_num_timesteps=False)
     gc.collect()
-    return (process.memory_info().rss - before) / max(1, model._n_updates - updates)
+    return (_in_use() - before) / max(1, model._n_updates - updates)
 
 
 def test_a_point_cloud_run_with_the_shared_encoder_and_the_bc_term_does_not_grow_per_update(cloud_demos):
@@ -38,7 +56,7 @@ def test_a_point_cloud_run_with_the_shared_encoder_and_the_bc_term_does_not_grow
     model.learn(200)
     model.learn(STEPS, reset_num_timesteps=False)  # warm: the allocator's pools reach their size
     clean = _growth_per_update(model)
-    assert clean < LEAK_BYTES_PER_UPDATE, f"resident memory grows by {clean / 1024:.1f} KB per update"
+    assert clean < LEAK_BYTES_PER_UPDATE, f"memory held grows by {clean / 1024:.1f} KB per update"
     # The measurement sees a leak of the size it guards against: 32 KB kept per update of the actor.
     kept = []
     model.actor.optimizer.register_step_post_hook(lambda *a: kept.append(th.ones(8 * 1024)))
