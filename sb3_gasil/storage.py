@@ -83,13 +83,14 @@ class PointCloudCodec:
     def encode(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """A batch ``(n, ...)`` of observations to their compact form."""
         xyz = np.asarray(obs[XYZ_KEY], dtype=np.float32)
-        if xyz.size and not np.isfinite(xyz).all():
+        largest = float(np.abs(xyz).max()) if xyz.size else 0.0  # one pass: NaN and inf show here too
+        if not np.isfinite(largest):
             raise ValueError(f"observation key '{XYZ_KEY}': expected finite coordinates for compact storage, got NaN or inf")
-        far = np.abs(xyz) > XYZ_LIMIT_M
-        if far.any():
+        if largest > XYZ_LIMIT_M:
+            far = np.abs(xyz) > XYZ_LIMIT_M
             if not self.clipped:
                 warnings.warn(
-                    f"observation key '{XYZ_KEY}': coordinates up to {float(np.abs(xyz).max()):.2f} m, beyond the "
+                    f"observation key '{XYZ_KEY}': coordinates up to {largest:.2f} m, beyond the "
                     f"+-{XYZ_LIMIT_M:.2f} m that compact storage keeps: they are stored clipped to it (a robot that "
                     f"drove away from the scene; compact_storage=False keeps them as they are). Counted in the "
                     f"codec's clipped attribute; this warning is given once per buffer", stacklevel=3)
