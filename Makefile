@@ -8,7 +8,7 @@ PKG := sb3_gasil
 install: .venv/.installed
 	@bash scripts/install_vulkan.sh
 	@bash scripts/install_postgres.sh
-	@$(PY) -c 'from sb3_gasil._vulkan import install_startup_hook as h; print("[vulkan] start-up hook:", h())'
+	@$(PY) -c 'from sb3_gasil.common.vulkan import install_startup_hook as h; print("[vulkan] start-up hook:", h())'
 
 .venv/.installed: setup.cfg pyproject.toml
 	@test -x $(PY) || python3 -m venv .venv
@@ -65,7 +65,7 @@ bench-paper-noterm:
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:
-	$(PY) -m sb3_gasil.cli train --config zoo_configs/fastdrawer.yml
+	$(PY) -m sb3_gasil.experiments.cli train --config zoo_configs/fastdrawer.yml
 
 clean:
 	rm -rf .venv .vulkan build docs/_build *.egg-info .pytest_cache

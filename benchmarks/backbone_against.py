@@ -29,22 +29,22 @@ LAYOUTS = ("separate", "shared-next-target")
 
 
 def load_revision(rev: str) -> types.ModuleType:
-    """``sb3_gasil.torch_layers`` as it is at ``rev``, as a module of its own (:mod:`benchmarks.profile_compare`'s loaders)."""
+    """``sb3_gasil.policies.torch_layers`` as it is at ``rev``, as a module of its own (:mod:`benchmarks.profile_compare`'s loaders)."""
     with tempfile.TemporaryDirectory() as tmp:
         try:
             export_revision(rev, Path(tmp))
         except subprocess.CalledProcessError as exc:
             raise SystemExit(f"backbone_against: cannot read revision {rev!r}: {(exc.stderr or '').strip()}") from exc
-        module = _module_from(Path(tmp), "sb3_gasil.torch_layers")
+        module = _module_from(Path(tmp), "sb3_gasil.policies.torch_layers")
     if not hasattr(module, "PointCloudBackbone"):
-        raise SystemExit(f"backbone_against: {rev}:sb3_gasil/torch_layers.py has no PointCloudBackbone")
+        raise SystemExit(f"backbone_against: {rev}:sb3_gasil/policies/torch_layers.py has no PointCloudBackbone")
     return module
 
 
 def _swapper(old: types.ModuleType) -> tuple[Callable[[bool], None], list[str]]:
     """``swap(True)`` puts the revision's backbone forward in place, ``swap(False)`` this checkout's; and the
     names of the revision's ``PointNet`` methods added to this checkout's class (to be removed after)."""
-    from sb3_gasil import torch_layers as new
+    from sb3_gasil.policies import torch_layers as new
 
     own_forward = new.PointCloudBackbone.forward
     # The revision's PointNet methods that this checkout lacks, added for the revision's forward to call.
@@ -64,7 +64,7 @@ def compare(rev: str, profile: str, rounds: int = 6, updates_per_round: int = 4)
     import torch as th
     from stable_baselines3 import SAC
 
-    from sb3_gasil import torch_layers
+    from sb3_gasil.policies import torch_layers
 
     th.set_num_threads(1)
     _, batch_size, models = profile_models(profile)
@@ -115,7 +115,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--out", default="bench_results")
     parser.add_argument("--name", default="backbone_against")
     args = parser.parse_args(argv)
-    from sb3_gasil import heap
+    from sb3_gasil.common import heap
 
     heap.keep_heap()
     results = [compare(args.rev, p, args.rounds, args.updates_per_round) for p in args.profiles]

@@ -45,9 +45,9 @@ def run_one(cadence: str, seed: int, profile: str, steps: Optional[int], eval_fr
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.callbacks import SuccessEvalCallback
-    from sb3_gasil.evaluation import evaluate_success, model_policy
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.callbacks import SuccessEvalCallback
+    from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method("I")
@@ -125,7 +125,7 @@ def markdown(summary: dict[str, Any]) -> str:
 
 
 def plot(summary: dict[str, Any], path: Path) -> Optional[Path]:
-    from sb3_gasil.plotting import plot_curves
+    from sb3_gasil.experiments.plotting import plot_curves
 
     by_steps = {f"{r['cadence']} s{r['seed']}": [(s, v) for s, v, _ in r["curve"]] for r in summary["runs"]}
     by_secs = {f"{r['cadence']} s{r['seed']}": [(t, v) for _, v, t in r["curve"]] for r in summary["runs"]}
@@ -140,7 +140,7 @@ def run(quick: bool = False, profile: str = "state", cadences: Sequence[str] = C
         workers: int = 2, out: Optional[Path] = None, tag: str = "") -> dict[str, Any]:
     """Every (cadence, seed) run in ``workers`` processes; writes ``cadence_<profile>[_<tag>].{json,md,png}`` to ``out``."""
     from benchmarks.summary import machine, write_result
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     if quick:
         seeds, steps, eval_freq, eval_episodes = seeds[:1], 2000, 1000, 1

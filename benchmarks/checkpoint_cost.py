@@ -23,9 +23,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_gasil  # noqa: F401
 from sb3_gasil import GAILSAC
-from sb3_gasil.checkpoints import load_checkpoint, save_checkpoint
-from sb3_gasil.demos import record_expert_demos
+from sb3_gasil.data.demos import record_expert_demos
 from sb3_gasil.envs import make
+from sb3_gasil.experiments.checkpoints import load_checkpoint, save_checkpoint
 
 ENV_KWARGS = dict(obs_mode="pointcloud", n_points=256, n_train=4, n_heldout=2)
 N_ENVS = 8

@@ -24,7 +24,7 @@ PROFILES = {"state": ZOO / "fastdrawer.yml", "pointcloud": ZOO / "fastdrawer_poi
 
 
 def _models(profile: str, seed: int = 0) -> tuple[Any, Any, int]:
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method("I")
     config = config.with_hyperparams(learning_starts=1000, buffer_size=20_000, prefill_replay_with_demos=False)

@@ -6,7 +6,7 @@
 Each ``--run-dir`` is a :mod:`benchmarks.paper_regime` run (its ``result.json`` names the config, method and
 seed; ``model.zip`` is the trained policy). The policy drives its own episodes, deterministic, on the run's
 env with the evaluation's seeds (so the successes are those of the run's own evaluation, a check that the
-model and env are the ones measured), and at every step :func:`sb3_gasil.evaluation.expert_gap` asks the
+model and env are the ones measured), and at every step :func:`sb3_gasil.experiments.evaluation.expert_gap` asks the
 scripted expert what it would do there. Compared with the run's validation loss (the same error on fresh
 expert episodes' states), a gap that is larger on the policy's own states, and grows along the episode, is
 drift off the demos' states; a gap as small as the validation loss with the episodes still failing is not.
@@ -123,7 +123,7 @@ def measure(run_dir: Path, split: str, episodes: int, instances: Optional[int], 
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.evaluation import expert_gap, model_policy
+    from sb3_gasil.experiments.evaluation import expert_gap, model_policy
 
     th.set_num_threads(1)
     model, config, result = load_trained(run_dir)

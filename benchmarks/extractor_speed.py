@@ -9,8 +9,8 @@ import time
 
 import torch as th
 
-from sb3_gasil.spaces import PointCloudLayout
-from sb3_gasil.torch_layers import PointCloudBackbone
+from sb3_gasil.common.spaces import PointCloudLayout
+from sb3_gasil.policies.torch_layers import PointCloudBackbone
 
 
 def _obs(batch: int, n: int, seed: int = 0) -> dict[str, th.Tensor]:

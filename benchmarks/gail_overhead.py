@@ -18,8 +18,8 @@ from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_gasil  # noqa: F401
 from sb3_gasil import GAILSAC
-from sb3_gasil.demos import record_expert_demos
-from sb3_gasil.zoo import ExperimentConfig
+from sb3_gasil.data.demos import record_expert_demos
+from sb3_gasil.experiments.zoo import ExperimentConfig
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: Env, policy and network sizes come from the zoo configs that training uses.

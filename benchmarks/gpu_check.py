@@ -46,7 +46,7 @@ def update_speed(device: str, quick: bool) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from sb3_gasil import GAILSAC
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
     from sb3_gasil.envs import make
     from sb3_gasil.envs.ids import FAST_DRAWER_ID
 
@@ -110,7 +110,7 @@ def gailsac_run(seconds: float, num_envs: int, n_points: int) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import BaseCallback
 
     from sb3_gasil import GAILSAC
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
     from sb3_gasil.envs.maniskill import make_env
     from sb3_gasil.envs.maniskill.vec_env import make_vec_env
 

@@ -5,7 +5,7 @@
 
 The scripted expert's episodes on the config's training cabinets (2 per cabinet, seeds 700 + ...) give frames
 and, for each, the handle's grasp point minus the TCP (what a policy must know to reach it). A fresh
-:class:`~sb3_gasil.torch_layers.PointCloudExtractor` with the config's policy settings and a linear head
+:class:`~sb3_gasil.policies.torch_layers.PointCloudExtractor` with the config's policy settings and a linear head
 learn it (Adam, lr 3e-4, batches of 256) on the first 80% of the cabinets and are scored on the other 20%,
 cabinets they never saw: from the points and the state (``both``), the state alone (the points at 0: what
 the robot's own joints tell of where the expert is heading), or the points alone (the state at 0).
@@ -31,7 +31,7 @@ CHECKPOINTS = (100, 300, 1000, 3000)
 def record(config_path: str, episodes: int = 2, instances: Optional[int] = None) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """Expert frames of the config's training cabinets: observations, handle minus TCP (m), each frame's cabinet index."""
     import sb3_gasil  # noqa: F401
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(config_path)
     env = config.make_env("train")
@@ -62,8 +62,8 @@ def fit(config_path: str, obs: dict[str, np.ndarray], labels: np.ndarray, cabine
     import torch as th
 
     from sb3_gasil.envs import make
-    from sb3_gasil.torch_layers import PointCloudExtractor
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
+    from sb3_gasil.policies.torch_layers import PointCloudExtractor
 
     th.set_num_threads(1)
     th.manual_seed(seed)

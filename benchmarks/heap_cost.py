@@ -44,9 +44,9 @@ def one_round(heap: str, batch: int, n_points: int, repeats: int) -> dict[str, A
     """In this (fresh) process: the heap set to ``heap``, then the extractor's two passes timed."""
     import torch as th
 
-    from sb3_gasil import heap as heap_settings
-    from sb3_gasil.spaces import PointCloudLayout
-    from sb3_gasil.torch_layers import PointCloudExtractor
+    from sb3_gasil.common import heap as heap_settings
+    from sb3_gasil.common.spaces import PointCloudLayout
+    from sb3_gasil.policies.torch_layers import PointCloudExtractor
 
     heap_settings.apply(heap)
     th.set_num_threads(1)

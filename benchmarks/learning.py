@@ -5,7 +5,7 @@ by side on the cores. Each run records the ``disc/expert_reward`` curve too.
 
 The profiles use ``disc_reward_form="logit"``: FastDrawer episodes end at
 success, and the paper's ``-log D`` (never negative) pays the policy to put
-success off; ``-logit`` does not (see :mod:`sb3_gasil.discriminator`).
+success off; ``-logit`` does not (see :mod:`sb3_gasil.adversarial.discriminator`).
 
     python -m benchmarks.learning --methods I V --seeds 0 1 2 --steps 40000
     python -m benchmarks.learning --methods BC SACfD I --seeds 0 1 2      # the baselines beside Method I
@@ -44,9 +44,9 @@ def run_one(method: str, seed: int, steps: Optional[int] = None, profile: str = 
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     import sb3_gasil  # noqa: F401
-    from sb3_gasil.callbacks import SuccessEvalCallback
-    from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.callbacks import SuccessEvalCallback
+    from sb3_gasil.experiments.evaluation import evaluate_success, model_policy, random_policy
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method("I" if method in BASELINES else method)
@@ -144,7 +144,7 @@ def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state"
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
-        from sb3_gasil.plotting import plot_bars, plot_curves
+        from sb3_gasil.experiments.plotting import plot_bars, plot_curves
 
         plot_bars({m: table[m]["heldout_per_seed"] for m in methods}, out / f"{name}_heldout.png",
                   "held-out success", f"FastDrawer, {steps} steps, {len(seeds)} seeds")

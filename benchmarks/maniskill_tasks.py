@@ -24,8 +24,8 @@ import numpy as np
 
 import sb3_gasil  # noqa: F401
 from benchmarks.summary import write_result
+from sb3_gasil.common.rollout import expert_actor, run_episode
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.rollout import expert_actor, run_episode
 
 FIXED = {"robot": "panda_fixed"}
 #: the point draw the committed rates and successes were measured with (``sampling=`` of ``make_env``)

@@ -4,7 +4,7 @@
 
 Each case trains the shipped SAPIEN drawer profile (:data:`CONFIG`, its own method and cadence; ``--quick``: the
 FastDrawer point-cloud profile at a few thousand steps) in a process of its own, both at once, reading the
-process's resident memory every :data:`FREQ` env steps (:class:`~sb3_gasil.callbacks.ResidentMemoryCallback`).
+process's resident memory every :data:`FREQ` env steps (:class:`~sb3_gasil.experiments.callbacks.ResidentMemoryCallback`).
 The figure of merit is the growth from 25% to 100% of the run, ``rss(100%) / rss(25%) - 1``; the goal is under
 10%. Beside it: what the replay buffer's rows written over the same steps account for (its arrays are allocated
 at the start and their pages become resident as they are filled), so a growth that the buffer explains is told
@@ -52,8 +52,8 @@ def run_case(case: str, steps: int, config: str, demo_cache: Optional[str]) -> d
     from stable_baselines3.common.logger import configure
 
     import sb3_gasil
-    from sb3_gasil.callbacks import ResidentMemoryCallback
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.callbacks import ResidentMemoryCallback
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     sb3_gasil.keep_heap()
@@ -146,7 +146,7 @@ def run(quick: bool = False, out: Path = ROOT / "benchmarks" / "results", steps:
 
 
 def run_case_demos(config: str, demo_cache: str) -> None:
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     ExperimentConfig.from_yaml(config).record_demos(seed=0, cache=demo_cache)
 

@@ -52,14 +52,14 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
             validation_demos: int = 0, demo_cache: Optional[str] = None) -> dict[str, Any]:
     """Train one method on the regime's config and evaluate it; writes ``result.json`` into ``run_dir``.
 
-    With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.diagnostics`' ``diag/*`` every 2000 env steps
+    With ``diagnostics`` a GAIL run also logs :mod:`sb3_gasil.adversarial.diagnostics`' ``diag/*`` every 2000 env steps
     (it draws no random numbers, so the run is the same as without). With ``validation_demos`` = n, n fresh
     expert episodes per instance are recorded on the held-out and on the training instances (seeds apart from
     the training demos'), and the policy's action error on each is logged 20 times over the run
     (``eval/heldout_demos_action_mse``, ``eval/train_demos_action_mse``: a validation loss, see
-    :class:`~sb3_gasil.callbacks.DemoActionErrorCallback`); recorded before the model is built, they leave the
+    :class:`~sb3_gasil.experiments.callbacks.DemoActionErrorCallback`); recorded before the model is built, they leave the
     run as it would be without them. With ``demo_cache`` (a directory) the training demos are read from a
-    :class:`~sb3_gasil.demo_cache.DemoCache` there when an earlier run recorded the same ones (every method of
+    :class:`~sb3_gasil.data.cache.DemoCache` there when an earlier run recorded the same ones (every method of
     a seed records the same), and stored there otherwise; the run is the same either way. The process keeps
     its heap (:func:`sb3_gasil.keep_heap`, as ``sb3-gasil`` does): faster on the CPU, the same numbers.
     """
@@ -67,9 +67,9 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     from stable_baselines3.common.logger import configure
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.callbacks import DemoActionErrorCallback, SuccessEvalCallback
-    from sb3_gasil.evaluation import evaluate_success, model_policy
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.callbacks import DemoActionErrorCallback, SuccessEvalCallback
+    from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     sb3_gasil.keep_heap()
@@ -89,7 +89,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     demo_seconds = time.time() - t0
     validation: dict[str, Any] = {}
     if validation_demos:  # before the model: building it seeds the global generators afresh
-        from sb3_gasil.demos import record_expert_demos
+        from sb3_gasil.data.demos import record_expert_demos
 
         for split, offset in (("heldout", 3_000_000), ("train", 4_000_000)):
             validation[split] = record_expert_demos(exp.make_env(split), int(validation_demos), split=split,
@@ -104,7 +104,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     callbacks += [DemoActionErrorCallback(fresh, eval_freq=max(1, total // 20), name=f"{split}_demos")
                   for split, fresh in validation.items()]
     if diagnostics and method not in BASELINES:
-        from sb3_gasil.diagnostics import AdversarialDiagnosticsCallback
+        from sb3_gasil.adversarial.diagnostics import AdversarialDiagnosticsCallback
 
         callbacks.append(AdversarialDiagnosticsCallback(freq=2000, info_keys=("open_fraction",)))
     t0 = time.time()
@@ -177,8 +177,9 @@ def _tsne_features(model: Any, per_source: int = 300) -> Optional[dict[str, Any]
     """D's global feature on demo and pushed samples of B_E at the end of a run (the paper's Fig. 4 input)."""
     import torch as th
 
-    from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
-    from sb3_gasil.storage import DEMO_SOURCE, SELF_SOURCE, concat_obs, to_torch_obs
+    from sb3_gasil.buffers.expert import InstanceBalancedExpertBuffer
+    from sb3_gasil.buffers.storage import DEMO_SOURCE, SELF_SOURCE
+    from sb3_gasil.common.obs import concat_obs, to_torch_obs
 
     buffer = model.expert_buffer
     storages = (list(buffer.slots.items()) if isinstance(buffer, InstanceBalancedExpertBuffer)
@@ -260,7 +261,7 @@ def run_config(result: dict[str, Any], source: str = "result.json") -> Any:
     """The config a finished run was built from: its recorded ``settings`` (config and overrides resolved), or for a
     run that has none, its config file with its ``overrides`` (an env override, ``env_kwargs.point_origin``, changes
     what the policy sees, so an evaluation must use it)."""
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     base = ExperimentConfig.from_yaml(result["config"])
     if "settings" in result:
@@ -271,9 +272,9 @@ def run_config(result: dict[str, Any], source: str = "result.json") -> Any:
 def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     """A finished run's trained model (``model.zip``, of the method's class), its config (:func:`run_config`) and its
     ``result.json``."""
-    from sb3_gasil.bc import BC
-    from sb3_gasil.gail_sac import GAILSAC
-    from sb3_gasil.sacfd import SACfD
+    from sb3_gasil.algorithms.bc import BC
+    from sb3_gasil.algorithms.gail_sac import GAILSAC
+    from sb3_gasil.algorithms.sacfd import SACfD
 
     result_path, model_path = run_dir / "result.json", run_dir / "model.zip"
     for path in (result_path, model_path):
@@ -363,7 +364,7 @@ def buffer_evidence(runs: list[dict[str, Any]], runs_dir: Path, last: float = 0.
     """Per (reward form, method): the mean over seeds of each :data:`EVIDENCE_KEYS` column over the
     last ``last`` of training (what B_E holds, how well D tells its demos and the pushed successes
     from the policy, and how noisy the pushed actions are)."""
-    from sb3_gasil.plotting import read_progress
+    from sb3_gasil.experiments.plotting import read_progress
 
     per: dict[str, dict[str, list[float]]] = {}
     for r in runs:
@@ -394,7 +395,7 @@ def rollout_windows(progress_csv: Path, window: int = 10_000, last: float = 0.2)
     """Rollout success (``rollout/ep_rew_mean``: the success rate of the last 100 episodes, the reward being
     sparse) as its best ``window``-step window and its mean over the last ``last`` of training, and whether the
     run holds its peak (``last_20 >= HOLD_RATIO * best_10k``); ``None`` without a progress file."""
-    from sb3_gasil.plotting import read_progress
+    from sb3_gasil.experiments.plotting import read_progress
 
     if not progress_csv.is_file():
         return None
@@ -525,7 +526,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                         help="keep recorded demos in DIR and read them there when a run records the same ones "
                              "(default: <out>/demo_cache; 'none' records every run's afresh)")
     parser.add_argument("--diagnostics", action="store_true",
-                        help="log sb3_gasil.diagnostics' diag/* (Q and D's reward on demos and policy, ...) in each run")
+                        help="log sb3_gasil.adversarial.diagnostics' diag/* (Q and D's reward on demos and policy, ...) in each run")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""Plots of :mod:`sb3_gasil.diagnostics`' ``diag/*`` over env steps, several runs side by side.
+"""Plots of :mod:`sb3_gasil.adversarial.diagnostics`' ``diag/*`` over env steps, several runs side by side.
 
     python -m benchmarks.plot_diagnostics benchmarks/results/runs/diag_main/I_logit_s0 \\
         benchmarks/results/runs/bc_mse100/V_logit_s0 --labels "I" "V + BC" --out diag.png
@@ -21,7 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sb3_gasil.plotting import read_progress  # noqa: E402
+from sb3_gasil.experiments.plotting import read_progress  # noqa: E402
 
 STYLES = ("-", "--", ":", "-.")
 

@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sb3_gasil.plotting import read_progress  # noqa: E402
+from sb3_gasil.experiments.plotting import read_progress  # noqa: E402
 
 METHOD_ORDER = ("BC", "SACfD", "I", "II", "III", "IV", "V")
 COLORS = {"BC": "tab:brown", "SACfD": "tab:pink", "I": "tab:gray", "II": "tab:blue", "III": "tab:orange",

@@ -22,7 +22,7 @@ COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple")
 def frames(config_path: str, resets: int, every: int) -> list[dict[str, np.ndarray]]:
     """Observations of ``resets`` expert episodes, every ``every``-th frame, each with its step and instance."""
     import sb3_gasil  # noqa: F401
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(config_path)
     env = config.make_env("train")

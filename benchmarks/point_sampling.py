@@ -3,7 +3,7 @@
     python -m benchmarks.point_sampling [--quick] [--out benchmarks/results] [--n-points 256]
 
 Per task, robot (``"mobile"``, the default, and ``"panda_fixed"``) and point source (mesh, camera), for
-``sampling="area"`` (the earlier draw) and ``sampling="balanced"`` (the default, :mod:`sb3_gasil.point_sampling`):
+``sampling="area"`` (the earlier draw) and ``sampling="balanced"`` (the default, :mod:`sb3_gasil.common.point_sampling`):
 
 - the fewest points on any task mask in any frame over ``RESETS`` resets (seeds 0..5), each followed by
   ``STEPS_PER_RESET`` uniform random steps (the reset's frame and every step's frame count), and each mask's mean;
@@ -24,8 +24,8 @@ from typing import Any, Sequence
 import numpy as np
 
 from benchmarks.summary import write_result
+from sb3_gasil.common.point_sampling import SAMPLINGS, mask_minimum
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.point_sampling import SAMPLINGS, mask_minimum
 
 ROBOTS = ("mobile", "panda_fixed")
 SOURCES = ("mesh", "camera")

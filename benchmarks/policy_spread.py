@@ -55,7 +55,7 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.demos import load_demos
+    from sb3_gasil.data.demos import load_demos
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

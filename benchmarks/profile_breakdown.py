@@ -18,7 +18,7 @@ The parts are timed by wrapping the methods that do them on one model (no change
         [--encoders separate shared]
 
 The point-cloud profile runs once per encoder layout of its policy (``--encoders``: separate extractors,
-or ``PointCloudPolicy(shared_critic_encoder=True)``).
+or ``PointCloudPolicy(encoder_layout="shared")``).
 """
 
 from __future__ import annotations
@@ -165,15 +165,15 @@ ENCODERS = ("separate", "shared")
 def measure(profile: str, steps: int, method: str = "V", cadence: str = "official",
             encoder: str = "separate") -> dict[str, Any]:
     """One profile's run at one cadence: ``steps`` env steps after a 1000-step warm-up, split into parts;
-    ``encoder``: the point-cloud policy's ``shared_critic_encoder`` off (``"separate"``) or on (``"shared"``)."""
-    from sb3_gasil.policies import ENCODER_LAYOUTS
-    from sb3_gasil.zoo import ExperimentConfig
+    ``encoder``: the point-cloud policy's ``encoder_layout`` (``"separate"``, ``"shared"``, ...)."""
+    from sb3_gasil.experiments.zoo import ExperimentConfig
+    from sb3_gasil.policies.sac import with_encoder_layout
 
     config = ExperimentConfig.from_yaml(PROFILES[profile])
     label = profile
     if profile != "state":  # the layout named, whatever the zoo profile's default
-        config = config.with_hyperparams(policy_kwargs={**config.hyperparams.get("policy_kwargs", {}),
-                                                        **ENCODER_LAYOUTS[encoder]})
+        config = config.with_hyperparams(policy_kwargs=with_encoder_layout(config.hyperparams.get("policy_kwargs", {}),
+                                                                           encoder))
         label = f"{profile}, {encoder} encoder{'s' if encoder == 'separate' else ''}"
     model = build(config, steps, method, cadence)
     return {"profile": label, "method": method, "cadence": cadence, "encoder": encoder, **timed_learn(model, steps)}

@@ -5,7 +5,7 @@
    folder; the two run in turn (before, after, before, after...) in fresh processes, so that a
    load on the shared cores falls on both alike, as far as it stays the same for minutes.
 2. Interleaved: with ``--swap module:attribute`` (a function or a method of the library, as
-   ``sb3_gasil.torch_layers:PointCloudBackbone.forward``), one model of the profile in this process
+   ``sb3_gasil.policies.torch_layers:PointCloudBackbone.forward``), one model of the profile in this process
    (this checkout's library, the "after" side) and the before tree's version of each attribute
    put in and taken out by turns, between short
    timed pieces of work: relabelling a replay batch (D's forward pass), one SAC step, one D update,
@@ -16,7 +16,7 @@ Written: ``<name>.json`` and ``<name>.md`` (the interleaved table, both whole-ru
 round and the after / before ratio of env steps/s of every round).
 
     python -m benchmarks.profile_compare --before HEAD~1 [--after HEAD] [--rounds 2] [--steps 6400]
-        [--swap sb3_gasil.torch_layers:PointCloudBackbone.forward [--paper-backbone]]
+        [--swap sb3_gasil.policies.torch_layers:PointCloudBackbone.forward [--paper-backbone]]
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from typing import Any, Callable, Optional, Sequence
 
 from benchmarks.profile_breakdown import CADENCES, PROFILES
 from benchmarks.summary import write_result
+from sb3_gasil._moved import FORMER_PATHS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -77,8 +78,11 @@ def whole_runs(trees: dict[str, Path], rounds: int, profile_args: Sequence[str],
 
 
 def _module_from(tree: Path, module: str) -> Any:
-    """``module`` as the file of ``tree`` holds it, loaded under another name (the imports it makes are this process's)."""
+    """``module`` as the file of ``tree`` holds it (at its former path in a tree older than the subpackages), loaded
+    under another name (the imports it makes are this process's)."""
     path = tree / Path(*module.split(".")).with_suffix(".py")
+    if not path.is_file() and module in FORMER_PATHS:  # a revision from before the package had subpackages
+        path = tree / Path(*FORMER_PATHS[module].split(".")).with_suffix(".py")
     spec = importlib.util.spec_from_file_location(f"_before_{module.replace('.', '_')}", path)
     assert spec is not None and spec.loader is not None
     loaded = importlib.util.module_from_spec(spec)
@@ -106,7 +110,7 @@ def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: s
     from stable_baselines3 import SAC
 
     import sb3_gasil  # noqa: F401
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     versions: dict[str, list[tuple[Any, str, Any]]] = {"before": [], "after": []}
@@ -141,8 +145,8 @@ def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: s
     }
     if paper_backbone:  # the paper's sizes, as benchmarks.extractor_speed runs them
         from benchmarks.extractor_speed import _obs
-        from sb3_gasil.spaces import PointCloudLayout
-        from sb3_gasil.torch_layers import PointCloudBackbone
+        from sb3_gasil.common.spaces import PointCloudLayout
+        from sb3_gasil.policies.torch_layers import PointCloudBackbone
 
         net = PointCloudBackbone(PointCloudLayout(1200, 2, 7), extra_dim=4, width=192)
         paper_obs, paper_extra = _obs(256, 1200), th.randn(256, 4)

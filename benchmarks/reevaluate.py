@@ -47,7 +47,7 @@ def evaluate_run(run_dir: Path, split: str = "heldout", episodes: int = 10, seed
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from sb3_gasil.evaluation import evaluate_success, model_policy
+    from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
 
     th.set_num_threads(1)
     model, config, result = load_trained(run_dir)
@@ -75,7 +75,7 @@ def evaluate_run(run_dir: Path, split: str = "heldout", episodes: int = 10, seed
 
 
 def _job(args: tuple[str, str, int]) -> dict[str, Any]:
-    from sb3_gasil.atomic import atomic_write_text
+    from sb3_gasil.common.atomic import atomic_write_text
 
     run_dir, split, episodes = args
     try:

@@ -39,8 +39,8 @@ from benchmarks import (
 )
 from benchmarks.summary import write as write_summary
 from benchmarks.summary import write_result
-from sb3_gasil import heap
-from sb3_gasil.zoo import git_commit
+from sb3_gasil.common import heap
+from sb3_gasil.experiments.zoo import git_commit
 
 
 def benches(share_threads: Sequence[int] = (1, 2)) -> dict[str, Callable[[bool, Path], Any]]:

@@ -17,7 +17,7 @@ replay memory against the buffer size.
    over a few rounds; the fastest round is kept (the one the other jobs on the cores slowed least).
 3. ``memory``: the bytes of a replay buffer's arrays (``nbytes``) for FastDrawer's point-cloud
    space at the paper's 1200 points and 8 envs, from 1e4 to the paper's 6e5 transitions: the
-   compact layout (:class:`~sb3_gasil.buffers.GAILCompactDictReplayBuffer`) against SB3's
+   compact layout (:class:`~sb3_gasil.buffers.replay.GAILCompactDictReplayBuffer`) against SB3's
    ``DictReplayBuffer`` with the space's own dtypes (float32 xyz, uint8 rgb and masks) and with
    every key float32. ``np.zeros`` commits no page until it is written, so ``nbytes`` is what a
    full buffer holds (the process's RSS would say nothing). A buffer that would not fit in the
@@ -60,7 +60,7 @@ GIB = 2.0**30
 def env_tasks(quick: bool) -> dict[str, tuple[str, dict[str, Any], tuple[int, ...], int]]:
     """``name -> (env id, env kwargs, env counts, steps per env)``; the SAPIEN task names its robot, whatever
     the default. Quick: FastDrawer at 1 and 2 envs, the SAPIEN task at 1 (its worker processes take seconds to start)."""
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     fast = ExperimentConfig.from_yaml(PROFILES["pointcloud"])
     return {
@@ -118,7 +118,7 @@ def _update_models(profile: str, learning_starts: int, seed: int = 0) -> tuple[A
     """GAILSAC (Method I) and SB3's SAC on the profile's env and networks, replay buffers filled alike."""
     from stable_baselines3 import SAC
 
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(PROFILES[profile]).with_method("I")
     config = config.with_hyperparams(learning_starts=learning_starts, buffer_size=4 * learning_starts,
@@ -179,8 +179,8 @@ def measure_memory(quick: bool, n_points: int = PAPER_POINTS, n_envs: int = PAPE
     from gymnasium import spaces
     from stable_baselines3.common.buffers import DictReplayBuffer
 
-    from sb3_gasil.buffers import GAILCompactDictReplayBuffer
-    from sb3_gasil.guards import available_memory, replay_nbytes
+    from sb3_gasil.buffers.replay import GAILCompactDictReplayBuffer
+    from sb3_gasil.common.guards import available_memory, replay_nbytes
 
     env = gym.make("GASIL-FastDrawer-v0", obs_mode="pointcloud", n_points=n_points)
     space, action_space = env.observation_space, env.action_space
@@ -232,9 +232,9 @@ def compact_terminal_bytes(space: Any, action_space: Any, steps: int, n_envs: in
     """Bytes per transition of the terminal observations the compact buffer keeps, random actions, 100-step episodes."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_gasil.buffers import GAILCompactDictReplayBuffer
+    from sb3_gasil.buffers.replay import GAILCompactDictReplayBuffer
+    from sb3_gasil.common.obs import obs_nbytes
     from sb3_gasil.envs import make
-    from sb3_gasil.storage import obs_nbytes
 
     n_points = space["xyz"].shape[0]
     venv = DummyVecEnv([partial(make, "GASIL-FastDrawer-v0", obs_mode="pointcloud", n_points=n_points)] * n_envs)

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 from benchmarks.summary import write_result
-from sb3_gasil.policies import ENCODER_LAYOUTS
+from sb3_gasil.policies.sac import ENCODER_LAYOUTS, with_encoder_layout
 
 ZOO = Path(__file__).resolve().parent.parent / "zoo_configs"
 #: the profiles of the update timing: zoo config, the env settings changed, and the batch size
@@ -37,14 +37,13 @@ UPDATE_PROFILES: dict[str, dict[str, Any]] = {
     "SAPIEN drawer, mesh, 256 points": dict(config=ZOO / "opencabinetdrawer.yml", env_kwargs={}),
 }
 GOAL = 1.8
-#: the encoder layouts and their policy options (:data:`sb3_gasil.policies.ENCODER_LAYOUTS`, each naming every
-#: layout option, so that a variant is what its name says whatever a config's ``policy_kwargs`` set)
-VARIANT_KWARGS: dict[str, dict[str, bool]] = ENCODER_LAYOUTS
-VARIANTS = tuple(VARIANT_KWARGS)
+#: the encoder layouts (:data:`sb3_gasil.policies.sac.ENCODER_LAYOUTS`)
+VARIANTS = tuple(ENCODER_LAYOUTS)
 
 
 def _policy_kwargs(config: Any, variant: str) -> dict[str, Any]:
-    return {**config.hyperparams.get("policy_kwargs", {}), **VARIANT_KWARGS[variant]}
+    """The config's policy options with the variant's layout, whatever layout the config chose."""
+    return with_encoder_layout(config.hyperparams.get("policy_kwargs", {}), variant)
 
 
 def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
@@ -83,7 +82,7 @@ def _models(config: Any, batch_size: int, seed: int = 0) -> dict[str, Any]:
 
 def profile_models(name: str) -> tuple[Any, int, dict[str, Any]]:
     """The config of update profile ``name``, its batch size, and a model per layout holding one fixed batch."""
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     spec = UPDATE_PROFILES[name]
     config = ExperimentConfig.from_yaml(spec["config"])
@@ -171,7 +170,7 @@ def learning(seeds: Sequence[int], steps: int, eval_freq: Optional[int] = None,
     steps) are kept and not run again: a stopped study resumes where it stopped.
     """
     from benchmarks.learning import run_one
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ExperimentConfig.from_yaml(ZOO / "fastdrawer_pointcloud.yml")
     runs = _load_runs(out / f"{name}.json", steps) if out is not None and (out / f"{name}.json").exists() else []

@@ -15,9 +15,9 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import sb3_gasil  # noqa: F401
-from sb3_gasil.buffers import GAILCompactDictReplayBuffer
+from sb3_gasil.buffers.replay import GAILCompactDictReplayBuffer
+from sb3_gasil.buffers.storage import XYZ_MAX_ERROR_M
 from sb3_gasil.envs import FastDrawerEnv
-from sb3_gasil.storage import XYZ_MAX_ERROR_M
 
 N_ENVS = 4
 

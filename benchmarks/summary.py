@@ -52,8 +52,8 @@ def machine() -> dict[str, Any]:
             versions[name] = __import__(name).__version__
         except Exception:  # noqa: BLE001  (a package that is absent or broken is reported as such)
             versions[name] = None
-    from sb3_gasil import heap
-    from sb3_gasil.zoo import git_commit
+    from sb3_gasil.common import heap
+    from sb3_gasil.experiments.zoo import git_commit
 
     return {"heap": heap.mode(), "cpu": cpu, "cores": os.cpu_count(), "torch_threads": th.get_num_threads(), "gpu": th.cuda.get_device_name(0) if th.cuda.is_available() else None,
             "versions": versions, "git_commit": git_commit(), "date": time.strftime("%Y-%m-%d %H:%M:%S")}

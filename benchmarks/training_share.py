@@ -45,7 +45,7 @@ import numpy as np
 
 from benchmarks.profile_breakdown import CADENCES, PARTS, Clock, LearnTimer, build
 from benchmarks.profile_breakdown import plot as plot_parts
-from benchmarks.shared_encoder import VARIANT_KWARGS
+from benchmarks.shared_encoder import VARIANTS
 from benchmarks.summary import write_result
 
 CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "opencabinetdrawer.yml"
@@ -53,7 +53,7 @@ GOAL = 0.5
 #: the policy's encoder layouts: ``PointCloudPolicy``'s ``shared_critic_encoder`` off and on, and on with
 #: ``next_action_from_target_encoder`` (s' encoded once, by the target's encoder) or with
 #: ``target_q_on_online_encoder`` (s' encoded once, by the online encoder)
-ENCODERS = VARIANT_KWARGS
+ENCODERS = VARIANTS
 #: the malloc settings timed: glibc's own, and :func:`sb3_gasil.keep_heap`'s
 HEAPS = ("default", "kept")
 #: rounds of random actions and training by turns (``--quick``: 2)
@@ -98,7 +98,8 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
     result per encoder layout."""
     import torch as th
 
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
+    from sb3_gasil.policies.sac import with_encoder_layout
 
     if rounds < 1:
         raise ValueError(f"training_share: rounds must be >= 1, got {rounds}")
@@ -111,7 +112,7 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
     models, setup = {}, {}
     demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)  # the layouts' demos are the same
     for encoder in encoders:
-        policy_kwargs = {**config.hyperparams.get("policy_kwargs", {}), **ENCODERS[encoder]}
+        policy_kwargs = with_encoder_layout(config.hyperparams.get("policy_kwargs", {}), encoder)
         t0 = time.perf_counter()
         models[encoder] = build(config.with_hyperparams(policy_kwargs=policy_kwargs), steps, method, "official",
                                 learning_starts=learning_starts, demos=demos)
@@ -179,7 +180,7 @@ def table(results: list[dict[str, Any]]) -> str:
 def measure_all(tasks: Sequence[str], steps: int, learning_starts: int, threads: Sequence[int],
                 encoders: Sequence[str], heap: str, rounds: int = ROUNDS) -> list[dict[str, Any]]:
     """Every task at every thread count, in this process, with its heap set to ``heap`` first."""
-    from sb3_gasil import heap as heap_settings
+    from sb3_gasil.common import heap as heap_settings
 
     kept = heap_settings.apply(heap)
     return [dict(r, heap="kept" if kept else "default") for i, t in enumerate(tasks) for n in threads

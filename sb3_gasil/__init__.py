@@ -6,24 +6,26 @@ SB3's SAC, and points the Vulkan loader at the project's CPU driver when the
 machine has no GPU driver (so ManiSkill envs can be made).
 """
 
-from sb3_gasil import _vulkan
+from sb3_gasil import _moved
+from sb3_gasil.common import vulkan as _vulkan
 
+_moved.install()  # the module paths of before the subpackages
 _vulkan.configure()
 
 from sb3_gasil import envs  # noqa: E402  (registers the envs)
-from sb3_gasil.adversarial import DiscriminatorTrainer  # noqa: E402
-from sb3_gasil.buffers import GAILDictReplayBuffer, GAILReplayBuffer  # noqa: E402
-from sb3_gasil.callbacks import SelfImitationCallback  # noqa: E402
-from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos  # noqa: E402
-from sb3_gasil.discriminator import Discriminator  # noqa: E402
-from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer  # noqa: E402
-from sb3_gasil.gail import METHODS, AdversarialImitationMixin  # noqa: E402
-from sb3_gasil.gail_sac import GAILSAC  # noqa: E402
-from sb3_gasil.gail_tqc import GAILTQC  # noqa: E402
-from sb3_gasil.heap import keep_heap  # noqa: E402
-from sb3_gasil.policies import PointCloudPolicy, register_policy_alias  # noqa: E402
-from sb3_gasil.schedules import ProgressiveSchedule  # noqa: E402
-from sb3_gasil.torch_layers import PointCloudExtractor  # noqa: E402
+from sb3_gasil.adversarial.discriminator import Discriminator  # noqa: E402
+from sb3_gasil.adversarial.gail import METHODS, AdversarialImitationMixin  # noqa: E402
+from sb3_gasil.adversarial.schedules import ProgressiveSchedule  # noqa: E402
+from sb3_gasil.adversarial.self_imitation import SelfImitationCallback  # noqa: E402
+from sb3_gasil.adversarial.trainer import DiscriminatorTrainer  # noqa: E402
+from sb3_gasil.algorithms.gail_sac import GAILSAC  # noqa: E402
+from sb3_gasil.algorithms.gail_tqc import GAILTQC  # noqa: E402
+from sb3_gasil.buffers.expert import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer  # noqa: E402
+from sb3_gasil.buffers.replay import GAILDictReplayBuffer, GAILReplayBuffer  # noqa: E402
+from sb3_gasil.common.heap import keep_heap  # noqa: E402
+from sb3_gasil.data.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos  # noqa: E402
+from sb3_gasil.policies.sac import PointCloudPolicy, register_policy_alias  # noqa: E402
+from sb3_gasil.policies.torch_layers import PointCloudExtractor  # noqa: E402
 from sb3_gasil.version import __version__  # noqa: E402
 
 register_policy_alias()

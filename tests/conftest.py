@@ -19,7 +19,7 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 
 import sb3_gasil  # noqa: E402,F401  (registers envs and policy aliases)
-from sb3_gasil.demos import DemoDataset, record_expert_demos, save_demos  # noqa: E402
+from sb3_gasil.data.demos import DemoDataset, record_expert_demos, save_demos  # noqa: E402
 from sb3_gasil.envs import FAST_DRAWER_ID  # noqa: E402
 
 if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):

@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_gasil.spaces import PointCloudLayout
+from sb3_gasil.common.spaces import PointCloudLayout
 
 OBS = spaces.Box(-np.inf, np.inf, (2,), np.float32)
 ACT = spaces.Box(-1, 1, (1,), np.float32)
@@ -63,7 +63,7 @@ class CountdownEnv(gym.Env):
 
 def assert_expert_solves(task: str, env: gym.Env, cases: tuple[int, int], after_each=None) -> None:
     """The task's scripted expert ends a train and a held-out instance (``cases``) by success, on that instance."""
-    from sb3_gasil.rollout import expert_actor, run_episode
+    from sb3_gasil.common.rollout import expert_actor, run_episode
 
     base = env.unwrapped
     expert = base.make_expert()

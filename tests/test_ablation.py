@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from sb3_gasil.cli import main
+from sb3_gasil.experiments.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = (
@@ -60,7 +60,7 @@ def test_ablate_resumes_after_it_was_killed(tmp_path):
     cfg = tmp_path / "tiny.yml"
     cfg.write_text(TINY)
     out = tmp_path / "abl"
-    cmd = [sys.executable, "-m", "sb3_gasil.cli", "ablate", "--configs", str(cfg), "--methods", "I", "IV",
+    cmd = [sys.executable, "-m", "sb3_gasil.experiments.cli", "ablate", "--configs", str(cfg), "--methods", "I", "IV",
            "--seeds", "0", "1", "--workers", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             start_new_session=True)

@@ -3,9 +3,9 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from sb3_gasil.adversarial import DiscriminatorTrainer
-from sb3_gasil.discriminator import Discriminator
-from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer
+from sb3_gasil.adversarial.discriminator import Discriminator
+from sb3_gasil.adversarial.trainer import DiscriminatorTrainer
+from sb3_gasil.buffers.expert import ExpertBuffer, GeneratedBuffer
 
 
 def test_warm_attention_trains_the_attention_branch_while_alpha_is_zero():

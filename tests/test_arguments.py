@@ -11,8 +11,8 @@ import gymnasium as gym
 import pytest
 import yaml
 
-from sb3_gasil.arguments import BOUNDS, ArgumentError, Bound, accepted, check_arguments, describe, matches
-from sb3_gasil.zoo import ConfigError, ExperimentConfig
+from sb3_gasil.common.arguments import BOUNDS, ArgumentError, Bound, accepted, check_arguments, describe, matches
+from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig
 
 CONFIGS = sorted((Path(__file__).resolve().parent.parent / "zoo_configs").glob("*.yml"))
 
@@ -64,7 +64,7 @@ def test_check_arguments_names_the_key_value_and_expectation() -> None:
 def test_keywords_are_followed_up_the_mro() -> None:
     from stable_baselines3 import SAC
 
-    from sb3_gasil.sacfd import SACfD
+    from sb3_gasil.algorithms.sacfd import SACfD
 
     params, open_ended = accepted(SACfD)
     assert {"demo_ratio", "gamma", "buffer_size"} <= set(params) and not open_ended
@@ -80,10 +80,10 @@ def test_keywords_are_followed_up_the_mro() -> None:
 ])
 def test_python_keyword_arguments_are_checked_before_anything_is_built(cls_name: str, kwargs: dict[str, Any],
                                                                         message: str) -> None:
-    from sb3_gasil.bc import BC
-    from sb3_gasil.gail_sac import GAILSAC
-    from sb3_gasil.gail_tqc import GAILTQC
-    from sb3_gasil.sacfd import SACfD
+    from sb3_gasil.algorithms.bc import BC
+    from sb3_gasil.algorithms.gail_sac import GAILSAC
+    from sb3_gasil.algorithms.gail_tqc import GAILTQC
+    from sb3_gasil.algorithms.sacfd import SACfD
 
     cls = {"GAILSAC": GAILSAC, "SACfD": SACfD, "BC": BC, "GAILTQC": GAILTQC}[cls_name]
     with pytest.raises(ArgumentError, match=message):
@@ -191,7 +191,7 @@ def test_the_count_of_what_was_tried() -> None:
 def test_a_search_space_is_checked_before_any_trial() -> None:
     import optuna
 
-    from sb3_gasil.tuning import check_search_space, make_objective, search_space
+    from sb3_gasil.experiments.tuning import check_search_space, make_objective, search_space
 
     config = ExperimentConfig.from_yaml(next(p for p in CONFIGS if p.name == "fastdrawer.yml")).with_method("V")
     assert check_search_space(config, search_space(config, 10_000)) > 10  # the shipped spaces pass

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch as th
 
-from sb3_gasil.bc import BC
-from sb3_gasil.demos import record_expert_demos
-from sb3_gasil.evaluation import evaluate_success, model_policy
+from sb3_gasil.algorithms.bc import BC
+from sb3_gasil.data.demos import record_expert_demos
+from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_EXTRACTOR, make_env
 
@@ -45,9 +45,9 @@ def test_bc_fits_the_pointcloud_policy(cloud_demos):
 
 def test_bc_refuses_the_shared_critic_encoder(cloud_demos):
     # BC has no critic loss to train that encoder: the actor alone would fit a head on random features.
-    with pytest.raises(ValueError, match="shared_critic_encoder=True: BC trains the actor alone"):
+    with pytest.raises(ValueError, match="encoder_layout='shared': BC trains the actor alone"):
         BC("PointCloudPolicy", make_env(**SMALL_CLOUD), expert_demos=cloud_demos,
-           policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, shared_critic_encoder=True))
+           policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, encoder_layout="shared"))
 
 
 def test_bc_follows_a_learning_rate_schedule_and_a_constant_rate_trains_as_before(tmp_path):

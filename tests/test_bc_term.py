@@ -6,9 +6,9 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, BCTermEncoderWarning, bc_loss, check_bc_args
-from sb3_gasil.demos import scale_demo_actions
-from sb3_gasil.gail_tqc import GAILTQC
+from sb3_gasil.adversarial.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, BCTermEncoderWarning, bc_loss, check_bc_args
+from sb3_gasil.algorithms.gail_tqc import GAILTQC
+from sb3_gasil.data.demos import scale_demo_actions
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
 
@@ -67,7 +67,7 @@ def test_term_is_in_the_actor_step_and_logged(state_demos):
     # The same pairs, drawn by hand, through a plain optimiser step on 3 * BC.
     reference.adversary.expert_buffer.rng.bit_generator.state = rng_state
     scaled = reference._scaled_demos()
-    from sb3_gasil.expert_buffers import ExpertBuffer
+    from sb3_gasil.buffers.expert import ExpertBuffer
 
     store = ExpertBuffer(reference.observation_space, reference.action_space, scaled.n_transitions, scaled)
     store.rng = reference.adversary.expert_buffer.rng
@@ -100,7 +100,7 @@ def test_learn_logs_and_saves_loads_resumes(state_demos, tmp_path):
 
 def test_resume_from_checkpoint_is_exact(state_demos, tmp_path):
     """A run stopped at a checkpoint and resumed (without passing the demos again) equals one that never stopped."""
-    from sb3_gasil.checkpoints import BC_DEMO_STORE, CheckpointCallback, load_checkpoint
+    from sb3_gasil.experiments.checkpoints import BC_DEMO_STORE, CheckpointCallback, load_checkpoint
 
     def model():
         return GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, device="cpu", **METHODS["III"], **FAST,
@@ -131,18 +131,18 @@ def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
 
 def test_a_term_on_the_critics_shared_encoder_is_warned_about(cloud_demos):
     kwargs = dict(expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST, disc_kwargs=TINY_DISC)
-    with pytest.warns(BCTermEncoderWarning, match="fits only the actor's head.*shared_critic_encoder=False"):
+    with pytest.warns(BCTermEncoderWarning, match="fits only the actor's head.*encoder_layout='separate'"):
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
-                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared"))
     with warnings.catch_warnings():
         warnings.simplefilter("error", BCTermEncoderWarning)  # neither without the term nor on separate encoders
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), **kwargs,
-                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+                policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared"))
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]))
 
 
-SHARED = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True)
+SHARED = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared")
 
 
 def _shared_cloud_model(cloud_demos, **kwargs):

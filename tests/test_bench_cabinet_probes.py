@@ -12,7 +12,7 @@ pytestmark = pytest.mark.maniskill
 
 def _untrained_bc_run(tmp_path, config_name):
     """A run directory as benchmarks.paper_regime leaves it, of an untrained BC policy on ``config_name``."""
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ROOT / "zoo_configs" / config_name
     exp = ExperimentConfig.from_yaml(config).replace(algo="bc", n_envs=1)

@@ -193,8 +193,9 @@ def test_wrapper_cost_times_the_wrapper_with_and_without_its_pose_reader_by_turn
 
 def _fake_learning_run(calls):
     def run_one(method, seed, steps, profile, extra=None, eval_freq=None):
-        shared = extra["policy_kwargs"]["shared_critic_encoder"]
-        calls.append((seed, shared, extra["policy_kwargs"]["target_q_on_online_encoder"]))
+        layout = extra["policy_kwargs"]["encoder_layout"]
+        shared = layout != "separate"
+        calls.append((seed, shared, layout == "shared-online-next"))
         return {"method": method, "seed": seed, "steps": steps, "profile": profile, "gradient_updates": steps // 2,
                 "train_seconds": 50.0 if shared else 100.0, "success_heldout": 0.1 * seed,
                 "success_heldout_stoch": 0.2, "success_train": 0.3}
@@ -235,7 +236,7 @@ def test_expert_gap_names_fetchs_action_parts_and_reads_its_gripper(tmp_path):
     import numpy as np
 
     from benchmarks import expert_gap
-    from sb3_gasil.evaluation import ExpertGapEpisode
+    from sb3_gasil.experiments.evaluation import ExpertGapEpisode
 
     expert = np.zeros((4, 12), np.float32)
     policy = expert.copy()
@@ -273,7 +274,7 @@ def test_backbone_against_a_revision_swaps_the_backbones_by_turns_and_puts_its_o
     import types
 
     from benchmarks import backbone_against
-    from sb3_gasil import torch_layers
+    from sb3_gasil.policies import torch_layers
 
     own = torch_layers.PointCloudBackbone.forward
     methods = set(vars(torch_layers.PointNet))

@@ -6,8 +6,8 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import DictReplayBuffer
 
-from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILReplayBuffer
-from sb3_gasil.storage import XYZ_MAX_ERROR_M
+from sb3_gasil.buffers.replay import GAILCompactDictReplayBuffer, GAILReplayBuffer
+from sb3_gasil.buffers.storage import XYZ_MAX_ERROR_M
 
 from .helpers import ACT, LAYOUT, OBS, cloud_obs
 

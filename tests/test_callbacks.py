@@ -5,9 +5,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.demos import DemoDataset, Trajectory
-from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
-from sb3_gasil.storage import SELF_SOURCE
+from sb3_gasil.buffers.expert import InstanceBalancedExpertBuffer
+from sb3_gasil.buffers.storage import SELF_SOURCE
+from sb3_gasil.data.demos import DemoDataset, Trajectory
 
 from .helpers import CountdownEnv
 
@@ -98,7 +98,7 @@ def test_no_episode_counted_twice_across_learn_calls_and_save(tmp_path):
 def test_per_instance_buffer_statistics_are_logged(tmp_path):
     from stable_baselines3.common.logger import configure
 
-    from sb3_gasil.plotting import read_progress
+    from sb3_gasil.experiments.plotting import read_progress
 
     venv = DummyVecEnv([lambda i=i: CountdownEnv(success_after={0: 2, 1: 3}, max_steps=4, seed_offset=i) for i in range(2)])
     model = GAILSAC("MlpPolicy", venv, expert_demos=_demos([0, 1]), self_imitation=True, instance_balanced=True,
@@ -156,7 +156,7 @@ def test_self_imitation_start_delays_pushing():
 def test_success_eval_during_training_logs_a_curve_and_leaves_training_as_it_was(state_demos):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_gasil.callbacks import SuccessEvalCallback
+    from sb3_gasil.experiments.callbacks import SuccessEvalCallback
 
     from .conftest import SMALL_STATE, make_env
 
@@ -204,8 +204,8 @@ def test_best_model_is_the_best_evaluation_not_the_last(state_demos, tmp_path, m
 
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    import sb3_gasil.evaluation
-    from sb3_gasil.callbacks import SuccessEvalCallback
+    import sb3_gasil.experiments.evaluation
+    from sb3_gasil.experiments.callbacks import SuccessEvalCallback
 
     from .conftest import SMALL_STATE, make_env
 
@@ -216,7 +216,7 @@ def test_best_model_is_the_best_evaluation_not_the_last(state_demos, tmp_path, m
         snapshots.append(th.nn.utils.parameters_to_vector(model.policy.parameters()).detach().clone())
         return {i: value for i, value in zip(ids, [next(scores)] * len(ids))}
 
-    monkeypatch.setattr(sb3_gasil.evaluation, "evaluate_success", scripted)
+    monkeypatch.setattr(sb3_gasil.experiments.evaluation, "evaluate_success", scripted)
     venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(2)])
     model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, seed=0, learning_starts=20, batch_size=16,
                     disc_batch_size=16, buffer_size=1000, expert_buffer_size=1000)
@@ -237,8 +237,8 @@ def test_best_model_is_the_best_evaluation_not_the_last(state_demos, tmp_path, m
 
 
 def test_evaluation_runs_at_least_min_episodes(monkeypatch):
-    import sb3_gasil.evaluation
-    from sb3_gasil.callbacks import SuccessEvalCallback
+    import sb3_gasil.experiments.evaluation
+    from sb3_gasil.experiments.callbacks import SuccessEvalCallback
 
     asked = []
 
@@ -246,7 +246,7 @@ def test_evaluation_runs_at_least_min_episodes(monkeypatch):
         asked.append((list(ids), episodes))
         return {i: 0.5 for i in ids}
 
-    monkeypatch.setattr(sb3_gasil.evaluation, "evaluate_success", counted)
+    monkeypatch.setattr(sb3_gasil.experiments.evaluation, "evaluate_success", counted)
     # one task: ten episodes of it; three instances: four each (12 >= 10); many instances: one each
     assert SuccessEvalCallback(None, [0], 10, min_episodes=10).episodes_per_instance == 10
     assert SuccessEvalCallback(None, [0, 1, 2], 10, min_episodes=10).episodes_per_instance == 4
@@ -256,7 +256,7 @@ def test_evaluation_runs_at_least_min_episodes(monkeypatch):
     from types import SimpleNamespace
 
     cb.model = SimpleNamespace(logger=SimpleNamespace(record=lambda *a, **k: None, dump=lambda *a, **k: None))
-    monkeypatch.setattr(sb3_gasil.evaluation, "model_policy", lambda model, deterministic: None)
+    monkeypatch.setattr(sb3_gasil.experiments.evaluation, "model_policy", lambda model, deterministic: None)
     assert cb.evaluate() == 0.5 and asked == [([7], 10)]
     for bad in (dict(min_episodes=0), dict(episodes_per_instance=0), dict(min_episodes=2.5)):
         with pytest.raises(ValueError, match="expected a positive integer"):
@@ -268,9 +268,9 @@ def test_evaluation_runs_at_least_min_episodes(monkeypatch):
 def test_demo_action_error_is_a_validation_loss_that_leaves_training_alone(state_demos, tmp_path):
     from stable_baselines3.common.logger import configure
 
-    from sb3_gasil.bc import BC
-    from sb3_gasil.callbacks import DemoActionErrorCallback
-    from sb3_gasil.demos import record_expert_demos, scale_demo_actions
+    from sb3_gasil.algorithms.bc import BC
+    from sb3_gasil.data.demos import record_expert_demos, scale_demo_actions
+    from sb3_gasil.experiments.callbacks import DemoActionErrorCallback
 
     from .conftest import SMALL_STATE, make_env
 

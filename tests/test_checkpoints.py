@@ -13,8 +13,9 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.atomic import atomic_write
-from sb3_gasil.checkpoints import (
+from sb3_gasil.common.atomic import atomic_write
+from sb3_gasil.data.demos import save_demos
+from sb3_gasil.experiments.checkpoints import (
     CheckpointCallback,
     CheckpointError,
     latest_checkpoint,
@@ -23,7 +24,6 @@ from sb3_gasil.checkpoints import (
     read_manifest,
     save_checkpoint,
 )
-from sb3_gasil.demos import save_demos
 
 from .conftest import SMALL_STATE, make_env
 
@@ -63,7 +63,7 @@ RESUME = """
 import json, sys
 import numpy as np
 import sb3_gasil
-from sb3_gasil.checkpoints import load_checkpoint
+from sb3_gasil.experiments.checkpoints import load_checkpoint
 import torch
 ckpt, total, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 # The parent's thread count: CPU reductions split by thread, so another count changes float rounding.
@@ -152,8 +152,8 @@ def test_damaged_checkpoints_are_refused_with_the_file_named(tmp_path, state_dem
 KILLED = """
 import sys, time
 sys.path.insert(0, {root!r})
-from sb3_gasil import checkpoints
-from sb3_gasil.demos import load_demos
+from sb3_gasil.experiments import checkpoints
+from sb3_gasil.data.demos import load_demos
 from tests.test_checkpoints import _model
 model = _model("I", load_demos(sys.argv[1]))
 model.learn(60)
@@ -250,7 +250,7 @@ CLOUD_RESUME = """
 import sys
 import numpy as np
 import sb3_gasil
-from sb3_gasil.checkpoints import load_checkpoint
+from sb3_gasil.experiments.checkpoints import load_checkpoint
 import torch
 ckpt, total, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 torch.set_num_threads(int(sys.argv[4]))
@@ -282,7 +282,7 @@ def test_resumed_run_with_the_shared_critic_encoder_equals_one_that_never_stoppe
     straight = GAILSAC("PointCloudPolicy", venv, expert_demos=cloud_demos, seed=3, device="cpu", **METHODS["I"],
                        learning_starts=24, batch_size=16, disc_batch_size=16, buffer_size=500, expert_buffer_size=500,
                        gradient_steps=1, disc_train_freq=4, disc_kwargs=TINY_DISC,
-                       policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True))
+                       policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared"))
     ckpts = CheckpointCallback(every, tmp_path / "ckpt", keep=None)
     straight.learn(total, callback=ckpts)
     out = tmp_path / "resumed.npz"

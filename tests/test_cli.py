@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_gasil.cli import main
-from sb3_gasil.demos import load_demos
+from sb3_gasil.data.demos import load_demos
+from sb3_gasil.experiments.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,7 +59,7 @@ def test_train_subcommand_on_a_tiny_config(tmp_path):
 
 
 def test_train_demo_cache_records_once_for_two_runs_of_a_seed(tmp_path, monkeypatch):
-    import sb3_gasil.demos as demos_module
+    import sb3_gasil.data.demos as demos_module
 
     calls, record = [], demos_module.record_expert_demos
     monkeypatch.setattr(demos_module, "record_expert_demos", lambda *a, **k: calls.append(1) or record(*a, **k))
@@ -162,8 +162,8 @@ def _category_configs() -> list[Path]:
 @pytest.mark.parametrize("config", _category_configs(), ids=lambda p: p.name)
 @pytest.mark.parametrize("method", ["I", "V"])
 def test_shipped_configs_build_every_method(config, method):
-    from sb3_gasil.demos import record_expert_demos
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.data.demos import record_expert_demos
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     shipped = ExperimentConfig.from_yaml(config)
     # Every setting as shipped, but two envs in this process (the paper profile asks for 8 in subprocesses).
@@ -258,12 +258,12 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     import signal
     import time
 
-    from sb3_gasil.checkpoints import latest_checkpoint, read_manifest
+    from sb3_gasil.experiments.checkpoints import latest_checkpoint, read_manifest
 
     cfg = tmp_path / "tiny.yml"
     cfg.write_text(TINY_LONG)
     run = tmp_path / "run"
-    cmd = [sys.executable, "-m", "sb3_gasil.cli", "train", "--config", str(cfg), "--method", "V", "--out", str(run),
+    cmd = [sys.executable, "-m", "sb3_gasil.experiments.cli", "train", "--config", str(cfg), "--method", "V", "--out", str(run),
            "--checkpoint-freq", "200"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     deadline = time.time() + 240
@@ -278,7 +278,7 @@ def test_ctrl_c_writes_a_checkpoint_and_resume_finishes_the_run(tmp_path):
     manifest = read_manifest(last)
     assert 200 <= manifest["num_timesteps"] < 800 and not manifest["envs_saved"]
     assert not (run / "results.json").exists()
-    res = subprocess.run([sys.executable, "-m", "sb3_gasil.cli", "train", "--resume", str(run)], capture_output=True,
+    res = subprocess.run([sys.executable, "-m", "sb3_gasil.experiments.cli", "train", "--resume", str(run)], capture_output=True,
                          text=True, cwd=ROOT, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert f"resuming from {last} at {manifest['num_timesteps']} of 800 steps" in res.stdout
@@ -294,7 +294,7 @@ def test_resume_refuses_a_directory_that_is_not_a_run(tmp_path):
 
 
 def test_evaluate_reports_mean_and_std_over_models(tmp_path, capsys):
-    from sb3_gasil.ablation import run_ablation
+    from sb3_gasil.experiments.ablation import run_ablation
 
     from .test_ablation import TINY
 

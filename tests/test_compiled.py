@@ -4,7 +4,13 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.compiled import check_can_compile, compile_in_place, discriminator_modules, is_compiled, policy_modules
+from sb3_gasil.common.compiled import (
+    check_can_compile,
+    compile_in_place,
+    discriminator_modules,
+    is_compiled,
+    policy_modules,
+)
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
 

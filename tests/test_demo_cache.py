@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch as th
 
-import sb3_gasil.demo_cache as demo_cache
-from sb3_gasil.demo_cache import DemoCache
-from sb3_gasil.demos import record_expert_demos
+import sb3_gasil.data.cache as demo_cache
+from sb3_gasil.data.cache import DemoCache
+from sb3_gasil.data.demos import record_expert_demos
 from sb3_gasil.envs import make
-from sb3_gasil.zoo import ExperimentConfig
+from sb3_gasil.experiments.zoo import ExperimentConfig
 
 TINY = {
     "env_kwargs": {"obs_mode": "state", "n_train": 3, "n_heldout": 1},
@@ -73,11 +73,12 @@ def test_the_key_follows_the_settings_and_the_code(tmp_path, monkeypatch):
 
 
 def test_the_code_of_a_recording_is_the_recorder_the_envs_and_what_they_import_not_the_learners():
-    names = {str(p.relative_to(demo_cache.Path(demo_cache.__file__).parent)) for p in demo_cache.recording_sources()}
-    for needed in ("demos.py", "rollout.py", "point_sampling.py", "storage.py", "envs/fast_drawer/experts.py",
+    names = {str(p.relative_to(demo_cache.Path(demo_cache.__file__).parent.parent)) for p in demo_cache.recording_sources()}
+    for needed in ("data/demos.py", "common/rollout.py", "common/point_sampling.py", "common/obs.py", "envs/fast_drawer/experts.py",
                    "envs/maniskill/pointcloud.py", "envs/maniskill/mesh_sampling.py", "envs/maniskill/experts.py"):
         assert needed in names, needed
-    for learner in ("gail_sac.py", "bc.py", "sacfd.py", "zoo.py", "shared_encoder.py", "demo_cache.py"):
+    for learner in ("algorithms/gail_sac.py", "algorithms/bc.py", "algorithms/sacfd.py", "experiments/zoo.py",
+                    "policies/shared_encoder.py", "data/cache.py", "buffers/storage.py"):
         assert learner not in names, learner
 
 
@@ -107,7 +108,7 @@ def test_a_config_run_on_cached_demos_is_the_run_on_fresh_ones(tmp_path, monkeyp
 
     fresh = config.record_demos(seed=11)
     stored = config.record_demos(seed=11, cache=tmp_path)  # a miss: recorded, stored, read back
-    import sb3_gasil.demos as demos_module
+    import sb3_gasil.data.demos as demos_module
 
     def refuse(*args, **kwargs):
         raise AssertionError("a hit must not record")

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos
+from sb3_gasil.data.demos import DemoDataset, DemoFormatError, Trajectory, load_demos, save_demos
 
 from .conftest import SMALL_CLOUD, make_env
 
@@ -148,7 +148,7 @@ def test_save_is_atomic(tmp_path, cloud_demos):
 def test_a_full_disk_while_saving_demos_leaves_no_file(tmp_path, state_demos, monkeypatch):
     import h5py
 
-    from sb3_gasil.demos import save_demos as save
+    from sb3_gasil.data.demos import save_demos as save
 
     path = save(state_demos, tmp_path / "demos.h5")
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
@@ -290,7 +290,7 @@ def test_a_single_task_file_without_instance_ids_loads_as_instance_0(state_demo_
 
 
 def test_execution_noise_steps_the_label_plus_seeded_noise_and_keeps_the_label():
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
     from tests.conftest import SMALL_STATE, make_env
 
     env = make_env(**SMALL_STATE)
@@ -320,7 +320,7 @@ def test_execution_noise_steps_the_label_plus_seeded_noise_and_keeps_the_label()
 
 @pytest.mark.parametrize("noise", [-0.1, [0.1, 0.1], float("nan"), [[0.1]]])
 def test_bad_execution_noise_is_refused(noise):
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
     from tests.conftest import SMALL_STATE, make_env
 
     with pytest.raises(ValueError, match="execution_noise"):

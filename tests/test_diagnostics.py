@@ -3,7 +3,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.diagnostics import AdversarialDiagnosticsCallback
+from sb3_gasil.adversarial.diagnostics import AdversarialDiagnosticsCallback
 
 from .conftest import SMALL_STATE, make_env
 

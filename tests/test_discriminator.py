@@ -4,7 +4,7 @@ import torch as th
 from gymnasium import spaces
 from torch.nn import functional as F
 
-from sb3_gasil.discriminator import Discriminator
+from sb3_gasil.adversarial.discriminator import Discriminator
 
 from .conftest import TINY_DISC, make_env
 

@@ -14,13 +14,13 @@ def test_the_site_builds_without_warnings_and_the_gailsac_page_lists_expert_demo
                           str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-5000:]
     gailsac = (out / "api" / "gailsac.html").read_text()
-    assert "expert_demos" in gailsac and "sb3_gasil.gail_sac.GAILSAC" in gailsac
+    assert "expert_demos" in gailsac and "sb3_gasil.algorithms.gail_sac.GAILSAC" in gailsac
     for page in ("install", "main_job", "quickstart", "methods", "demos", "maniskill_tasks", "experiments",
                  "checkpoints", "faults", "vulkan", "results/benchmarks", "results/paper_regime", "results/sapien", "results/four_tasks",
-                 "api/zoo", "api/demos", "api/envs"):
+                 "api/experiments", "api/data", "api/envs", "api/common"):
         assert (out / f"{page}.html").is_file(), page
-    assert "ExperimentConfig" in (out / "api" / "zoo.html").read_text()
-    assert "load_demos" in (out / "api" / "demos.html").read_text()
+    assert "ExperimentConfig" in (out / "api" / "experiments.html").read_text()
+    assert "load_demos" in (out / "api" / "data.html").read_text()
 
 
 def test_readme_is_short_and_opens_with_the_three_commands():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sb3_gasil.evaluation import evaluate_success, expert_gap
+from sb3_gasil.experiments.evaluation import evaluate_success, expert_gap
 from tests.conftest import SMALL_STATE, make_env
 
 

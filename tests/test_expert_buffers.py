@@ -5,9 +5,9 @@ import pytest
 from scipy import stats
 
 from sb3_gasil import buffers
-from sb3_gasil.demos import DemoDataset, Trajectory
-from sb3_gasil.expert_buffers import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
-from sb3_gasil.storage import TransitionStorage
+from sb3_gasil.buffers.expert import ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
+from sb3_gasil.buffers.storage import TransitionStorage
+from sb3_gasil.data.demos import DemoDataset, Trajectory
 
 from .helpers import ACT, OBS
 
@@ -96,7 +96,7 @@ def test_generated_buffer_clear_and_replacement_sampling():
 def test_old_import_path_and_pickles_that_name_it_still_load():
     assert all(getattr(buffers, c.__name__) is c for c in (ExpertBuffer, InstanceBalancedExpertBuffer, GeneratedBuffer, TransitionStorage))
     blob = pickle.dumps(ExpertBuffer(OBS, ACT, capacity=4, demos=DemoDataset([_traj(0, 3)])), protocol=2)  # b"module\nname\n"
-    for new, name in ((b"sb3_gasil.expert_buffers", b"ExpertBuffer"), (b"sb3_gasil.storage", b"TransitionStorage")):
+    for new, name in ((b"sb3_gasil.buffers.expert", b"ExpertBuffer"), (b"sb3_gasil.buffers.storage", b"TransitionStorage")):
         blob = blob.replace(new + b"\n" + name + b"\n", b"sb3_gasil.buffers\n" + name + b"\n")
     again = pickle.loads(blob)
     assert blob.count(b"sb3_gasil.buffers\n") == 2 and type(again) is ExpertBuffer and len(again) == 3

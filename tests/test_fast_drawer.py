@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from stable_baselines3.common.env_checker import check_env
 
+from sb3_gasil.common.spaces import PointCloudLayout
 from sb3_gasil.envs import DrawerCategory, DrawerInstance, FastDrawerEnv
 from sb3_gasil.envs.fast_drawer import N_MASKS
-from sb3_gasil.evaluation import evaluate_success, random_policy
-from sb3_gasil.spaces import PointCloudLayout
+from sb3_gasil.experiments.evaluation import evaluate_success, random_policy
 
 from .conftest import make_env
 

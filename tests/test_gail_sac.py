@@ -10,9 +10,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.buffers import GAILCompactDictReplayBuffer, GAILReplayBuffer
-from sb3_gasil.demos import DemoDataset, DemoFormatError, Trajectory
-from sb3_gasil.gail import AdversarialImitationMixin
+from sb3_gasil.adversarial.gail import AdversarialImitationMixin
+from sb3_gasil.buffers.replay import GAILCompactDictReplayBuffer, GAILReplayBuffer
+from sb3_gasil.data.demos import DemoDataset, DemoFormatError, Trajectory
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
 from .helpers import CountdownEnv
@@ -190,7 +190,7 @@ def test_boundary_errors(state_demos, cloud_demos):
 def test_the_adversarial_part_drives_tqc_too(tmp_path, state_demos):
     from sb3_contrib import TQC
 
-    from sb3_gasil.gail_tqc import GAILTQC
+    from sb3_gasil.algorithms.gail_tqc import GAILTQC
 
     model = GAILTQC("MlpPolicy", _state_venv(), expert_demos=state_demos, instance_balanced=True, self_imitation=True,
                     seed=0, **FAST)
@@ -205,7 +205,7 @@ def test_the_adversarial_part_drives_tqc_too(tmp_path, state_demos):
 
 
 def test_grow_generator_follows_the_discriminator_schedule(tmp_path, cloud_demos):
-    from sb3_gasil.torch_layers import ProgressiveHead
+    from sb3_gasil.policies.torch_layers import ProgressiveHead
 
     model = _cloud_model(cloud_demos, **METHODS["II"], grow_generator=True,
                          progressive_schedule=dict(stable_steps=5, growth_steps=100))
@@ -287,7 +287,7 @@ def test_episode_triggered_disc_phase_holds_every_transition_since_the_last():
 
 
 def test_disc_train_freq_spellings():
-    from sb3_gasil.gail import parse_disc_train_freq
+    from sb3_gasil.adversarial.gail import parse_disc_train_freq
 
     assert parse_disc_train_freq(3) == (3, "step")
     assert parse_disc_train_freq((8, "episode")) == (8, "episode")
@@ -298,7 +298,7 @@ def test_disc_train_freq_spellings():
 
 
 def test_auto_buffer_sizes_follow_the_demos():
-    from sb3_gasil.expert_buffers import InstanceBalancedExpertBuffer
+    from sb3_gasil.buffers.expert import InstanceBalancedExpertBuffer
 
     demos = _countdown_demos()  # instance 0: 2 transitions, instance 1: 4
     venv = DummyVecEnv([lambda: CountdownEnv()])
@@ -317,7 +317,7 @@ def test_auto_buffer_sizes_follow_the_demos():
 
 
 def test_clib_model_loaded_without_demos_keeps_its_slots_and_predicts(tmp_path, state_demos):
-    from sb3_gasil.evaluation import evaluate_success, model_policy
+    from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
 
     model = GAILSAC("MlpPolicy", _state_venv(), expert_demos=state_demos, seed=0, **METHODS["IV"],
                     **{**FAST, "slot_capacity": 500})

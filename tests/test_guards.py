@@ -9,7 +9,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.guards import NonFiniteError, check_buffer_memory, check_env_arrays
+from sb3_gasil.common.guards import NonFiniteError, check_buffer_memory, check_env_arrays
 
 from .conftest import SMALL_STATE, make_env
 
@@ -122,8 +122,8 @@ def test_buffers_larger_than_memory_are_refused_before_allocation(state_demos, m
 def test_demo_actions_at_the_box_edge_are_warned_about_by_dimension(state_demos, tmp_path):
     import warnings
 
-    from sb3_gasil.demos import save_demos
-    from sb3_gasil.guards import EdgeActionWarning, edge_action_shares, warn_edge_actions
+    from sb3_gasil.common.guards import EdgeActionWarning, edge_action_shares, warn_edge_actions
+    from sb3_gasil.data.demos import save_demos
 
     actions = np.array([[0.3, 1.0, -1.0], [0.2, 1.0, 0.5], [-0.9, -1.0, 0.1], [1.0, 1.0, 0.0]])
     np.testing.assert_allclose(edge_action_shares(actions), [0.25, 1.0, 0.25])

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_gasil import heap
+from sb3_gasil.common import heap
 
 ROOT = Path(__file__).resolve().parent.parent
 GLIBC = platform.libc_ver()[0] == "glibc"
@@ -21,7 +21,7 @@ FAULTS = """
 import resource, sys
 import numpy as np
 sys.path.insert(0, {root!r})
-from sb3_gasil.heap import keep_heap
+from sb3_gasil.common.heap import keep_heap
 
 def faults():
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
@@ -43,7 +43,7 @@ RUN = """
 import sys
 import numpy as np
 sys.path.insert(0, {root!r})
-from sb3_gasil import heap
+from sb3_gasil.common import heap
 kept = heap.apply(sys.argv[1])
 assert kept == (sys.argv[1] == "kept")
 import torch
@@ -57,7 +57,7 @@ model = GAILSAC("PointCloudPolicy", venv, expert_demos=load_demos(sys.argv[2]), 
                 learning_starts=32, batch_size=64, disc_batch_size=64, buffer_size=500, expert_buffer_size=500,
                 gradient_steps=2, disc_train_freq=8, disc_kwargs=TINY_DISC,
                 progressive_schedule=dict(unit="env_steps", stable_steps=40, growth_steps=40),
-                policy_kwargs=dict(net_arch=[32], shared_critic_encoder=True,
+                policy_kwargs=dict(net_arch=[32], encoder_layout="shared",
                                    features_extractor_kwargs=dict(width=32, pointnet_hidden=(32,), state_hidden=(16,), n_heads=2)))
 model.learn(112)
 np.savez(sys.argv[3], **_cloud_fingerprint(model))
@@ -105,7 +105,7 @@ def test_keep_heap_refuses_thresholds_glibc_cannot_take():
 
 
 def test_the_cli_sets_the_heap_before_any_command(monkeypatch, tmp_path):
-    from sb3_gasil import cli
+    from sb3_gasil.experiments import cli
 
     assert cli.build_parser().parse_args(["plot", "x"]).heap == "kept"
     calls = []

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_gasil.cli import main
+from sb3_gasil.experiments.cli import main
 
 TINY = (
     "GASIL-FastDrawer-v0:\n"
@@ -63,7 +63,7 @@ def _wait_for(predicate, proc: subprocess.Popen, timeout: float = 120.0, poll: f
 
 def _start(args: list[str]) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, "-m", "sb3_gasil.cli", "train", *args], env=env,
+    return subprocess.Popen([sys.executable, "-m", "sb3_gasil.experiments.cli", "train", *args], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
@@ -126,7 +126,7 @@ def test_sigkill_at_random_moments_then_resume_gives_the_files_of_a_run_that_nev
 
 @pytest.mark.parametrize("kept", [True, False])
 def test_kept_rows_drop_what_a_kill_cut_off_and_what_came_after_the_step(tmp_path, kept):
-    from sb3_gasil.resumed_logs import kept_rows
+    from sb3_gasil.experiments.resumed_logs import kept_rows
 
     path = tmp_path / "progress.csv"
     path.write_text("a,time/total_timesteps\n1,100\n2,200\n3,300\n4,3" + ("" if kept else "00,9\n"))

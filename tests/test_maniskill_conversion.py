@@ -6,10 +6,10 @@ import h5py
 import numpy as np
 import pytest
 
-from sb3_gasil.cli import main
-from sb3_gasil.demos import DemoFormatError, load_demos
-from sb3_gasil.envs.maniskill.conversion import convert_demos
+from sb3_gasil.data.demos import DemoFormatError, load_demos
+from sb3_gasil.data.maniskill import convert_demos
 from sb3_gasil.envs.maniskill.recording import record_demos
+from sb3_gasil.experiments.cli import main
 
 pytestmark = pytest.mark.maniskill
 TASK = "GASIL-OpenCabinetDrawer-v0"

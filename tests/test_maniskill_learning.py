@@ -8,9 +8,9 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.demos import record_expert_demos
+from sb3_gasil.data.demos import record_expert_demos
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
-from sb3_gasil.evaluation import evaluate_success, model_policy, random_policy
+from sb3_gasil.experiments.evaluation import evaluate_success, model_policy, random_policy
 
 from .conftest import TINY_DISC, TINY_EXTRACTOR
 

@@ -9,10 +9,10 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from sb3_gasil.common.point_sampling import balanced_counts, mask_minimum
 from sb3_gasil.envs.maniskill import make_env, mesh_sampling
 from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, pool_counts
 from sb3_gasil.envs.maniskill.pointcloud import PointCloudObservationWrapper, draw_indices
-from sb3_gasil.point_sampling import balanced_counts, mask_minimum
 
 
 class FakeObject:

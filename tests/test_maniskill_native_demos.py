@@ -7,8 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
-from sb3_gasil.demos import DemoFormatError, load_demos
-from sb3_gasil.native_obs import NativeLayout
+from sb3_gasil.data.demos import DemoFormatError, load_demos
+from sb3_gasil.data.native_obs import NativeLayout
 
 pytestmark = pytest.mark.maniskill
 

@@ -12,11 +12,11 @@ from stable_baselines3.common.env_checker import check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
+from sb3_gasil.common.point_sampling import balanced_counts, mask_minimum
+from sb3_gasil.common.spaces import PointCloudLayout
 from sb3_gasil.envs import make
 from sb3_gasil.envs.maniskill import TASK_IDS, make_env
 from sb3_gasil.envs.maniskill.pointcloud import CameraSource, PointCloudObservationWrapper, draw_indices
-from sb3_gasil.point_sampling import balanced_counts, mask_minimum
-from sb3_gasil.spaces import PointCloudLayout
 
 pytestmark = pytest.mark.maniskill
 FIXED = dict(robot="panda_fixed")
@@ -178,7 +178,7 @@ def test_the_same_wrapper_runs_maniskill_own_cabinet_tasks(env_id, kind):
 
 
 def test_state_observations_hold_the_privileged_quantities_and_serve_the_expert():
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
 
     env = make("GASIL-OpenCabinetDrawer-v0", obs_mode="state", instance_ids=[3], **FIXED)
     check_env(env, warn=True)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from sb3_gasil.cli import main
-from sb3_gasil.demos import load_demos
+from sb3_gasil.data.demos import load_demos
+from sb3_gasil.experiments.cli import main
 
 pytestmark = pytest.mark.maniskill
 
@@ -72,7 +72,7 @@ def test_convert_demos_replays_states_and_says_it_keeps_the_control_mode(pushcub
     with pytest.warns(UserWarning, match="time limit of 50"):
         converted = load_demos(out, max_episode_steps=50)
     assert converted.instance_ids == [0] and converted.action_dim == 8  # the planner's joint positions
-    from sb3_gasil.envs.maniskill.conversion import convert_demos
+    from sb3_gasil.data.maniskill import convert_demos
 
     with pytest.raises(ValueError, match=r"replay_trajectory --traj-path .* -c pd_ee_delta_pos"):
         convert_demos(planned, tmp_path / "other.h5", obs_mode="state", control_mode="pd_ee_delta_pos")

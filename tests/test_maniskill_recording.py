@@ -7,9 +7,9 @@ import h5py
 import numpy as np
 import pytest
 
-from sb3_gasil.cli import main
-from sb3_gasil.demos import load_demos
+from sb3_gasil.data.demos import load_demos
 from sb3_gasil.envs.maniskill.recording import record_demos
+from sb3_gasil.experiments.cli import main
 
 pytestmark = pytest.mark.maniskill
 # per task: an instance its experts solve on both robots, and the action size on the mobile robot / the fixed Panda(s)

@@ -8,7 +8,7 @@ import psutil
 import torch as th
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.callbacks import ResidentMemoryCallback
+from sb3_gasil.experiments.callbacks import ResidentMemoryCallback
 
 from .conftest import SMALL_CLOUD, TINY_DISC, TINY_EXTRACTOR, make_env
 
@@ -52,7 +52,7 @@ def test_a_point_cloud_run_with_the_shared_encoder_and_the_bc_term_does_not_grow
                     disc_batch_size=16, buffer_size=256, generated_buffer_size=256, gradient_steps=1, n_disc_updates=1, disc_train_freq=4, bc_coef=300,
                     bc_encoder_coef=300, disc_kwargs=TINY_DISC,
                     policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32],
-                                       shared_critic_encoder=True))
+                                       encoder_layout="shared"))
     model.learn(200)
     model.learn(STEPS, reset_num_timesteps=False)  # warm: the allocator's pools reach their size
     clean = _growth_per_update(model)

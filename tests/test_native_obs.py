@@ -4,8 +4,8 @@ import h5py
 import numpy as np
 import pytest
 
-from sb3_gasil.native_obs import NativeLayout
-from sb3_gasil.point_sampling import balanced_counts, mask_minimum
+from sb3_gasil.common.point_sampling import balanced_counts, mask_minimum
+from sb3_gasil.data.native_obs import NativeLayout
 
 GROUND, HANDLE, DRAWER = 1, 7, 8
 

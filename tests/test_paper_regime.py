@@ -177,7 +177,7 @@ def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_
                                      overrides={"bc_coef": 5.0})
     assert with_term["overrides"] == {"bc_coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
     # The resolved settings are recorded: they rebuild the run's config without the file.
-    from sb3_gasil.zoo import ExperimentConfig
+    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     rebuilt = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", with_term["settings"])
     assert rebuilt.algo == "sacfd" and rebuilt.sacfd["bc_coef"] == 5.0 and rebuilt.n_timesteps == 900
@@ -250,7 +250,7 @@ def test_tsne_input_takes_demo_and_pushed_samples_of_either_observation_kind(obs
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from sb3_gasil import GAILSAC, METHODS
-    from sb3_gasil.storage import SELF_SOURCE
+    from sb3_gasil.buffers.storage import SELF_SOURCE
 
     from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_DISC, TINY_EXTRACTOR, make_env
 
@@ -323,7 +323,7 @@ def test_policy_spread_reads_the_actors_std_on_demo_states(finished_runs, tmp_pa
     policy_spread.main(["--run-dir", str(runs / "BC_logit_s0"), str(runs / "I_logit_s0"), "--episodes", "2",
                         "--out", str(out)])
     rows = json.loads(out.with_suffix(".json").read_text())
-    from sb3_gasil.demos import load_demos
+    from sb3_gasil.data.demos import load_demos
 
     demos = load_demos(rows[0]["demos"])
     assert [r["method"] for r in rows] == ["BC", "I"]

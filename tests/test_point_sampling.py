@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from sb3_gasil.point_sampling import (
+from sb3_gasil.common.point_sampling import (
     balanced_choice,
     balanced_counts,
     balanced_indices,

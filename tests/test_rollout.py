@@ -4,8 +4,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from sb3_gasil.common.rollout import expert_actor, run_episode
 from sb3_gasil.envs import FastDrawerEnv
-from sb3_gasil.rollout import expert_actor, run_episode
 
 
 @pytest.fixture()

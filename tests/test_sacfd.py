@@ -5,9 +5,9 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 
-from sb3_gasil.buffers import DemoMixDictReplayBuffer, DemoMixReplayBuffer
-from sb3_gasil.demos import DemoDataset, Trajectory
-from sb3_gasil.sacfd import SACfD
+from sb3_gasil.algorithms.sacfd import SACfD
+from sb3_gasil.buffers.replay import DemoMixDictReplayBuffer, DemoMixReplayBuffer
+from sb3_gasil.data.demos import DemoDataset, Trajectory
 
 from .conftest import SMALL_CLOUD, SMALL_STATE, TINY_EXTRACTOR, make_env
 
@@ -131,9 +131,9 @@ def test_sacfd_with_the_bc_term_fits_the_demos_saves_loads_and_resumes_exactly(s
     """SAC + BC on the sparse reward: GAILSAC's term, on pairs from the demo part of the replay buffer."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from sb3_gasil.bc_term import bc_loss
-    from sb3_gasil.checkpoints import CheckpointCallback, load_checkpoint
-    from sb3_gasil.demos import scale_demo_actions
+    from sb3_gasil.adversarial.bc_term import bc_loss
+    from sb3_gasil.data.demos import scale_demo_actions
+    from sb3_gasil.experiments.checkpoints import CheckpointCallback, load_checkpoint
 
     def model(**kw):
         venv = DummyVecEnv([lambda: make_env(**SMALL_STATE) for _ in range(2)])

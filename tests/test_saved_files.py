@@ -15,7 +15,7 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.checkpoints import load_checkpoint, read_manifest
+from sb3_gasil.experiments.checkpoints import load_checkpoint, read_manifest
 
 SAVED = Path(__file__).resolve().parent / "data" / "saved_files"
 EXPECTED = json.loads((SAVED / "expected.json").read_text())

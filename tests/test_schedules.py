@@ -1,6 +1,6 @@
 import pytest
 
-from sb3_gasil.schedules import ProgressiveSchedule
+from sb3_gasil.adversarial.schedules import ProgressiveSchedule
 
 
 def test_public_code_defaults_at_phase_boundaries():

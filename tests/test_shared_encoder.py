@@ -13,10 +13,10 @@ from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from sb3_gasil import GAILSAC
-from sb3_gasil.compiled import policy_modules
-from sb3_gasil.policies import SharedEncoderActor, SharedEncoderCritic
-from sb3_gasil.shared_encoder import SharedEncoder
-from sb3_gasil.torch_layers import ProgressiveHead
+from sb3_gasil.common.compiled import policy_modules
+from sb3_gasil.policies.sac import SharedEncoderActor, SharedEncoderCritic
+from sb3_gasil.policies.shared_encoder import SharedEncoder
+from sb3_gasil.policies.torch_layers import ProgressiveHead
 
 from .conftest import SMALL_CLOUD, TINY_DISC, TINY_EXTRACTOR, make_env
 
@@ -24,7 +24,7 @@ ENT_COEF = 0.1
 
 
 def _sac(**policy_kwargs) -> SAC:
-    kwargs = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], shared_critic_encoder=True)
+    kwargs = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared")
     kwargs.update(policy_kwargs)
     return SAC("PointCloudPolicy", make_env(**SMALL_CLOUD), policy_kwargs=kwargs, learning_starts=16, batch_size=8,
                buffer_size=200, ent_coef=ENT_COEF, seed=0, device="cpu")
@@ -60,7 +60,7 @@ def test_the_critic_optimizer_holds_the_encoder_and_the_actor_optimizer_does_not
 
 
 def test_share_features_extractor_cannot_be_combined():
-    with pytest.raises(ValueError, match="shared_critic_encoder=True and share_features_extractor=True"):
+    with pytest.raises(ValueError, match="encoder_layout='shared' and share_features_extractor=True"):
         _sac(share_features_extractor=True)
     with pytest.raises(ValueError, match="next_action_from_target_encoder=True needs shared_critic_encoder=True"):
         _sac(shared_critic_encoder=False, next_action_from_target_encoder=True)
@@ -70,8 +70,24 @@ def test_share_features_extractor_cannot_be_combined():
         _sac(next_action_from_target_encoder=True, target_q_on_online_encoder=True)
 
 
+def test_the_old_boolean_options_name_their_layout_with_a_warning():
+    from sb3_gasil.policies.sac import ENCODER_LAYOUTS, resolve_encoder_layout
+
+    for name, options in ENCODER_LAYOUTS.items():
+        with pytest.warns(DeprecationWarning, match=f"encoder_layout='{name}'"):
+            assert resolve_encoder_layout(**options) == name
+    with pytest.warns(DeprecationWarning, match="encoder_layout='shared'"):  # an option over a named layout
+        assert resolve_encoder_layout("shared-online-next", target_q_on_online_encoder=False) == "shared"
+    with pytest.raises(ValueError, match="encoder_layout: expected one of"):
+        resolve_encoder_layout("shared-online")
+    with pytest.warns(DeprecationWarning):
+        model = _sac(encoder_layout="separate", shared_critic_encoder=True, target_q_on_online_encoder=True)
+    assert model.policy.encoder_layout == "shared-online-next" and model.policy.target_q_on_online_encoder
+    assert model.policy._get_constructor_parameters()["encoder_layout"] == "shared-online-next"
+
+
 def test_the_target_hands_its_features_of_s_prime_only_for_the_same_tensors_and_parameters():
-    model = _sac(next_action_from_target_encoder=True)
+    model = _sac(encoder_layout="shared-next-target")
     model.learn(24)
     target = model.critic_target.features_extractor
     batch = model.replay_buffer.sample(8)
@@ -94,7 +110,7 @@ def test_the_target_hands_its_features_of_s_prime_only_for_the_same_tensors_and_
 
 
 def test_the_target_q_reads_the_online_encoders_features_of_s_prime(tmp_path):
-    model = _sac(target_q_on_online_encoder=True)
+    model = _sac(encoder_layout="shared-online-next")
     model.learn(24)
     online, target = model.policy.shared_encoder, model.critic_target.features_extractor
     assert target.delegates and not online.delegates and not online.next_action_from_target
@@ -138,8 +154,8 @@ def _q_values(critic, features, actions):
 
 #: where the features of s' come from, for a' and for the target Q': the policy's options for each
 NEXT_LAYOUTS = {"online-target": dict(),
-                "target-target": dict(next_action_from_target_encoder=True),
-                "online-online": dict(target_q_on_online_encoder=True)}
+                "target-target": dict(encoder_layout="shared-next-target"),
+                "online-online": dict(encoder_layout="shared-online-next")}
 
 
 def _reference_update(model: SAC, batch, layout: str = "online-target") -> None:
@@ -276,7 +292,7 @@ def test_a_forgotten_entry_frees_its_graph_without_the_cycle_collector():
 
 
 def test_save_and_load_keep_the_sharing_and_the_predictions(tmp_path):
-    model = _sac(next_action_from_target_encoder=True)
+    model = _sac(encoder_layout="shared-next-target")
     model.learn(24)
     model.save(tmp_path / "model.zip")
     loaded = SAC.load(tmp_path / "model.zip", env=make_env(**SMALL_CLOUD), device="cpu")

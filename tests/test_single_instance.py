@@ -27,7 +27,7 @@ def test_a_category_is_not_wrapped():
 
 
 def test_the_demos_command_points_a_single_task_to_another_recorder(tmp_path):
-    from sb3_gasil.cli import main
+    from sb3_gasil.experiments.cli import main
 
     with pytest.raises(SystemExit, match="Pendulum-v1 has no scripted expert of this project"):
         main(["demos", "--env", "Pendulum-v1", "--out", str(tmp_path / "x.h5")])

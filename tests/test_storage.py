@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from sb3_gasil.storage import XYZ_MAX_ERROR_M, PointCloudCodec, TransitionStorage
+from sb3_gasil.buffers.storage import XYZ_MAX_ERROR_M, PointCloudCodec, TransitionStorage
 
 from .helpers import ACT, LAYOUT, OBS, cloud_obs
 
@@ -23,7 +23,7 @@ def test_codec_round_trip_bounds(rng):
 
 
 def test_codec_clips_far_points_with_one_warning_and_counts_them(rng):
-    from sb3_gasil.storage import XYZ_LIMIT_M
+    from sb3_gasil.buffers.storage import XYZ_LIMIT_M
 
     codec = PointCloudCodec(LAYOUT.space())
     obs = cloud_obs(rng, 2)

@@ -2,9 +2,9 @@ import pytest
 import torch as th
 from stable_baselines3 import SAC
 
-from sb3_gasil.policies import PointCloudCritic
-from sb3_gasil.spaces import PointCloudLayout
-from sb3_gasil.torch_layers import (
+from sb3_gasil.common.spaces import PointCloudLayout
+from sb3_gasil.policies.sac import PointCloudCritic
+from sb3_gasil.policies.torch_layers import (
     AttentionPoolHead,
     MaxPoolHead,
     PointCloudBackbone,
@@ -113,7 +113,7 @@ def test_shared_extractor_falls_back_to_concatenated_action():
 
 
 def test_token_groups_are_disjoint_and_each_token_sees_only_its_group():
-    from sb3_gasil.torch_layers import FlatTokenBackbone
+    from sb3_gasil.policies.torch_layers import FlatTokenBackbone
 
     groups = [[0, 7], [7, 10], [10, 20]]
     net = FlatTokenBackbone(20, extra_dim=4, width=8, hidden=(16,), groups=groups)
@@ -136,7 +136,7 @@ def test_token_groups_are_disjoint_and_each_token_sees_only_its_group():
 def test_progressive_discriminator_runs_on_token_groups():
     from gymnasium import spaces
 
-    from sb3_gasil.discriminator import Discriminator
+    from sb3_gasil.adversarial.discriminator import Discriminator
 
     obs_space = spaces.Box(-1, 1, (20,))
     act_space = spaces.Box(-1, 1, (4,))
@@ -147,7 +147,7 @@ def test_progressive_discriminator_runs_on_token_groups():
 
 
 def test_part_rows_list_each_samples_part_points_in_order_padded_with_its_first():
-    from sb3_gasil.torch_layers import _part_rows
+    from sb3_gasil.policies.torch_layers import _part_rows
 
     g = th.Generator().manual_seed(3)
     selected = th.rand(7, 40, generator=g) < 0.3
@@ -176,7 +176,7 @@ def test_part_rows_list_each_samples_part_points_in_order_padded_with_its_first(
 @pytest.mark.parametrize("batch,n", [(1, 5), (3, 1), (3, 7)])
 @pytest.mark.parametrize("by_rows", [False, True])
 def test_pointnet_max_equals_autograd_through_the_layers_and_max(hidden, batch, n, by_rows):
-    from sb3_gasil.torch_layers import PointNet
+    from sb3_gasil.policies.torch_layers import PointNet
 
     g = th.Generator().manual_seed(5)
     net = PointNet(8, 3, hidden, 4)

@@ -1,9 +1,9 @@
 import optuna
 import pytest
 
-from sb3_gasil.cli import main
-from sb3_gasil.tuning import TrialEvalCallback, make_objective, sample_adversarial_params
-from sb3_gasil.zoo import ExperimentConfig
+from sb3_gasil.experiments.cli import main
+from sb3_gasil.experiments.tuning import TrialEvalCallback, make_objective, sample_adversarial_params
+from sb3_gasil.experiments.zoo import ExperimentConfig
 
 from .conftest import SMALL_STATE
 
@@ -56,7 +56,7 @@ def test_tune_subcommand_with_sqlite_storage(tmp_path):
 
 
 def test_search_space_follows_the_method():
-    from sb3_gasil.tuning import search_space
+    from sb3_gasil.experiments.tuning import search_space
 
     fixed = {"disc_learning_rate": 1e-4, "n_disc_updates": 3, "disc_train_freq": 8, "disc_reward_form": "logit",
              "slot_capacity": 6000, "schedule_stable_share": 0.25, "schedule_growth_share": 0.5}
@@ -70,7 +70,7 @@ def test_search_space_follows_the_method():
 def test_a_diverging_trial_is_pruned_not_crashed(state_demos, monkeypatch):
     import torch as th
 
-    from sb3_gasil.discriminator import Discriminator
+    from sb3_gasil.adversarial.discriminator import Discriminator
 
     real = Discriminator.reward
 
@@ -97,7 +97,7 @@ def test_the_baselines_are_swept_over_their_own_settings(algo, state_demos):
     expected = {"sacfd": {"demo_ratio", "ent_coef", "gradient_steps", "learning_rate"},
                 "bc": {"learning_rate", "batch_size", "weight_decay"}}[algo]
     assert set(trial.params) == expected
-    from sb3_gasil.tuning import trial_config
+    from sb3_gasil.experiments.tuning import trial_config
 
     model = trial_config(config, trial).build_model(seed=0, demos=state_demos, verbose=0)
     if algo == "sacfd":  # the sampled share wins over the config's sacfd block

@@ -12,8 +12,8 @@ from pathlib import Path
 import optuna
 import pytest
 
-from sb3_gasil.tuning import trial_config
-from sb3_gasil.zoo import ExperimentConfig
+from sb3_gasil.experiments.tuning import trial_config
+from sb3_gasil.experiments.zoo import ExperimentConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 # Debian's server binaries: /usr/lib/postgresql/<major>/bin (15 on Debian 12, 17 on Debian 13); the newest.
@@ -76,7 +76,7 @@ def test_two_tune_workers_share_one_postgres_study(tmp_path, postgres):
     cfg = tmp_path / "tiny.yml"
     cfg.write_text(TINY)
     optuna.create_study(study_name="shared", storage=postgres, direction="maximize")
-    cmd = [sys.executable, "-m", "sb3_gasil.cli", "tune", "--config", str(cfg), "--trials", "2", "--eval-freq", "1000",
+    cmd = [sys.executable, "-m", "sb3_gasil.experiments.cli", "tune", "--config", str(cfg), "--trials", "2", "--eval-freq", "1000",
            "--storage", postgres, "--study-name", "shared"]
     workers = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
                for _ in range(2)]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from sb3_gasil import _vulkan
+from sb3_gasil.common import vulkan as _vulkan
 
 SCRIPT = """
 import sb3_gasil

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_gasil.zoo import ConfigError, ExperimentConfig
+from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {
@@ -95,7 +95,7 @@ def test_one_config_builds_envs_demos_model_and_run_files(tmp_path):
                                                        ("pushchair_mobile.yml", 0, 11)])
 def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, action_dim):
     """Method I on the mobile robots as shipped, sized down (test_cli runs them through ``sb3-gasil train``)."""
-    from sb3_gasil.demos import record_expert_demos
+    from sb3_gasil.data.demos import record_expert_demos
 
     shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).with_method("I")
     assert shipped.env_kwargs["robot"] == "mobile"
@@ -116,27 +116,28 @@ POINTCLOUD_PROFILES = ("fastdrawer_pointcloud.yml", "opencabinetdrawer.yml", "op
 
 
 def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
-    from sb3_gasil.policies import ENCODER_LAYOUTS, LAYOUT_OPTIONS
-    from sb3_gasil.torch_layers import PointCloudExtractor
+    from sb3_gasil.policies.sac import layout_of
+    from sb3_gasil.policies.torch_layers import PointCloudExtractor
 
     def layout(name):
-        kwargs = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"]
-        return {option: kwargs.get(option, False) for option in LAYOUT_OPTIONS}
+        return layout_of(ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"])
 
     # The CPU-sized point-cloud profiles share the critic's encoder and take the target Q on its online features;
     # paper.yml keeps the paper's per-point critic.
     for name in POINTCLOUD_PROFILES:
-        assert layout(name) == ENCODER_LAYOUTS["shared-online-next"], name
-    assert layout("paper.yml") == ENCODER_LAYOUTS["separate"]
+        assert layout(name) == "shared-online-next", name
+    assert layout("paper.yml") == "separate"
     # BC has no critic to train that encoder: the zoo builds it with the actor's own extractor.
     base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
     bc = base.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
     assert isinstance(bc.policy.actor.features_extractor, PointCloudExtractor)
-    # A committed row made before the profile's default changed is pinned back by one dotted override.
-    pinned = base.with_method("I").replace(n_envs=1).with_overrides(**{"policy_kwargs.target_q_on_online_encoder": False})
-    model = pinned.build_model(0, None, verbose=0)
-    assert model.policy.shared_critic_encoder and not model.policy.target_q_on_online_encoder
-    assert model.policy.critic_target.features_extractor._online is None
+    # A committed row made before the profile's default changed is pinned back by one dotted override, in today's
+    # spelling or in the old one its run recorded (which warns).
+    for key, value in (("policy_kwargs.encoder_layout", "shared"), ("policy_kwargs.target_q_on_online_encoder", False)):
+        pinned = base.with_method("I").replace(n_envs=1).with_overrides(**{key: value})
+        model = pinned.build_model(0, None, verbose=0)
+        assert model.policy.encoder_layout == "shared" and not model.policy.target_q_on_online_encoder, key
+        assert model.policy.critic_target.features_extractor._online is None
 
 
 def test_a_dotted_override_sets_one_entry_of_a_mapping_and_keeps_the_rest(tmp_path):

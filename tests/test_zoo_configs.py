@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_gasil.ablation import variant
-from sb3_gasil.cli import main
-from sb3_gasil.zoo import ExperimentConfig
+from sb3_gasil.experiments.ablation import variant
+from sb3_gasil.experiments.cli import main
+from sb3_gasil.experiments.zoo import ExperimentConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_REGIME = ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml"

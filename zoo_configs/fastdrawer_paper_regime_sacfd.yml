@@ -1,6 +1,6 @@
 # The SACfD row of the paper-regime tables (benchmarks/results/paper_regime_noise05.md; docs: Results,
 # "The paper's regime"): zoo_configs/fastdrawer_paper_regime.yml with `algo: sacfd`, as
-# `python -m benchmarks.paper_regime --methods SACfD` runs it (sb3_gasil.ablation.variant: method I's settings,
+# `python -m benchmarks.paper_regime --methods SACfD` runs it (sb3_gasil.experiments.ablation.variant: method I's settings,
 # then the algorithm). SAC on the env's sparse success reward with `sacfd.demo_ratio` of every batch from the
 # demos, LayerNorm critics, the entropy coefficient from 0.01; the authors' cadence and 100k env steps.
 #   sb3-gasil train --config zoo_configs/fastdrawer_paper_regime_sacfd.yml

@@ -29,12 +29,11 @@ GASIL-FastDrawer-v0:
       # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
       # 2x cheaper, Method I as good or better on 3 seeds of fastdrawer_pointcloud.yml. The rows committed
       # before it became the default were made with separate extractors: rerun them with --set
-      # policy_kwargs.shared_critic_encoder=false policy_kwargs.target_q_on_online_encoder=false. A BC term (bc_coef > 0)
+      # policy_kwargs.encoder_layout=separate. A BC term (bc_coef > 0)
       # on points wants separate extractors (docs: GAIL augmented with BC).
-      shared_critic_encoder: true
-      # The target Q on the online encoder's features of s' (DrQ-v2's target): s' encoded once per update. Rows
-      # committed before it became the default (2026-12-21) rerun with --set policy_kwargs.target_q_on_online_encoder=false.
-      target_q_on_online_encoder: true
+      encoder_layout: shared-online-next
+      # shared-online-next: the target Q on the online encoder's features of s' (DrQ-v2's target), s'
+      # encoded once per update; rows committed before 2026-12-21 rerun with --set policy_kwargs.encoder_layout=shared
       features_extractor_kwargs:
         width: 32
         pointnet_hidden: [32]

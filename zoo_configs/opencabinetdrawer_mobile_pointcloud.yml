@@ -44,10 +44,9 @@ GASIL-OpenCabinetDrawer-v0:
       growth_steps: 64000
     policy_kwargs:
       net_arch: [128, 128]
-      shared_critic_encoder: true   # docs/shared_encoder.md; BC keeps its own extractor; with a BC term (bc_coef): false, or bc_encoder_coef > 0
-      # The target Q on the online encoder's features of s' (DrQ-v2's target): s' encoded once per update. Rows
-      # committed before it became the default (2026-12-21) rerun with --set policy_kwargs.target_q_on_online_encoder=false.
-      target_q_on_online_encoder: true
+      encoder_layout: shared-online-next   # docs/shared_encoder.md; BC keeps its own extractor; with a BC term (bc_coef): separate, or bc_encoder_coef > 0
+      # shared-online-next: the target Q on the online encoder's features of s' (DrQ-v2's target), s'
+      # encoded once per update; rows committed before 2026-12-21 rerun with --set policy_kwargs.encoder_layout=shared
       optimizer_kwargs:
         weight_decay: 5.0e-6
       features_extractor_kwargs:

@@ -45,10 +45,9 @@ GASIL-OpenCabinetDrawer-v0:
       # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
       # 2x cheaper; the critic takes the action after pooling (BC keeps its own extractor). With a BC term
       # (--set bc_coef=300) set it to false or add bc_encoder_coef=300: the two were level here (docs: Point sampling).
-      shared_critic_encoder: true
-      # The target Q on the online encoder's features of s' (DrQ-v2's target): s' encoded once per update. Rows
-      # committed before it became the default (2026-12-21) rerun with --set policy_kwargs.target_q_on_online_encoder=false.
-      target_q_on_online_encoder: true
+      encoder_layout: shared-online-next
+      # shared-online-next: the target Q on the online encoder's features of s' (DrQ-v2's target), s'
+      # encoded once per update; rows committed before 2026-12-21 rerun with --set policy_kwargs.encoder_layout=shared
       optimizer_kwargs:
         weight_decay: 5.0e-6
       features_extractor_kwargs:

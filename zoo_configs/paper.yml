@@ -41,7 +41,7 @@ GASIL-OpenCabinetDrawer-v0:
       growth_steps: 3000
     policy_kwargs:
       # The paper's critic: its own extractor, with the action on every point (docs/shared_encoder.md).
-      shared_critic_encoder: false
+      encoder_layout: separate
       optimizer_kwargs:
         weight_decay: 5.0e-6
   eval:

@@ -58,7 +58,7 @@ def env_arguments(env_id: str) -> tuple[dict[str, Any], bool, dict[str, tuple[An
         keywords for both), whether it takes other keywords too (an id whose class is not known), and the names a
         ``str`` parameter may take (``source``, ``obs_mode``, ``split``, ``robot``...)
     """
-    from sb3_gasil.arguments import accepted
+    from sb3_gasil.common.arguments import accepted
     from sb3_gasil.envs.category import SPLITS
 
     params, open_ended = accepted(gym.make, skip=("id", "kwargs"))
@@ -67,10 +67,10 @@ def env_arguments(env_id: str) -> tuple[dict[str, Any], bool, dict[str, tuple[An
     maniskill = is_maniskill_id(env_id)
     if maniskill:
         import sb3_gasil.envs.maniskill  # noqa: F401  (registers the project's tasks with ManiSkill)
+        from sb3_gasil.common.point_sampling import SAMPLINGS
         from sb3_gasil.envs.maniskill.base import CategoryTaskEnv
         from sb3_gasil.envs.maniskill.factory import OBS_MODES, make_env
         from sb3_gasil.envs.maniskill.pointcloud import ORIGINS, SOURCES
-        from sb3_gasil.point_sampling import SAMPLINGS
 
         factory, _ = accepted(make_env, skip=("env_id",))
         params.update(factory)

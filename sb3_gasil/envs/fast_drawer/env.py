@@ -8,11 +8,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_gasil.common.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 from sb3_gasil.envs.category import check_split, instance_from_options
 from sb3_gasil.envs.fast_drawer.experts import FastDrawerExpert, PerInstanceDrawerExpert
 from sb3_gasil.envs.fast_drawer.instances import HANDLE_TYPES, DrawerCategory, DrawerInstance
 from sb3_gasil.envs.fast_drawer.render import sample_cloud, top_view
-from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
 EXPERT_STYLES = ("uniform", "per_instance")
 MAX_STEP_M = 0.04  # gripper displacement per step at |action| = 1

@@ -13,9 +13,9 @@ from mani_skill.utils.wrappers.record import RecordEpisode
 
 import sb3_gasil.envs.maniskill.bimanual  # noqa: F401  (registers the GASIL tasks)
 import sb3_gasil.envs.maniskill.cabinet  # noqa: F401
+from sb3_gasil.common.point_sampling import BALANCED, check_sampling
 from sb3_gasil.envs.maniskill.base import MOBILE, CategoryTaskEnv
 from sb3_gasil.envs.maniskill.pointcloud import SOURCES, WORLD, PointCloudObservationWrapper, check_origin
-from sb3_gasil.point_sampling import BALANCED, check_sampling
 
 OBS_MODES = ("pointcloud", "state")
 
@@ -77,7 +77,7 @@ def make_batched_env(env_id: str, num_envs: int, source: str, n_points: int, obs
     """``gym.make(env_id)`` with ``num_envs`` scenes -> (flattened actions for several arms) ->
     :class:`PointCloudObservationWrapper` (not for ``obs_mode="state"``), batched tensors in and out.
 
-    ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.point_sampling`), ``point_origin`` its
+    ``sampling`` is the wrapper's point-sampling rule (:mod:`sb3_gasil.common.point_sampling`), ``point_origin`` its
     ``origin`` (``"world"``, ``"tcp"`` or ``"robot"``), ``robot_velocities`` its ``velocities``, ``robot_fingers``
     its ``fingers``."""
     check_sampling(sampling)
@@ -106,7 +106,7 @@ def make_env(env_id: str, source: str = "mesh", n_points: int = 1200, record_dir
     :param n_points: points per observation
     :param sampling: which points are kept: ``"balanced"`` (the default: 2/3 of them on the task masks, each mask
         at least ceil(N / 24)) or ``"area"`` (the earlier uniform draw, by surface area for the mesh source), see
-        :mod:`sb3_gasil.point_sampling`
+        :mod:`sb3_gasil.common.point_sampling`
     :param point_origin: ``"world"`` (the default: points in the world frame), ``"tcp"`` (each point minus the
         gripper's TCP position, the mean of the TCPs for two arms; the axes stay the world's) or ``"robot"`` (from
         the TCP along the robot base's heading axes, and the state in the base's frame: what a mobile robot's

@@ -9,7 +9,7 @@ rotation and translation: nothing loops over scenes and nothing leaves the devic
 :meth:`MeshSampler.from_env` collects the bodies of an env; the constructor itself needs only meshes (as
 :class:`BodySurface`) and objects that have a ``pose.raw_pose``.
 
-Two layouts of the pool (:mod:`sb3_gasil.point_sampling`):
+Two layouts of the pool (:mod:`sb3_gasil.common.point_sampling`):
 
 - ``"area"``: every body's share of the pool follows its surface area (at least one point each), and each step
   draws N of the P points uniformly;
@@ -32,7 +32,7 @@ import torch
 import trimesh
 from mani_skill.utils.geometry.trimesh_utils import get_component_meshes
 
-from sb3_gasil.point_sampling import balanced_counts, proportional_counts
+from sb3_gasil.common.point_sampling import balanced_counts, proportional_counts
 
 Points = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
 

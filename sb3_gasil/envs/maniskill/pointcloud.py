@@ -1,7 +1,7 @@
 """Point-cloud observations in the project's layout, from any ManiSkill3 env.
 
 :class:`PointCloudObservationWrapper` turns a ManiSkill env's observation into ``xyz`` / ``rgb`` /
-``mask`` / ``state`` (see :mod:`sb3_gasil.spaces`), batched tensors like every ManiSkill observation.
+``mask`` / ``state`` (see :mod:`sb3_gasil.common.spaces`), batched tensors like every ManiSkill observation.
 Its points come from a :class:`PointSource`:
 
 - ``"camera"`` (:class:`CameraSource`): the env's cameras (``obs_mode="pointcloud"``), as the
@@ -12,7 +12,7 @@ Its points come from a :class:`PointSource`:
   All scenes are computed at once on the env's device (``(B, ...)`` tensors, no loop over scenes).
 
 Its masks come from :mod:`~sb3_gasil.envs.maniskill.parts`. Which N points are kept follows ``sampling``
-(:mod:`sb3_gasil.point_sampling`): ``"balanced"`` (the default) gives the task masks 2/3 of the points, each mask
+(:mod:`sb3_gasil.common.point_sampling`): ``"balanced"`` (the default) gives the task masks 2/3 of the points, each mask
 at least ceil(N / 24) (or all it has), the rest to everything else; ``"area"`` is the earlier uniform draw (by
 surface area for the mesh source), kept so that results made with it can be reproduced.
 
@@ -34,11 +34,11 @@ import numpy as np
 import torch
 from gymnasium.vector.utils import batch_space
 
+from sb3_gasil.common.point_sampling import AREA, BALANCED, balanced_indices, check_sampling
+from sb3_gasil.common.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 from sb3_gasil.envs.maniskill.frames import base_pose, robot_parts, turn_into
 from sb3_gasil.envs.maniskill.mesh_sampling import MeshSampler, Points
 from sb3_gasil.envs.maniskill.parts import TaskPart, default_parts, part_masks
-from sb3_gasil.point_sampling import AREA, BALANCED, balanced_indices, check_sampling
-from sb3_gasil.spaces import MASK_KEY, RGB_KEY, STATE_KEY, XYZ_KEY, PointCloudLayout
 
 WORLD, TCP, ROBOT = "world", "tcp", "robot"
 ORIGINS = (WORLD, TCP, ROBOT)
@@ -87,7 +87,7 @@ class PointDraw:
     """How a wrapper picks its N points of each scene's candidates: the rule, N and the seeded generator.
 
     :param n_points: N
-    :param sampling: ``"balanced"`` or ``"area"`` (:mod:`sb3_gasil.point_sampling`)
+    :param sampling: ``"balanced"`` or ``"area"`` (:mod:`sb3_gasil.common.point_sampling`)
     :param generator: draws the points (on the env's device)
     """
 
@@ -237,7 +237,7 @@ class PointCloudObservationWrapper(gym.ObservationWrapper):
     :param pool_factor: mesh source: samples kept per scene, as a multiple of N
     :param seed: seeds the point subsampling (the mesh pool is reseeded on every scene build)
     :param sampling: ``"balanced"`` (the task masks' guaranteed share) or ``"area"`` (the earlier uniform draw);
-        see :mod:`sb3_gasil.point_sampling`
+        see :mod:`sb3_gasil.common.point_sampling`
     :param origin: ``"world"`` (points in the world frame), ``"tcp"`` (each point minus the TCP's position) or
         ``"robot"`` (from the TCP, along the robot base's heading; the state in the base's frame)
     :param velocities: the state holds the joint velocities (``False``: joint positions and TCP poses only; a

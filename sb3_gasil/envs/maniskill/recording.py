@@ -3,7 +3,7 @@
 The files are ManiSkill's ``.h5`` + ``.json`` pair with the point-cloud
 observations of :func:`~sb3_gasil.envs.maniskill.factory.make_env` under
 ``obs/``, the env states, and each episode's ``reset_kwargs`` (seed and
-``options.instance_id``), so :func:`sb3_gasil.demos.load_demos` reads them back
+``options.instance_id``), so :func:`sb3_gasil.data.demos.load_demos` reads them back
 and ManiSkill's replay tools can replay them. Only successful episodes are kept.
 """
 
@@ -12,8 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
+from sb3_gasil.common.rollout import expert_actor, run_episode
 from sb3_gasil.envs.maniskill.factory import make_env
-from sb3_gasil.rollout import expert_actor, run_episode
 
 
 def _record_wrapper(env: Any) -> Any:

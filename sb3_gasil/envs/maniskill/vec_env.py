@@ -158,7 +158,7 @@ def make_vec_env(env_id: str, num_envs: int, source: str = "mesh", n_points: int
 
     Each scene holds its own instance (drawn at build, kept for the run: ``reconfiguration_freq=0``).
     Needs ManiSkill's GPU backend for ``num_envs > 1``. ``sampling`` picks the point-sampling rule
-    (:mod:`sb3_gasil.point_sampling`), ``point_origin`` where the points are measured from (``"world"``, ``"tcp"``,
+    (:mod:`sb3_gasil.common.point_sampling`), ``point_origin`` where the points are measured from (``"world"``, ``"tcp"``,
     ``"robot"``), ``robot_velocities`` and ``robot_fingers`` whether the state holds the joint velocities and the
     finger joints.
     """

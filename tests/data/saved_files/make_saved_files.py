@@ -15,11 +15,11 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
+from sb3_gasil.checkpoints import save_checkpoint
+from sb3_gasil.demos import record_expert_demos
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.checkpoints import save_checkpoint
-from sb3_gasil.demos import record_expert_demos
 from sb3_gasil.envs import FAST_DRAWER_ID
 
 HERE = Path(__file__).resolve().parent

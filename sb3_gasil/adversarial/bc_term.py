@@ -1,0 +1,220 @@
+"""A behaviour-cloning term in the actor's loss: GAIL augmented with BC.
+
+With it the actor minimises ``SAC's actor loss + w * L_BC`` where ``L_BC`` is computed on a batch of
+expert pairs (s, a):
+
+- ``loss="mse"``: the mean squared error between the policy's deterministic action (``tanh`` of the
+  Gaussian's mean) and the expert action, averaged over the batch and the action dimensions;
+- ``loss="log_likelihood"``: the negative log-likelihood of the expert action under the policy's
+  squashed Gaussian, summed over the action dimensions and averaged over the batch. Expert actions are
+  clipped to ``+-LOG_LIKELIHOOD_ACTION_BOUND`` first: an action at the box's edge has no finite
+  pre-image under ``tanh``.
+
+The weight ``w`` is ``coef`` (annealed linearly to ``coef_final`` over training when that is given),
+times the batch's mean ``|Q(s, pi(s))|`` with ``weighting="q_scaled"``: the TD3+BC normalisation, which
+keeps the BC term's share of the loss whatever the scale of the discriminator's reward (TD3+BC's
+``alpha = 2.5`` is ``coef = 0.4`` here).
+
+With the critic's shared encoder (``policy_kwargs={"encoder_layout": "shared"}`` or another ``shared-*`` layout,
+:mod:`sb3_gasil.policies.shared_encoder`) the actor reads the encoder's features detached, so the term above fits the
+actor's head only. ``encoder_coef`` (GAILSAC's ``bc_encoder_coef``) adds ``encoder_coef * L_BC`` to the
+*encoder's* loss as well: just before the critic's optimizer step, ``L_BC`` is taken on a batch of its own
+through the encoder with its graph (:meth:`~sb3_gasil.policies.shared_encoder.SharedEncoder.actor_gradients`) and
+its gradient with respect to the encoder's parameters alone is added to the critic loss's, so that the
+critic's step trains the encoder on both. That weight is constant: neither annealed nor ``q_scaled``.
+
+Why a hook and not a fork of SAC's ``train``: SB3 builds the actor loss inside ``train`` and steps the
+actor's optimizer once per gradient step. The term's gradient is added to the actor's gradient just
+before that step, by an optimizer step pre-hook, so one Adam step takes the sum, exactly as if the
+term were part of the loss, for SAC and TQC alike. The critic's last forward pass before the actor's
+step is ``Q(s, pi(s))`` of the actor's batch; a forward hook on the critic keeps its mean ``|Q|`` for
+the ``q_scaled`` weighting.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Callable, Optional, cast
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3.common.logger import Logger
+from torch.utils.hooks import RemovableHandle
+
+from sb3_gasil.buffers.expert import SASamples
+
+
+class BCTermEncoderWarning(UserWarning):
+    """A BC term on an actor whose encoder it cannot train (the critic's shared encoder)."""
+
+
+BC_LOSSES = ("mse", "log_likelihood")
+BC_WEIGHTINGS = ("fixed", "q_scaled")
+BC_SOURCES = ("demos", "expert_buffer")
+#: expert actions are clipped to this before their log-likelihood is taken (``atanh(0.999) = 3.8``)
+LOG_LIKELIHOOD_ACTION_BOUND = 0.999
+
+
+def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting: str,
+                  source: str = BC_SOURCES[0], batch_size: Optional[int] = None, encoder_coef: float = 0.0) -> None:
+    """Refuse a BC setting that cannot work, naming the argument."""
+    for name, value in (("bc_coef", coef), ("bc_coef_final", coef_final), ("bc_encoder_coef", encoder_coef)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                  or not np.isfinite(value) or value < 0):
+            raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    for name, choice, allowed in (("bc_loss", loss, BC_LOSSES), ("bc_weighting", weighting, BC_WEIGHTINGS),
+                                  ("bc_source", source, BC_SOURCES)):
+        if choice not in allowed:
+            raise ValueError(f"{name}: expected one of {allowed}, got {choice!r}")
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
+                                   or batch_size < 1):
+        raise ValueError(f"bc_batch_size: expected a positive int or None, got {batch_size!r}")
+    if encoder_coef and coef == 0 and not coef_final:
+        raise ValueError(f"bc_encoder_coef={encoder_coef!r} needs a behaviour-cloning term: set bc_coef > 0 too")
+
+
+def bc_loss(actor: Any, observations: Any, actions: th.Tensor, loss: str = "mse") -> th.Tensor:
+    """The unweighted BC loss of ``actor`` (an SB3 SAC or TQC actor) on expert ``(observations, actions)``.
+
+    :param actor: the policy's actor (``policy.actor``)
+    :param observations: expert observations, as tensors on the actor's device
+    :param actions: expert actions in the policy's [-1, 1] scale
+    :param loss: ``"mse"`` or ``"log_likelihood"`` (see the module's docstring)
+    """
+    actions = actions.float()
+    if loss == "mse":
+        return F.mse_loss(actor(observations, deterministic=True), actions)
+    mean_actions, log_std, kwargs = actor.get_action_dist_params(observations)
+    distribution = actor.action_dist.proba_distribution(mean_actions, log_std, **kwargs)
+    bound = LOG_LIKELIHOOD_ACTION_BOUND
+    return -distribution.log_prob(actions.clamp(-bound, bound)).mean()
+
+
+class BehaviourCloningTerm:
+    """Adds ``w * L_BC`` to the actor's loss of an SB3 SAC or TQC model (see the module's docstring).
+
+    :param coef: the weight at the start of training
+    :param coef_final: the weight at the end, reached linearly over training (``None``: ``coef`` throughout)
+    :param loss: ``"mse"`` or ``"log_likelihood"``
+    :param weighting: ``"fixed"`` or ``"q_scaled"`` (the weight times the batch's mean ``|Q(s, pi(s))|``)
+    :param batch_size: expert pairs per actor update
+    :param sample: draws ``batch_size`` expert pairs
+    :param progress_remaining: the model's ``_current_progress_remaining`` (1 at the start, 0 at the end)
+    :param encoder_coef: the term's weight in the shared encoder's loss (0: the critic alone trains it);
+        more than 0 needs ``encoder`` at :meth:`attach`
+    """
+
+    def __init__(self, coef: float, coef_final: Optional[float], loss: str, weighting: str, batch_size: int,
+                 sample: Callable[[int], SASamples], progress_remaining: Callable[[], float],
+                 encoder_coef: float = 0.0) -> None:
+        check_bc_args(coef, coef_final, loss, weighting, batch_size=batch_size, encoder_coef=encoder_coef)
+        self.encoder_coef = float(encoder_coef)
+        self.coef = float(coef)
+        self.coef_final = None if coef_final is None else float(coef_final)
+        self.loss = loss
+        self.weighting = weighting
+        self.batch_size = int(batch_size)
+        self._sample = sample
+        self._progress_remaining = progress_remaining
+        self._actor: Any = None
+        self._handles: list[RemovableHandle] = []
+        self._last_q_abs: Optional[float] = None
+        self._losses: list[float] = []
+        self._weights: list[float] = []
+        self._encoder: Any = None
+        self._encoder_losses: list[float] = []
+
+    def base_weight(self) -> float:
+        """``coef``, annealed to ``coef_final`` by the training's progress."""
+        if self.coef_final is None:
+            return self.coef
+        done = 1.0 - float(self._progress_remaining())
+        return self.coef + (self.coef_final - self.coef) * min(max(done, 0.0), 1.0)
+
+    def attach(self, actor: Any, critic: th.nn.Module, encoder: Any = None) -> None:
+        """Hook the actor's optimizer (the term's gradient before each step), for ``q_scaled`` the critic,
+        and with ``encoder_coef`` the critic's optimizer (the term's gradient into the shared ``encoder``)."""
+        self.detach()
+        if self.encoder_coef and encoder is None:
+            raise ValueError("bc_encoder_coef > 0 trains the critic's shared encoder, and this policy has none "
+                             "(policy_kwargs encoder_layout='separate'): the term already trains the actor's own "
+                             "encoder; set bc_encoder_coef=0")
+        self._actor = actor
+        self._handles = [actor.optimizer.register_step_pre_hook(self._before_actor_step)]
+        if self.weighting == "q_scaled":  # only that weighting reads |Q|: no work per critic call otherwise
+            self._handles.append(critic.register_forward_hook(self._after_critic_forward))
+        self._encoder = encoder if self.encoder_coef else None
+        if self._encoder is not None:
+            critic_optimizer = cast(th.optim.Optimizer, critic.optimizer)
+            self._handles.append(critic_optimizer.register_step_pre_hook(self._before_critic_step))
+
+    def detach(self) -> None:
+        for handle in self._handles:
+            handle.remove()
+        self._handles = []
+
+    def _after_critic_forward(self, module: th.nn.Module, inputs: Any, output: Any) -> None:
+        values = th.cat([q.detach().reshape(-1) for q in output]) if isinstance(output, (tuple, list)) else output.detach()
+        self._last_q_abs = float(values.abs().mean())
+
+    def _before_actor_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
+        weight = self.base_weight()
+        if self.weighting == "q_scaled":
+            if self._last_q_abs is None:
+                raise RuntimeError("bc_weighting='q_scaled' needs the critic's Q(s, pi(s)) before the actor's step")
+            weight *= self._last_q_abs
+        if weight == 0.0:
+            return
+        samples = self._sample(self.batch_size)
+        with th.enable_grad():
+            loss = bc_loss(self._actor, samples.observations, samples.actions, self.loss)
+            (weight * loss).backward()
+        self._losses.append(float(loss.detach()))
+        self._weights.append(weight)
+
+    def _before_critic_step(self, optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
+        params = [p for p in self._encoder.parameters() if p.requires_grad]
+        samples = self._sample(self.batch_size)
+        with th.enable_grad(), self._encoder.actor_gradients():
+            loss = bc_loss(self._actor, samples.observations, samples.actions, self.loss)
+            (self.encoder_coef * loss).backward(inputs=params)  # accumulated on the encoder's .grad alone
+        self._encoder_losses.append(float(loss.detach()))
+
+    def record(self, logger: Logger) -> None:
+        """Log the BC loss (unweighted) and its weight, averaged over the updates since the last call
+        (and with ``encoder_coef`` the loss of the encoder's batch, ``train/bc_encoder_loss``)."""
+        if self._losses:
+            logger.record("train/bc_loss", float(np.mean(self._losses)))
+            logger.record("train/bc_weight", float(np.mean(self._weights)))
+        if self._encoder_losses:
+            logger.record("train/bc_encoder_loss", float(np.mean(self._encoder_losses)))
+        self._losses, self._weights, self._encoder_losses = [], [], []
+
+
+def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]]) -> Optional[BehaviourCloningTerm]:
+    """The term of an SB3 SAC-family ``model``'s ``bc_*`` attributes, attached to its actor and critic.
+
+    Detaches the model's earlier term first (a rebuilt model, new demonstrations); ``None`` when the weight is 0.
+
+    :param sample: makes the function that draws the term's expert pairs (called only when there is a term)
+    """
+    old = getattr(model, "bc_term", None)
+    if old is not None:
+        old.detach()
+    if model.bc_coef == 0 and not model.bc_coef_final:
+        return None
+    encoder = getattr(model.policy, "shared_encoder", None)  # None: no shared encoder (AttributeError)
+    encoder_coef = float(getattr(model, "bc_encoder_coef", 0.0))
+    if encoder is not None and not encoder_coef:
+        warnings.warn(
+            "bc_coef > 0 with a shared encoder (policy_kwargs encoder_layout 'shared*'): it is trained by the critic's loss "
+            "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (docs: GAIL "
+            "augmented with BC, 'Not with the critic's shared encoder'). Give the actor an encoder of its own "
+            "(encoder_layout='separate'), or set bc_encoder_coef > 0 to let the term train the shared encoder too",
+            BCTermEncoderWarning, stacklevel=3)
+    term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
+                                int(model.bc_batch_size or model.batch_size), sample(),
+                                lambda: model._current_progress_remaining, encoder_coef=encoder_coef)
+    term.attach(model.actor, model.critic, encoder)
+    return term

@@ -1,0 +1,209 @@
+"""The adversarial part of GAIL, separable from the RL algorithm that uses it.
+
+:class:`DiscriminatorTrainer` owns the discriminator, its optimizer, the expert
+buffer B_E and the generated buffer B_G. An off-policy algorithm needs three
+calls: :meth:`~DiscriminatorTrainer.observe` for each rollout step,
+:meth:`~DiscriminatorTrainer.reward` when it samples a replay batch, and
+:meth:`~DiscriminatorTrainer.train` once per iteration. Nothing in it knows
+about SAC, so sb3-contrib's off-policy algorithms can be driven the same way.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Union
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.logger import Logger
+
+from sb3_gasil.adversarial.discriminator import REWARD_FORMS, Discriminator
+from sb3_gasil.adversarial.schedules import ProgressiveSchedule
+from sb3_gasil.buffers.expert import AnyExpertBuffer, GeneratedBuffer
+from sb3_gasil.buffers.storage import SELF_SOURCE
+from sb3_gasil.common.guards import NonFiniteError, check_nan_policy, first_nonfinite_parameter
+from sb3_gasil.common.type_aliases import NpObs, TensorObs
+
+
+class DiscriminatorTrainer:
+    """Trains D to tell expert from generated (s, a) and turns it into a reward.
+
+    :param discriminator: the network; ``logits_generated_is_high``
+    :param expert_buffer: B_E (a single FIFO or the per-instance CLIB buffer)
+    :param generated_buffer: B_G, emptied after every :meth:`train`
+    :param learning_rate: Adam learning rate (paper: 5e-4)
+    :param weight_decay: Adam weight decay
+    :param batch_size: samples per side per update (paper: 1024)
+    :param n_updates: updates per iteration (paper: 5)
+    :param env_reward_coef: weight of the env reward added to ``-log D`` (paper's dense variant: 0.5)
+    :param schedule: sets the discriminator's alpha (progressive growing); ``None`` keeps alpha at 0
+    :param reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` or ``"log_one_minus_d"``
+        (see :mod:`sb3_gasil.adversarial.discriminator`)
+    """
+
+    def __init__(
+        self,
+        discriminator: Discriminator,
+        expert_buffer: AnyExpertBuffer,
+        generated_buffer: GeneratedBuffer,
+        learning_rate: float = 5e-4,
+        weight_decay: float = 0.0,
+        batch_size: int = 1024,
+        n_updates: int = 5,
+        env_reward_coef: float = 0.0,
+        schedule: Optional[ProgressiveSchedule] = None,
+        reward_form: str = "neg_log_d",
+        nan_policy: str = "raise",
+    ) -> None:
+        self.nan_policy = check_nan_policy(nan_policy)
+        #: D updates not applied because their loss was not finite (nan_policy="skip")
+        self.nonfinite_batches = 0
+        if reward_form not in REWARD_FORMS:
+            raise ValueError(f"reward_form: expected one of {REWARD_FORMS}, got {reward_form!r}")
+        if batch_size < 1 or n_updates < 0:
+            raise ValueError(f"expected batch_size >= 1 and n_updates >= 0, got {batch_size}, {n_updates}")
+        self.discriminator = discriminator.eval()  # train mode only inside train()
+        self.expert_buffer = expert_buffer
+        self.generated_buffer = generated_buffer
+        self.batch_size = batch_size
+        self.n_updates = n_updates
+        self.env_reward_coef = env_reward_coef
+        self.schedule = schedule
+        self.reward_form = reward_form
+        self.optimizer = th.optim.Adam(discriminator.parameters(), lr=learning_rate, weight_decay=weight_decay)
+        self.disc_updates_done = 0
+        self.alpha = 0.0
+        self._apply_schedule(0)
+
+    @property
+    def device(self) -> th.device:
+        return next(self.discriminator.parameters()).device
+
+    # --- rollout side -------------------------------------------------------------
+    def observe(self, obs: NpObs, actions: np.ndarray) -> None:
+        """Record the policy's (s_t, a_t) of one vector-env step in B_G."""
+        self.generated_buffer.add(obs, actions)
+
+    # --- reward -------------------------------------------------------------------
+    @th.no_grad()
+    def reward(self, obs: TensorObs, actions: th.Tensor, env_rewards: Optional[th.Tensor] = None) -> th.Tensor:
+        """``-log D(s, a) (+ env_reward_coef * r_env)``, shape ``(B, 1)``, with the current D."""
+        was_training = self.discriminator.training
+        if was_training:  # D rests in eval mode between its updates: no walk over its modules per batch
+            self.discriminator.eval()
+        rewards = self.discriminator.reward(obs, actions, self.reward_form)
+        if was_training:
+            self.discriminator.train()
+        if self.env_reward_coef and env_rewards is not None:
+            rewards = rewards + self.env_reward_coef * env_rewards.reshape(rewards.shape)
+        if not th.isfinite(rewards).all():
+            bad = first_nonfinite_parameter(self.discriminator)
+            raise NonFiniteError(
+                f"relabelled reward: {int((~th.isfinite(rewards)).sum())} of {len(rewards)} rewards of a replay batch "
+                f"are not finite" + (f"; first non-finite discriminator parameter: {bad}" if bad else
+                                     "; D's parameters are finite, so the batch's observations or actions are not")
+            )
+        return rewards
+
+    # --- discriminator updates -------------------------------------------------------
+    def _apply_schedule(self, num_timesteps: int) -> None:
+        if self.schedule is None:
+            return
+        count = self.disc_updates_done if self.schedule.unit == "disc_updates" else num_timesteps
+        self.alpha = self.schedule.alpha(count)
+        self.discriminator.set_alpha(self.alpha)
+
+    def train(self, num_timesteps: int = 0, logger: Optional[Logger] = None) -> dict[str, float]:
+        """Run ``n_updates`` updates on B_E vs B_G, then empty B_G.
+
+        :param num_timesteps: env steps so far (for an env-step schedule)
+        :param logger: SB3 logger for ``disc/*``
+        :return: the logged means
+        """
+        if len(self.expert_buffer) == 0:
+            raise RuntimeError(
+                "the expert buffer is empty: pass expert_demos= (a DemoDataset or a .h5 path) to GAILSAC, "
+                "or call set_expert_demos()"
+            )
+        if len(self.generated_buffer) == 0:
+            raise RuntimeError("the generated buffer is empty: observe() rollouts before train()")
+        self.discriminator.train()
+        losses, acc_e, acc_g, rew_g = [], [], [], []
+        # Accuracy on the demonstrations and on the pushed successes, apart: does D still know the demos?
+        correct_by_source = {"demo": [0, 0], "self": [0, 0]}
+        for _ in range(self.n_updates):
+            self._apply_schedule(num_timesteps)
+            expert = self.expert_buffer.sample(self.batch_size)
+            generated = self.generated_buffer.sample(self.batch_size)
+            if self.discriminator.warm_attention and self.alpha < 1.0:
+                logits_e, attention_e = self.discriminator.forward_with_attention_logits(expert.observations, expert.actions)
+                logits_g, attention_g = self.discriminator.forward_with_attention_logits(
+                    generated.observations, generated.actions)
+                loss = Discriminator.loss(logits_e, logits_g) + Discriminator.loss(attention_e, attention_g)
+            else:
+                logits_e = self.discriminator(expert.observations, expert.actions)
+                logits_g = self.discriminator(generated.observations, generated.actions)
+                loss = Discriminator.loss(logits_e, logits_g)
+            if not th.isfinite(loss):
+                if self.nan_policy == "skip":
+                    self.nonfinite_batches += 1
+                    continue
+                bad = first_nonfinite_parameter(self.discriminator)
+                raise NonFiniteError(
+                    f"discriminator loss is {loss.item()} at update {self.disc_updates_done}: expert logits finite "
+                    f"{bool(th.isfinite(logits_e).all())}, generated logits finite {bool(th.isfinite(logits_g).all())}"
+                    + (f"; first non-finite discriminator parameter: {bad}" if bad else "")
+                )
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            self.disc_updates_done += 1
+            with th.no_grad():
+                losses.append(loss.item())
+                acc_e.append((logits_e < 0).float().mean().item())
+                acc_g.append((logits_g > 0).float().mean().item())
+                rew_g.append(th.nn.functional.softplus(-logits_g).mean().item())
+                if expert.sources is not None:
+                    correct = (logits_e.reshape(-1) < 0).cpu().numpy()
+                    is_self = expert.sources == SELF_SOURCE
+                    for name, sel in (("demo", ~is_self), ("self", is_self)):
+                        correct_by_source[name][0] += int(correct[sel].sum())
+                        correct_by_source[name][1] += int(sel.sum())
+        self._apply_schedule(num_timesteps)
+        self.discriminator.eval()  # as the relabelling uses it
+        self.generated_buffer.clear()
+        stats = {
+            "disc/loss": float(np.mean(losses)) if losses else float("nan"),
+            "disc/acc_expert": float(np.mean(acc_e)) if acc_e else float("nan"),
+            "disc/acc_generated": float(np.mean(acc_g)) if acc_g else float("nan"),
+            "disc/expert_reward": float(np.mean(rew_g)) if rew_g else float("nan"),
+            "disc/alpha": self.alpha,
+        }
+        for name, (right, seen) in correct_by_source.items():
+            if seen:
+                stats[f"disc/acc_expert_{name}"] = right / seen
+        if logger is not None:
+            for key, value in stats.items():
+                logger.record(key, value)
+            logger.record("disc/updates", self.disc_updates_done, exclude="tensorboard")
+        return stats
+
+    # --- checkpoints ----------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Network, optimizer and schedule position (the buffers are saved separately)."""
+        return {
+            "discriminator": self.discriminator.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "disc_updates_done": self.disc_updates_done,
+            "alpha": self.alpha,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
+        self.discriminator.load_state_dict(state["discriminator"], strict=strict)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.disc_updates_done = int(state["disc_updates_done"])
+        self.alpha = float(state["alpha"])
+        self.discriminator.set_alpha(self.alpha)
+
+    def to(self, device: Union[str, th.device]) -> DiscriminatorTrainer:
+        self.discriminator.to(device)
+        return self

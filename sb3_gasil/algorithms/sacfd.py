@@ -1,0 +1,161 @@
+"""SAC from demonstrations: SB3's SAC on the env's sparse reward, with the demos in a buffer of their own.
+
+The baseline a user with demos and a success signal would try before GAIL. Each replay batch
+draws ``demo_ratio`` of its samples from the demonstrations
+(:class:`~sb3_gasil.buffers.replay.DemoMixReplayBuffer`): ``0.5`` is RLPD's symmetric sampling, ``0``
+samples them in proportion, as a replay buffer prefilled with them would. RLPD's other parts
+are SB3 arguments: LayerNorm critics (``policy_kwargs=dict(critic_layer_norm=True)``, the
+default of this class's ``"MlpPolicy"`` and ``"MultiInputPolicy"``), a critic ensemble
+(``policy_kwargs=dict(n_critics=10)``) and the update-to-data ratio (``gradient_steps`` per
+``train_freq``).
+
+Demo transitions are rewarded as the sparse env reward would reward them: 1 at the step that
+ends an episode by success, 0 elsewhere.
+
+The entropy coefficient starts at 0.01 (``ent_coef="auto_0.01"``), not at SAC's 1.0. The actor
+trades ``alpha * log pi`` against differences in Q between actions, and with a 0/1 reward those
+are at most 1 and shrink by gamma per step from success; at alpha near 1 the entropy term wins
+and the policy stays near uniform (a 4-D tanh-Gaussian has at most 4 log 2 = 2.8 nats). SAC
+auto-tunes alpha down at its learning rate, slowly: on FastDrawer (state, 40k env steps, 9,500
+updates) alpha was still 0.06 at the end from 1.0 and no rollout succeeded; from 0.01 the
+rollouts did. Pass ``ent_coef`` to choose otherwise.
+
+With ``bc_coef > 0`` the actor's loss gets the same behaviour-cloning term as GAILSAC's
+(:mod:`sb3_gasil.adversarial.bc_term`), on pairs drawn from the demo part of the replay buffer: SAC + BC on the
+sparse reward, the control that tells what GAIL's reward adds to a GAILSAC run with the term.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any, ClassVar, Optional, Union
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv
+
+from sb3_gasil.adversarial.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
+from sb3_gasil.buffers.replay import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
+from sb3_gasil.common.arguments import check_arguments
+from sb3_gasil.common.atomic import AtomicSaveMixin
+from sb3_gasil.data.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
+from sb3_gasil.policies.sac import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
+
+__all__ = ["SACfD"]
+
+
+class SACfD(AtomicSaveMixin, SAC):
+    """SAC with a set share of every batch drawn from demonstrations.
+
+    :param policy: ``"MlpPolicy"`` / ``"MultiInputPolicy"`` (LayerNorm critics by default) or
+        ``"PointCloudPolicy"`` (``critic_layer_norm`` off unless asked for)
+    :param env: the env, with its sparse success reward
+    :param expert_demos: a :class:`~sb3_gasil.data.demos.DemoDataset` or a ``.h5`` path; never saved in the zip
+        (pass it again to :meth:`load`)
+    :param demo_ratio: share of every batch drawn from the demonstrations (RLPD: 0.5)
+    :param ent_coef: SAC's entropy coefficient; ``"auto_0.01"`` auto-tunes it from 0.01 (see the module's
+        docstring for why not from SAC's 1.0)
+    :param bc_coef: weight of the behaviour-cloning term in the actor's loss (0: none, plain SACfD); the
+        term and ``bc_coef_final``, ``bc_loss``, ``bc_weighting``, ``bc_batch_size`` and ``bc_encoder_coef`` are GAILSAC's
+        (:mod:`sb3_gasil.adversarial.bc_term`), its pairs drawn from the demonstrations
+    :param kwargs: SAC's arguments, with SAC's defaults
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **SAC.policy_aliases,
+        "MlpPolicy": LayerNormMlpPolicy,
+        "MultiInputPolicy": LayerNormMultiInputPolicy,
+        "PointCloudPolicy": PointCloudPolicy,
+    }
+
+    def __init__(
+        self,
+        policy: Union[str, type[BasePolicy]],
+        env: Union[GymEnv, str],
+        expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
+        demo_ratio: float = 0.5,
+        ent_coef: Union[str, float] = "auto_0.01",
+        bc_coef: float = 0.0,
+        bc_coef_final: Optional[float] = None,
+        bc_loss: str = "mse",
+        bc_weighting: str = "fixed",
+        bc_batch_size: Optional[int] = None,
+        bc_encoder_coef: float = 0.0,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        check_arguments(SACfD, {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")} | kwargs)
+        if not 0.0 <= demo_ratio <= 1.0:
+            raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
+        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size,
+                      encoder_coef=bc_encoder_coef)
+        self.expert_demos = expert_demos
+        self.demo_ratio = demo_ratio
+        self.bc_coef = bc_coef
+        self.bc_coef_final = bc_coef_final
+        self.bc_loss = bc_loss
+        self.bc_weighting = bc_weighting
+        self.bc_batch_size = bc_batch_size
+        self.bc_encoder_coef = bc_encoder_coef
+        super().__init__(policy, env, ent_coef=ent_coef, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        if self.replay_buffer_class is None:
+            dict_obs = isinstance(self.observation_space, spaces.Dict)
+            self.replay_buffer_class = DemoMixDictReplayBuffer if dict_obs else DemoMixReplayBuffer
+        elif not issubclass(self.replay_buffer_class, _DemoMixMixin):
+            raise TypeError(f"replay_buffer_class: expected a DemoMixReplayBuffer (or a subclass), got "
+                            f"{self.replay_buffer_class.__name__}; it would not sample the demonstrations")
+        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "demo_ratio": self.demo_ratio}
+        super()._setup_model()
+        if isinstance(self.expert_demos, (str, pathlib.Path)):
+            self.expert_demos = load_demos(self.expert_demos)
+        if self.expert_demos is not None:
+            self.set_expert_demos(self.expert_demos)
+        self._setup_bc_term()
+
+    def _setup_bc_term(self) -> None:
+        """The behaviour-cloning term of the actor's loss, when its weight is not 0 (as GAILSAC's)."""
+        self.bc_term: Optional[BehaviourCloningTerm] = attach_bc_term(self, lambda: self._sample_demo_pairs)
+
+    def _sample_demo_pairs(self, n: int) -> Any:
+        """``n`` demonstration pairs from the replay buffer's demo part (numpy's global generator, as SB3's)."""
+        demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)
+        if demo_buffer is None:
+            raise ValueError("bc_coef > 0 needs the demonstrations: pass expert_demos= (to load() too) "
+                             "or call set_expert_demos()")
+        return demo_buffer.sample(n)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        super().train(gradient_steps, batch_size)
+        if self.bc_term is not None:
+            self.bc_term.record(self.logger)
+
+    def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
+        """Put these demonstrations in the replay buffer's demo part (replacing any there)."""
+        demos = demos_for(demos, self.observation_space, self.action_space)  # type: ignore[arg-type]
+        self.expert_demos = demos
+        data = scale_demo_actions(demos, self.action_space).transitions()  # type: ignore[arg-type]
+        ends_in_success = np.concatenate([t.terminated & t.success for t in demos])
+        self.replay_buffer.set_demos(  # type: ignore[union-attr]
+            data["obs"], data["next_obs"], data["actions"], ends_in_success.astype(np.float32), data["dones"]
+        )
+
+    def learn(self, *args: Any, **kwargs: Any) -> SACfD:
+        if getattr(self.replay_buffer, "demo_buffer", None) is None:
+            raise ValueError("no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) "
+                             "or call set_expert_demos()")
+        return super().learn(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "expert_demos", "bc_term"]
+
+    def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
+        demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)
+        super().load_replay_buffer(path, truncate_last_traj)
+        if getattr(self.replay_buffer, "demo_buffer", None) is None and demo_buffer is not None:
+            self.replay_buffer.demo_buffer = demo_buffer  # type: ignore[union-attr]
