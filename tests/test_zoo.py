@@ -203,3 +203,44 @@ def test_a_lin_learning_rate_decays_to_zero_over_training_in_every_algorithm(sta
         assert [model.lr_schedule(p) for p in (1.0, 0.5, 0.0)] == pytest.approx([1e-3, 5e-4, 0.0]), algo
     bc = config.replace(algo="bc", bc={"learning_rate": "lin_2e-3"}).build_model(seed=0, demos=state_demos, verbose=0)
     assert bc.lr_schedule(0.5) == pytest.approx(1e-3), "the bc block's own rate wins"
+
+
+def test_every_shipped_config_resolves_to_the_settings_it_had_before_the_overlays():
+    """Seven configs became overlays (``base:``) of the file they copied; each still gives the same settings."""
+    before = json.loads((ROOT / "tests" / "data" / "zoo_configs_before_overlays.json").read_text())
+    for path in sorted((ROOT / "zoo_configs").glob("*.yml")):
+        assert ExperimentConfig.from_yaml(path).to_dict() == before[path.name], path.name
+    overlays = [p.name for p in (ROOT / "zoo_configs").glob("*.yml") if "\nbase: " in "\n" + p.read_text()]
+    assert len(overlays) >= 7, overlays
+
+
+def test_an_overlay_merges_into_its_base_and_null_takes_a_key_out(tmp_path):
+    (tmp_path / "base.yml").write_text(yaml.safe_dump({"GASIL-FastDrawer-v0": {
+        **TINY, "env_kwargs": {"obs_mode": "state", "n_train": 4}, "hyperparams": {**TINY["hyperparams"], "gamma": 0.9}}}))
+    (tmp_path / "mid.yml").write_text("base: base.yml\nGASIL-FastDrawer-v0:\n  env_kwargs: {n_train: 3}\n  n_envs: 1\n")
+    (tmp_path / "top.yml").write_text("base: mid.yml\nGASIL-FastDrawer-v0:\n  hyperparams: {gamma: null, tau: 0.01}\n")
+    top = ExperimentConfig.from_yaml(tmp_path / "top.yml")
+    assert top.env_kwargs == {"obs_mode": "state", "n_train": 3} and top.n_envs == 1
+    assert "gamma" not in top.hyperparams and top.hyperparams["tau"] == 0.01
+    assert "top.yml" in top.source and "base.yml" in top.source
+    (tmp_path / "a.yml").write_text("base: b.yml\nGASIL-FastDrawer-v0: {}\n")
+    (tmp_path / "b.yml").write_text("base: a.yml\nGASIL-FastDrawer-v0: {}\n")
+    with pytest.raises(ConfigError, match="circle"):
+        ExperimentConfig.from_yaml(tmp_path / "a.yml")
+    (tmp_path / "lost.yml").write_text("base: nowhere.yml\nGASIL-FastDrawer-v0: {}\n")
+    with pytest.raises(ConfigError, match=r"nowhere\.yml \(base of .*lost\.yml\): cannot read it"):
+        ExperimentConfig.from_yaml(tmp_path / "lost.yml")
+    (tmp_path / "bad.yml").write_text("base: base.yml\nGASIL-FastDrawer-v0:\n  hyperparams: {gamma: 2.0}\n")
+    with pytest.raises(ConfigError, match=r"bad\.yml \(over .*base\.yml\).*gamma"):
+        ExperimentConfig.from_yaml(tmp_path / "bad.yml")
+
+
+def test_set_changes_the_algorithm_and_the_method_like_the_files_that_copied_a_config_for_it():
+    regime = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml")
+    for algo in ("bc", "sacfd"):
+        pinned = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml")
+        assert regime.with_overrides(algo=algo, method="I").to_dict() == pinned.to_dict()
+    # the block of the algorithm chosen in the same --set takes its own keys
+    assert regime.with_overrides(algo="sacfd", demo_ratio=0.25).sacfd["demo_ratio"] == 0.25
+    with pytest.raises(ConfigError, match="algo: expected one of"):
+        regime.with_overrides(algo="ppo")

@@ -94,6 +94,58 @@ def _default(cls: type, name: str) -> Any:
     return None
 
 
+#: the top-level key of an overlay: the config file it starts from
+BASE_KEY = "base"
+
+
+def _read_yaml(path: Path, chain: tuple[Path, ...]) -> Any:
+    where = " (base of " + " <- ".join(str(p) for p in reversed(chain)) + ")" if chain else ""
+    try:
+        return yaml.safe_load(path.read_text())
+    except OSError as err:
+        raise ConfigError(f"{path}{where}: cannot read it ({err.strerror})") from err
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}{where}: expected YAML, got a parse error: {err}") from err
+
+
+def _read_layers(path: Path, chain: tuple[Path, ...]) -> tuple[str, dict[str, Any], str]:
+    """``(env_id, settings, source)`` of a config file, its ``base:`` chain merged in."""
+    if path.resolve() in {p.resolve() for p in chain}:
+        raise ConfigError(f"{path}: base files form a circle: " + " -> ".join(str(p) for p in (*chain, path)))
+    raw = _read_yaml(path, chain)
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping with the env id as its key, got {type(raw).__name__}")
+    base = raw.get(BASE_KEY)
+    ids = [k for k in raw if k != BASE_KEY]
+    if len(ids) != 1:
+        raise ConfigError(f"{path}: expected exactly one top-level key (the env id){' besides base' if base else ''}, "
+                          f"got {ids}")
+    env_id, settings = str(ids[0]), raw[ids[0]]
+    if base is None:
+        return env_id, settings, str(path)
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: base: expected the path of a config file, got {base!r}")
+    if settings is not None and not isinstance(settings, dict):
+        raise ConfigError(f"{path}: {env_id}: expected a mapping of settings, got {type(settings).__name__}")
+    base_id, base_settings, base_source = _read_layers(path.parent / base, (*chain, path))
+    if not isinstance(base_settings, dict):
+        raise ConfigError(f"{base_source}: {base_id}: expected a mapping of settings, got {type(base_settings).__name__}")
+    return env_id, _merged(base_settings, settings or {}), f"{path} (over {base_source})"
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` merged into ``base``: mappings key by key, other values replaced, ``None`` removing the key."""
+    out = dict(base)
+    for key, value in over.items():
+        if value is None:
+            out.pop(key, None)
+        elif isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
     """The settings of one experiment; see the module docstring. Build it with :meth:`from_yaml`."""
@@ -119,17 +171,15 @@ class ExperimentConfig:
     # --- reading and checking ----------------------------------------------------------
     @classmethod
     def from_yaml(cls, path: Union[str, Path]) -> ExperimentConfig:
-        path = Path(path)
-        try:
-            raw = yaml.safe_load(path.read_text())
-        except OSError as err:
-            raise ConfigError(f"{path}: cannot read it ({err.strerror})") from err
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: expected YAML, got a parse error: {err}") from err
-        if not isinstance(raw, dict) or len(raw) != 1:
-            raise ConfigError(f"{path}: expected exactly one top-level key (the env id), got {list(raw or {})}")
-        env_id, settings = next(iter(raw.items()))
-        return cls.from_mapping(str(env_id), settings, source=str(path))
+        """A config file: one top-level key, the env id, over its settings; or an overlay of another file.
+
+        An overlay names the file it starts from with a top-level ``base:`` (a path relative to the overlay) and
+        gives only what changes: its settings are merged into the base's, a mapping key by key (all the way
+        down), any other value in place of the base's, and ``null`` takes a key out. A base may be an overlay
+        itself.
+        """
+        env_id, settings, source = _read_layers(Path(path), ())
+        return cls.from_mapping(env_id, settings, source=source)
 
     @classmethod
     def from_mapping(cls, env_id: str, settings: Any, source: str = "<dict>") -> ExperimentConfig:
@@ -295,17 +345,28 @@ class ExperimentConfig:
         ``hyperparams`` (a tuned value thus wins over the block's). ``hyperparams``' ``bc_*`` are GAILSAC's:
         SACfD takes its term from its own block only, so a config shared by both sets them apart.
 
+        The config's own top-level settings are set in place, before the rest: ``algo=bc`` (the ``bc`` block then
+        takes BC's keys), ``method=I`` (as :meth:`with_method`), ``n_envs``, ``n_timesteps``, ``policy``,
+        ``vec_env``, ``log_interval``.
+
         A dotted key sets one entry inside a mapping and keeps the rest of it:
         ``policy_kwargs.encoder_layout=separate`` changes that option only, where
         ``policy_kwargs={...}`` replaces the whole mapping. A dotted key that starts with one of the config's
         own blocks sets an entry of that block: ``demos.execution_noise=0.1``, ``env_kwargs.n_points=128``,
         ``bc.n_updates=20000``, ``hyperparams.gamma=0.9``. Plain keys are applied first, dotted ones after."""
-        own = self._ALGO_KEYS.get(self.algo, ())
+        top = {k: v for k, v in values.items() if k in self._TOP_KEYS}
+        values = {k: v for k, v in values.items() if k not in top}
+        config = self
+        if "method" in top:
+            config = config.with_method(top.pop("method"))
+        if top:
+            config = config.replace(**top)
+        own = config._ALGO_KEYS.get(config.algo, ())
         plain = {k: v for k, v in values.items() if "." not in k}
         block = {k: v for k, v in plain.items() if k in own}
-        config = self.with_hyperparams(**{k: v for k, v in plain.items() if k not in own})
+        config = config.with_hyperparams(**{k: v for k, v in plain.items() if k not in own})
         if block:
-            config = config.replace(**{self.algo: {**getattr(self, self.algo), **block}})
+            config = config.replace(**{config.algo: {**getattr(config, config.algo), **block}})
         for key, value in values.items():
             if "." not in key:
                 continue
@@ -313,8 +374,12 @@ class ExperimentConfig:
             if head in _DICT_KEYS:
                 config = config._with_entry(rest, value, head)
             else:
-                config = config._with_entry(key, value, self.algo if head in own else "hyperparams")
+                config = config._with_entry(key, value, config.algo if head in own else "hyperparams")
         return config
+
+    #: the config's own top-level settings that an override sets in place (not hyperparameters)
+    _TOP_KEYS: ClassVar[tuple[str, ...]] = ("algo", "method", "policy", "n_envs", "vec_env", "n_timesteps",
+                                            "log_interval")
 
     def _with_entry(self, key: str, value: Any, block: str) -> ExperimentConfig:
         """``block``'s mapping with the dotted ``key`` (``policy_kwargs.net_arch``) set to ``value``."""
