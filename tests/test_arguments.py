@@ -9,10 +9,9 @@ from typing import Any, Literal, Optional, Sequence, Union
 
 import gymnasium as gym
 import pytest
-import yaml
 
 from sb3_gasil.common.arguments import BOUNDS, ArgumentError, Bound, accepted, check_arguments, describe, matches
-from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig
+from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig, read_settings
 
 CONFIGS = sorted((Path(__file__).resolve().parent.parent / "zoo_configs").glob("*.yml"))
 
@@ -147,7 +146,7 @@ TRIED: dict[str, int] = {"wrong type": 0, "out of range": 0, "unknown name": 0, 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
 def test_every_key_of_a_shipped_config_refuses_a_wrong_value(path: Path) -> None:
-    env_id, settings = next(iter(yaml.safe_load(path.read_text()).items()))
+    env_id, settings = read_settings(path)
     source = str(path)
     ExperimentConfig.from_mapping(env_id, settings, source=source)
     leaves = [(p, v) for p, v in _leaves(settings) if v is not None]

@@ -8,6 +8,7 @@ import yaml
 
 from sb3_gasil.data.demos import load_demos
 from sb3_gasil.experiments.cli import main
+from sb3_gasil.experiments.zoo import read_settings
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -188,7 +189,7 @@ def test_mobile_configs_train_method_i_a_few_steps_through_the_cli(tmp_path, nam
     200 env steps, and evaluation episodes cut at 2 steps. About 45 s each, most of it the final evaluation's
     scene rebuilds (every instance of both splits, twice: about 0.37 s a reset), hence slow; test_zoo runs the
     same configs' training in the default run."""
-    (env_id, settings), = yaml.safe_load((ROOT / "zoo_configs" / name).read_text()).items()
+    env_id, settings = read_settings(ROOT / "zoo_configs" / name)
     assert settings["env_kwargs"]["robot"] == "mobile"
     iid, action_dim = MOBILE_CONFIGS[name]
     demos = tmp_path / "demos.h5"

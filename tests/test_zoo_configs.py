@@ -9,7 +9,7 @@ import yaml
 
 from sb3_gasil.experiments.ablation import variant
 from sb3_gasil.experiments.cli import main
-from sb3_gasil.experiments.zoo import ExperimentConfig
+from sb3_gasil.experiments.zoo import ExperimentConfig, read_settings
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_REGIME = ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml"
@@ -28,7 +28,7 @@ def test_baseline_config_is_the_paper_regime_row(algo):
 def test_baseline_config_trains_through_the_cli(tmp_path, algo):
     """Every setting of the shipped file, shrunk: 3 + 1 instances, 1 demo each, 2 envs, small batches."""
     path = ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml"
-    (env_id, settings), = yaml.safe_load(path.read_text()).items()
+    env_id, settings = read_settings(path)
     settings["env_kwargs"].update(n_train=3, n_heldout=1)
     settings.update(n_envs=2, demos={"episodes_per_instance": 1}, eval={"episodes_per_instance": 1})
     settings["hyperparams"].update(learning_starts=60, batch_size=16, disc_batch_size=16, buffer_size=2000)

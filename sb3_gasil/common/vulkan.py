@@ -30,7 +30,7 @@ def _candidate_dirs() -> list[Path]:
     if os.environ.get(_ENV_DIR):
         dirs.append(Path(os.environ[_ENV_DIR]))
     # Editable install: the project root holds .vulkan/.
-    dirs.append(Path(__file__).resolve().parent.parent / ".vulkan")
+    dirs.append(Path(__file__).resolve().parents[2] / ".vulkan")
     # A venv made by `make install` lives beside .vulkan/ too.
     import sys
 

@@ -133,6 +133,13 @@ def _read_layers(path: Path, chain: tuple[Path, ...]) -> tuple[str, dict[str, An
     return env_id, _merged(base_settings, settings or {}), f"{path} (over {base_source})"
 
 
+def read_settings(path: Union[str, Path]) -> tuple[str, dict[str, Any]]:
+    """``(env_id, settings)`` as a config file gives them, its ``base:`` files merged in, before any default or
+    check (:meth:`ExperimentConfig.from_yaml` then fills in and checks them)."""
+    env_id, settings, _ = _read_layers(Path(path), ())
+    return env_id, settings
+
+
 def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     """``over`` merged into ``base``: mappings key by key, other values replaced, ``None`` removing the key."""
     out = dict(base)
