@@ -110,3 +110,25 @@ def test_the_old_cli_module_still_runs_with_python_dash_m():
                          cwd=ROOT)
     assert res.returncode == 0, res.stderr[-2000:]
     assert "train" in res.stdout
+
+
+def test_the_gail_arguments_are_written_once_and_shown_by_both_learners():
+    import inspect
+
+    from sb3_contrib import TQC
+
+    from sb3_gasil import GAILSAC, GAILTQC
+    from sb3_gasil.adversarial.gail import GAIL_ARGS, AdversarialImitationMixin
+
+    source = inspect.signature(AdversarialImitationMixin._init_adversarial).parameters
+    for learner in (GAILSAC, GAILTQC):
+        shown = inspect.signature(learner).parameters
+        for name in GAIL_ARGS:
+            assert shown[name].default == source[name].default, (learner.__name__, name)
+        assert list(shown)[-1] == "_init_setup_model"
+        assert learner.__doc__.count(":param n_disc_updates:") == 1
+    tqc_own = set(inspect.signature(TQC).parameters) - {"policy", "env", "_init_setup_model"}
+    assert tqc_own <= set(inspect.signature(GAILTQC).parameters)
+    # GAILSAC's source restates none of them: its __init__ takes them as **adversarial_kwargs
+    code = inspect.getsource(GAILSAC.__init__)
+    assert "n_disc_updates" not in code and "bc_encoder_coef" not in code
