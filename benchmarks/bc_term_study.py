@@ -31,15 +31,15 @@ TAG_CPU = "AMD EPYC"
 BC_RERUNS = ("amd_baselines",)
 #: (label, tag, method, what the tag's overrides are, reward form)
 VARIANTS = (
-    ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_coef=100", "logit"),
-    ("BC term, MSE, coef 300", "bc_mse300", "I", "bc_coef=300", "logit"),
-    ("BC term, MSE, coef 300 -> 30", "bc_anneal300_30", "I", "bc_coef=300 bc_coef_final=30", "logit"),
-    ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_coef=10 bc_weighting=q_scaled", "logit"),
-    ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_coef=5 bc_loss=log_likelihood", "logit"),
-    ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_coef=100 bc_coef_final=10", "logit"),
-    *((f"{m} + BC term (coef 100)", "bc_mse100", m, "bc_coef=100", "logit") for m in ("II", "III", "IV", "V")),
-    *((f"{m} + BC term (coef 300)", "bc_mse300", m, "bc_coef=300", "logit") for m in ("II", "III", "IV", "V")),
-    *((f"{m} + BC term (coef 300), -log D reward", "bc_mse300", m, "bc_coef=300", "neg_log_d")
+    ("BC term, MSE, coef 100", "bc_mse100", "I", "bc_term.coef=100", "logit"),
+    ("BC term, MSE, coef 300", "bc_mse300", "I", "bc_term.coef=300", "logit"),
+    ("BC term, MSE, coef 300 -> 30", "bc_anneal300_30", "I", "bc_term.coef=300 bc_term.coef_final=30", "logit"),
+    ("BC term, MSE, coef 10 x mean|Q|", "bc_q10", "I", "bc_term.coef=10 bc_term.weighting=q_scaled", "logit"),
+    ("BC term, log-likelihood, coef 5", "bc_ll5", "I", "bc_term.coef=5 bc_term.loss=log_likelihood", "logit"),
+    ("BC term, MSE, coef 100 -> 10", "bc_mse100to10", "I", "bc_term.coef=100 bc_term.coef_final=10", "logit"),
+    *((f"{m} + BC term (coef 100)", "bc_mse100", m, "bc_term.coef=100", "logit") for m in ("II", "III", "IV", "V")),
+    *((f"{m} + BC term (coef 300)", "bc_mse300", m, "bc_term.coef=300", "logit") for m in ("II", "III", "IV", "V")),
+    *((f"{m} + BC term (coef 300), -log D reward", "bc_mse300", m, "bc_term.coef=300", "neg_log_d")
       for m in ("I", "II", "III", "IV", "V")),
 )
 #: the chosen learner's rows (Methods I-V with the term at coef 300) and the form they are compared within

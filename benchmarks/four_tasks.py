@@ -38,7 +38,7 @@ TASKS = {
 }
 METHODS = ("BC", "I", "V")
 #: the GAIL rows' behaviour-cloning term: on the actor's head and, through the shared encoder, on its features
-TERM = ("bc_coef=300", "bc_encoder_coef=300")
+TERM = ("bc_term.coef=300", "bc_term.encoder_coef=300")
 STEPS = 100_000
 EPISODES = 10  # per held-out instance in the larger evaluation (100 episodes on 10 instances)
 #: the paper's Table III (train / held-out success, 3 seeds x 100 trials, its budgets of 0.8-2.9M env steps)

@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "zoo_configs" / "opencabinetdrawer_mobile_pointcloud.yml"
 QUICK_CONFIG = ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml"
 #: the two cases: no term, and the term on the actor's head and (through the shared encoder) its features
-CASES = {"no_term": {}, "bc_term": {"bc_coef": 300, "bc_encoder_coef": 300}}
+CASES = {"no_term": {}, "bc_term": {"bc_term": {"coef": 300, "encoder_coef": 300}}}
 FREQ = 500
 GOAL = 0.10
 

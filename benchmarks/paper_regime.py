@@ -2,14 +2,14 @@
 
 The regime is ``zoo_configs/fastdrawer_paper_regime.yml`` (hard FastDrawer, state observations,
 1 SAC update per 16 env steps, one D phase per >= 8 episodes, 50 demos per instance; the GAIL learner
-with the config's behaviour-cloning term, ``--set bc_coef=0`` for the paper's method without it). Each run is
+with the config's behaviour-cloning term, ``--set bc_term.coef=0`` for the paper's method without it). Each run is
 its own process with one torch thread, writes SB3's ``progress.csv`` and a ``result.json`` to
 ``<out>/runs/<tag>/<method>_<form>_s<seed>/`` (with the final ``model.zip``), and is skipped when its ``result.json`` exists, so
 a study can be stopped and resumed. Success is measured with the deterministic *and* the
 stochastic policy on every train and held-out instance.
 
     python -m benchmarks.paper_regime --methods I II III IV V --seeds 0 1 2 3 4 \\
-        --reward-forms logit neg_log_d --workers 2 --tag bc_mse300 --set bc_coef=300   # make bench-paper
+        --reward-forms logit neg_log_d --workers 2 --tag bc_mse300 --set bc_term.coef=300   # make bench-paper
     python -m benchmarks.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
     python -m benchmarks.paper_regime --report-only          # tables and plots from the runs on disk
     python -m benchmarks.paper_regime --report-only --tag sapien_drawer_pc_tcp_novel_separate \
@@ -45,6 +45,21 @@ def run_name(method: str, reward_form: str, seed: int) -> str:
     return f"{method}_{reward_form}_s{seed}"
 
 
+def run_settings(config: str, method: str, reward_form: str, overrides: Optional[dict[str, Any]] = None,
+                 bc_updates: Optional[int] = None) -> Any:
+    """The experiment config of one run: the config file, the method (a baseline runs its algorithm on Method I's
+    settings), the reward form and the overrides, each override where the algorithm reads it (SACfD's own,
+    ``demo_ratio`` and its ``bc_term``, in its block)."""
+    from sb3_gasil.experiments.zoo import ExperimentConfig
+
+    exp = ExperimentConfig.from_yaml(config).with_method("I" if method in BASELINES else method)
+    exp = exp.replace(algo=BASELINES.get(method, "gailsac"))
+    exp = exp.with_hyperparams(disc_reward_form=reward_form).with_overrides(**(overrides or {}))
+    if method == "BC" and bc_updates:
+        exp = exp.replace(bc={**exp.bc, "n_updates": int(bc_updates)})
+    return exp
+
+
 def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str = str(CONFIG),
             steps: Optional[int] = None, eval_episodes: Optional[int] = None,
             overrides: Optional[dict[str, Any]] = None, demos_per_instance: Optional[int] = None,
@@ -69,19 +84,12 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
     import sb3_gasil  # noqa: F401  (registers the envs)
     from sb3_gasil.experiments.callbacks import DemoActionErrorCallback, SuccessEvalCallback
     from sb3_gasil.experiments.evaluation import evaluate_success, model_policy
-    from sb3_gasil.experiments.zoo import ExperimentConfig
 
     th.set_num_threads(1)
     sb3_gasil.keep_heap()
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
-    base = ExperimentConfig.from_yaml(config)
-    exp = base.with_method("I" if method in BASELINES else method)
-    exp = exp.replace(algo=BASELINES.get(method, "gailsac"))
-    # Each override where the algorithm reads it: SACfD's own (demo_ratio, its BC term's bc_*) in its block.
-    exp = exp.with_hyperparams(disc_reward_form=reward_form).with_overrides(**(overrides or {}))
-    if method == "BC" and bc_updates:
-        exp = exp.replace(bc={**exp.bc, "n_updates": int(bc_updates)})
+    exp = run_settings(config, method, reward_form, overrides, bc_updates)
     # BC's budget is gradient updates (it never steps the env); the others' env steps.
     total = int(steps or exp.budget) if method != "BC" else exp.budget
     t0 = time.time()

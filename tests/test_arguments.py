@@ -173,7 +173,7 @@ def test_every_key_of_a_shipped_config_refuses_a_wrong_value(path: Path) -> None
 
 #: the str settings with a fixed set of names, in the shipped configs
 _NAMED = {"source", "obs_mode", "sampling", "point_origin", "robot", "split", "disc_reward_form", "unit", "head",
-          "vec_env", "method", "algo", "policy", "bc_loss", "bc_weighting", "bc_source", "nan_policy", "self_imitation_actions"}
+          "vec_env", "method", "algo", "policy", "loss", "weighting", "nan_policy", "self_imitation_actions"}
 
 
 def test_the_count_of_what_was_tried() -> None:

@@ -6,7 +6,14 @@ import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_gasil import GAILSAC, METHODS
-from sb3_gasil.adversarial.bc_term import LOG_LIKELIHOOD_ACTION_BOUND, BCTermEncoderWarning, bc_loss, check_bc_args
+from sb3_gasil.adversarial.bc_term import (
+    LOG_LIKELIHOOD_ACTION_BOUND,
+    BCTermEncoderWarning,
+    BCTermSettings,
+    bc_loss,
+    check_bc_args,
+    fold_flat_bc_args,
+)
 from sb3_gasil.algorithms.gail_tqc import GAILTQC
 from sb3_gasil.data.demos import scale_demo_actions
 
@@ -39,7 +46,7 @@ def _bc_only(model, steps):
 
 @pytest.mark.parametrize("loss", ["mse", "log_likelihood"])
 def test_bc_term_fits_toy_demos(state_demos, loss):
-    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, bc_coef=1.0, bc_loss=loss,
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, bc_term=dict(coef=1.0, loss=loss),
                     learning_rate=1e-3, **METHODS["I"], **FAST)
     obs, act = _demo_batch(model, state_demos)
     with th.no_grad():
@@ -51,15 +58,15 @@ def test_bc_term_fits_toy_demos(state_demos, loss):
     from stable_baselines3.common.logger import configure
 
     logger = configure(None, [])
-    model.bc_term.record(logger)
+    model.bc_hook.record(logger)
     assert logger.name_to_value["train/bc_weight"] == 1.0 and np.isfinite(logger.name_to_value["train/bc_loss"])
 
 
 def test_term_is_in_the_actor_step_and_logged(state_demos):
     """The step with the term equals one Adam step on actor loss + coef * BC (here a zero actor loss)."""
-    kw = dict(expert_demos=state_demos, seed=0, **METHODS["I"], **FAST, bc_batch_size=16)
-    model = GAILSAC("MlpPolicy", _venv(), bc_coef=3.0, **kw)
-    reference = GAILSAC("MlpPolicy", _venv(), **kw)
+    kw = dict(expert_demos=state_demos, seed=0, **METHODS["I"], **FAST)
+    model = GAILSAC("MlpPolicy", _venv(), bc_term=dict(coef=3.0, batch_size=16), **kw)
+    reference = GAILSAC("MlpPolicy", _venv(), bc_term=dict(batch_size=16), **kw)
     reference.policy.load_state_dict(model.policy.state_dict())
     rng_state = model.adversary.expert_buffer.rng.bit_generator.state
     model.actor.optimizer.zero_grad()
@@ -83,15 +90,15 @@ def test_term_is_in_the_actor_step_and_logged(state_demos):
 
 def test_learn_logs_and_saves_loads_resumes(state_demos, tmp_path):
     model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **METHODS["I"], **FAST,
-                    bc_coef=10.0, bc_coef_final=1.0, bc_weighting="q_scaled")
+                    bc_term=dict(coef=10.0, coef_final=1.0, weighting="q_scaled"))
     model.learn(80)
     values = model.logger.name_to_value
     assert values["train/bc_loss"] > 0 and np.isfinite(values["train/bc_weight"])
-    assert model.bc_term.base_weight() < 10.0  # annealed towards 1 as training went on
+    assert model.bc_hook.base_weight() < 10.0  # annealed towards 1 as training went on
     model.save(tmp_path / "m.zip")
     loaded = GAILSAC.load(tmp_path / "m.zip", env=_venv(), expert_demos=state_demos)
-    assert (loaded.bc_coef, loaded.bc_coef_final, loaded.bc_weighting) == (10.0, 1.0, "q_scaled")
-    assert loaded.bc_term is not None
+    assert (loaded.bc_term.coef, loaded.bc_term.coef_final, loaded.bc_term.weighting) == (10.0, 1.0, "q_scaled")
+    assert loaded.bc_hook is not None
     before = [p.clone() for p in loaded.actor.parameters()]
     loaded.learn(20, reset_num_timesteps=False)
     assert "train/bc_loss" in loaded.logger.name_to_value
@@ -104,7 +111,7 @@ def test_resume_from_checkpoint_is_exact(state_demos, tmp_path):
 
     def model():
         return GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, device="cpu", **METHODS["III"], **FAST,
-                       bc_coef=5.0)
+                       bc_term=dict(coef=5.0))
 
     straight = model()
     ckpts = CheckpointCallback(60, tmp_path / "ckpt", keep=None)
@@ -121,10 +128,10 @@ def test_resume_from_checkpoint_is_exact(state_demos, tmp_path):
 def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
     cloud = GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), expert_demos=cloud_demos, seed=0, **METHODS["V"], **FAST,
                     policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]), disc_kwargs=TINY_DISC,
-                    progressive_schedule=dict(stable_steps=5, growth_steps=10), bc_coef=1.0, bc_source="expert_buffer")
+                    progressive_schedule=dict(stable_steps=5, growth_steps=10), bc_term=dict(coef=1.0, source="expert_buffer"))
     cloud.learn(60)
     assert cloud.logger.name_to_value["train/bc_loss"] > 0
-    tqc = GAILTQC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0, bc_loss="log_likelihood")
+    tqc = GAILTQC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_term=dict(coef=1.0, loss="log_likelihood"))
     tqc.learn(60)
     assert np.isfinite(tqc.logger.name_to_value["train/bc_loss"])
 
@@ -132,31 +139,31 @@ def test_expert_buffer_source_and_pointcloud_and_tqc(cloud_demos, state_demos):
 def test_a_term_on_the_critics_shared_encoder_is_warned_about(cloud_demos):
     kwargs = dict(expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST, disc_kwargs=TINY_DISC)
     with pytest.warns(BCTermEncoderWarning, match="fits only the actor's head.*encoder_layout='separate'"):
-        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
+        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_term=dict(coef=1.0), **kwargs,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared"))
     with warnings.catch_warnings():
         warnings.simplefilter("error", BCTermEncoderWarning)  # neither without the term nor on separate encoders
         GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), **kwargs,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared"))
-        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_coef=1.0, **kwargs,
+        GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), bc_term=dict(coef=1.0), **kwargs,
                 policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32]))
 
 
 SHARED = dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32], encoder_layout="shared")
 
 
-def _shared_cloud_model(cloud_demos, **kwargs):
+def _shared_cloud_model(cloud_demos, bc_term=None, **kwargs):
     return GAILSAC("PointCloudPolicy", _venv(SMALL_CLOUD), expert_demos=cloud_demos, seed=0, **METHODS["I"], **FAST,
-                   disc_kwargs=TINY_DISC, policy_kwargs=SHARED, bc_batch_size=16, **kwargs)
+                   disc_kwargs=TINY_DISC, policy_kwargs=SHARED, bc_term={"batch_size": 16, **(bc_term or {})}, **kwargs)
 
 
 def test_the_encoder_term_is_in_the_critics_step_on_the_encoder_alone(cloud_demos):
     """With bc_encoder_coef the critic's step equals one Adam step on critic loss + coef * BC, the BC gradient
     taken through the shared encoder and kept on its parameters only (here a zero critic loss)."""
-    model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=3.0)
+    model = _shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0, encoder_coef=3.0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", BCTermEncoderWarning)
-        reference, untouched = (_shared_cloud_model(cloud_demos, bc_coef=1.0) for _ in range(2))
+        reference, untouched = (_shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0)) for _ in range(2))
     reference.policy.load_state_dict(model.policy.state_dict())
     rng_state = model.adversary.expert_buffer.rng.bit_generator.state
     encoder, ref_encoder = model.policy.shared_encoder, reference.policy.shared_encoder
@@ -184,7 +191,7 @@ def test_the_encoder_term_fits_the_demos_better_than_the_head_alone(cloud_demos)
     for encoder_coef in (0.0, 1.0):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BCTermEncoderWarning)
-            model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=encoder_coef, learning_rate=1e-3)
+            model = _shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0, encoder_coef=encoder_coef), learning_rate=1e-3)
         batch = batch or model._bc_sampler()(64)
         obs, act = batch.observations, batch.actions
         for _ in range(60):
@@ -201,13 +208,13 @@ def test_the_encoder_term_fits_the_demos_better_than_the_head_alone(cloud_demos)
 def test_the_encoder_term_saves_loads_and_logs(cloud_demos, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error", BCTermEncoderWarning)  # the term reaches the encoder: no warning
-        model = _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=2.0)
+        model = _shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0, encoder_coef=2.0))
     model.learn(64)
     values = model.logger.name_to_value
     assert values["train/bc_encoder_loss"] > 0 and values["train/bc_loss"] > 0
     model.save(tmp_path / "m.zip")
     loaded = GAILSAC.load(tmp_path / "m.zip", env=_venv(SMALL_CLOUD), expert_demos=cloud_demos)
-    assert loaded.bc_encoder_coef == 2.0 and loaded.bc_term.encoder_coef == 2.0
+    assert loaded.bc_term.encoder_coef == 2.0 and loaded.bc_hook.encoder_coef == 2.0
     before = [p.clone() for p in loaded.policy.shared_encoder.parameters()]
     loaded.learn(8, reset_num_timesteps=False)
     assert "train/bc_encoder_loss" in loaded.logger.name_to_value
@@ -215,23 +222,43 @@ def test_the_encoder_term_saves_loads_and_logs(cloud_demos, tmp_path):
 
 
 def test_the_encoder_term_needs_a_term_and_a_shared_encoder(cloud_demos, state_demos):
-    with pytest.raises(ValueError, match="bc_encoder_coef=1.0 needs a behaviour-cloning term"):
-        _shared_cloud_model(cloud_demos, bc_encoder_coef=1.0)
-    with pytest.raises(ValueError, match="bc_encoder_coef > 0 trains the critic's shared encoder.*has none"):
-        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0, bc_encoder_coef=1.0)
-    with pytest.raises(ValueError, match="bc_encoder_coef: expected a number >= 0, got -1.0"):
-        _shared_cloud_model(cloud_demos, bc_coef=1.0, bc_encoder_coef=-1.0)
+    with pytest.raises(ValueError, match=r"bc_term.encoder_coef=1.0 needs a behaviour-cloning term"):
+        _shared_cloud_model(cloud_demos, bc_term=dict(encoder_coef=1.0))
+    with pytest.raises(ValueError, match="bc_term.encoder_coef > 0 trains the critic's shared encoder.*has none"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_term=dict(coef=1.0, encoder_coef=1.0))
+    with pytest.raises(ValueError, match="bc_term.encoder_coef: expected a finite number >= 0, got -1.0"):
+        _shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0, encoder_coef=-1.0))
 
 
 def test_off_by_default_and_bad_settings_refused(state_demos):
     model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST)
-    assert model.bc_term is None and not model.actor.optimizer._optimizer_step_pre_hooks
-    for bad in (dict(bc_coef=-1.0), dict(bc_coef=float("nan")), dict(bc_loss="l1"), dict(bc_weighting="abs"),
-                dict(bc_source="replay"), dict(bc_batch_size=0), dict(bc_coef_final=-2.0)):
-        with pytest.raises(ValueError, match=next(iter(bad))):
-            GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, **bad)
-    with pytest.raises(ValueError, match="bc_loss"):
+    assert model.bc_hook is None and not model.actor.optimizer._optimizer_step_pre_hooks
+    for bad in (dict(coef=-1.0), dict(coef=float("nan")), dict(loss="l1"), dict(weighting="abs"),
+                dict(source="replay"), dict(batch_size=0), dict(coef_final=-2.0)):
+        with pytest.raises(ValueError, match=f"bc_term.{next(iter(bad))}"):
+            GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, bc_term=bad)
+    with pytest.raises(ValueError, match=r"bc_term.cof: unknown setting \(unknown: \['cof'\]\); the term's settings are"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, bc_term={"cof": 1.0})
+    with pytest.raises(TypeError, match="bc_term"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, bc_term=300)
+    with pytest.raises(ValueError, match="bc_term.loss"):
         check_bc_args(1.0, None, "huber", "fixed")
+
+
+def test_former_flat_names_still_work_with_a_warning(state_demos, tmp_path):
+    """bc_coef=, bc_loss=, ... (a saved config's, an old script's) are folded into bc_term, with a warning; the
+    same setting given both ways with two values is refused."""
+    with pytest.warns(DeprecationWarning, match=r"\['bc_coef', 'bc_weighting'\] are deprecated: pass bc_term="):
+        model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=2.0,
+                        bc_weighting="q_scaled")
+    assert model.bc_term == BCTermSettings(coef=2.0, weighting="q_scaled") and model.bc_hook is not None
+    with pytest.warns(DeprecationWarning):
+        tqc = GAILTQC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, **FAST, bc_coef=1.0)
+    assert tqc.bc_term.coef == 1.0
+    with pytest.warns(DeprecationWarning), pytest.raises(ValueError, match=r"bc_coef=2.0 and bc_term.coef=1.0"):
+        GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, bc_coef=2.0, bc_term={"coef": 1.0})
+    assert fold_flat_bc_args({"gamma": 0.9}) == {"gamma": 0.9}
+    assert BCTermSettings(coef=3.0, encoder_coef=1.0).changed() == {"coef": 3.0, "encoder_coef": 1.0}
 
 
 def test_log_likelihood_of_edge_actions_is_finite(state_demos):

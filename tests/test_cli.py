@@ -90,19 +90,19 @@ def test_train_set_overrides_the_configs_hyperparameters_and_the_run_keeps_them(
         "  env_kwargs: {obs_mode: state, n_train: 2, n_heldout: 1}\n"
         "  n_envs: 2\n  n_timesteps: 120\n  method: I\n  policy: MlpPolicy\n"
         "  demos: {episodes_per_instance: 1}\n"
-        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 1000, bc_coef: 300}\n"
+        "  hyperparams: {learning_starts: 60, batch_size: 16, disc_batch_size: 16, buffer_size: 1000, bc_term: {coef: 300}}\n"
         "  eval: {episodes_per_instance: 1}\n"
     )
     out = tmp_path / "run"
-    assert main(["train", "--config", str(cfg), "--out", str(out), "--set", "bc_coef=50", "bc_loss=mse"]) == 0
+    assert main(["train", "--config", str(cfg), "--out", str(out), "--set", "bc_term.coef=50", "bc_term.loss=mse"]) == 0
     kept = yaml.safe_load((out / "config.yml").read_text())
-    assert kept["GASIL-FastDrawer-v0"]["hyperparams"]["bc_coef"] == 50
+    assert kept["GASIL-FastDrawer-v0"]["hyperparams"]["bc_term"] == {"coef": 50, "loss": "mse"}
     header = (out / "progress.csv").read_text().splitlines()[0].split(",")
     assert "train/bc_weight" in header
     with pytest.raises(SystemExit, match="--set: .*no_such_argument"):
         main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "no_such_argument=1"])
-    with pytest.raises(SystemExit, match="--set: expected key=value, got 'bc_coef'"):
-        main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "bc_coef"])
+    with pytest.raises(SystemExit, match="--set: expected key=value, got 'bc_term.coef'"):
+        main(["train", "--config", str(cfg), "--out", str(tmp_path / "bad"), "--set", "bc_term.coef"])
 
 
 def test_a_demo_file_with_a_bad_episode_is_refused_or_skipped_on_the_users_word(tmp_path, capsys):

@@ -49,8 +49,8 @@ def test_a_point_cloud_run_with_the_shared_encoder_and_the_bc_term_does_not_grow
     env = make_env(**SMALL_CLOUD)
     # Buffers small enough to be full (every page touched) before the measurement starts.
     model = GAILSAC("PointCloudPolicy", env, expert_demos=cloud_demos, seed=0, learning_starts=64, batch_size=16,
-                    disc_batch_size=16, buffer_size=256, generated_buffer_size=256, gradient_steps=1, n_disc_updates=1, disc_train_freq=4, bc_coef=300,
-                    bc_encoder_coef=300, disc_kwargs=TINY_DISC,
+                    disc_batch_size=16, buffer_size=256, generated_buffer_size=256, gradient_steps=1, n_disc_updates=1, disc_train_freq=4,
+                    bc_term=dict(coef=300, encoder_coef=300), disc_kwargs=TINY_DISC,
                     policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[32],
                                        encoder_layout="shared"))
     model.learn(200)

@@ -164,8 +164,8 @@ def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_
 
 
 def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_path):
-    """--set bc_coef=... gives SACfD the term (SAC + BC, the control of GAILSAC + BC); the config's
-    hyperparams.bc_coef (GAILSAC's) does not."""
+    """--set bc_term.coef=... gives SACfD the term (SAC + BC, the control of GAILSAC + BC); the config's
+    hyperparams.bc_term (GAILSAC's) does not."""
     import csv
 
     def columns(run_dir):
@@ -174,13 +174,13 @@ def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_
 
     plain = paper_regime.run_one("SACfD", "logit", 0, str(tmp_path / "plain"), config=str(tiny_config), steps=400)
     with_term = paper_regime.run_one("SACfD", "logit", 0, str(tmp_path / "term"), config=str(tiny_config), steps=400,
-                                     overrides={"bc_coef": 5.0})
-    assert with_term["overrides"] == {"bc_coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
+                                     overrides={"bc_term.coef": 5.0})
+    assert with_term["overrides"] == {"bc_term.coef": 5.0} and plain["gradient_updates"] == with_term["gradient_updates"] > 0
     # The resolved settings are recorded: they rebuild the run's config without the file.
     from sb3_gasil.experiments.zoo import ExperimentConfig
 
     rebuilt = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", with_term["settings"])
-    assert rebuilt.algo == "sacfd" and rebuilt.sacfd["bc_coef"] == 5.0 and rebuilt.n_timesteps == 900
+    assert rebuilt.algo == "sacfd" and rebuilt.sacfd["bc_term"] == {"coef": 5.0} and rebuilt.n_timesteps == 900
     assert json.loads((tmp_path / "term" / "result.json").read_text())["settings"] == with_term["settings"]
     assert "train/bc_loss" in columns(tmp_path / "term") and "train/bc_loss" not in columns(tmp_path / "plain")
 

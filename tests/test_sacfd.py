@@ -140,11 +140,11 @@ def test_sacfd_with_the_bc_term_fits_the_demos_saves_loads_and_resumes_exactly(s
         return SACfD("MlpPolicy", venv, expert_demos=state_demos, seed=0, learning_starts=40, batch_size=32,
                      buffer_size=2000, device="cpu", policy_kwargs=dict(net_arch=[32]), **kw)
 
-    assert model().bc_term is None, "off by default: plain SACfD"
+    assert model().bc_hook is None, "off by default: plain SACfD"
     scaled = scale_demo_actions(state_demos, model().action_space)
     obs = th.as_tensor(np.concatenate([t.obs[:-1] for t in scaled.trajectories]))
     act = th.as_tensor(np.concatenate([t.actions for t in scaled.trajectories]))
-    straight = model(bc_coef=50.0, learning_rate=1e-3)
+    straight = model(bc_term=dict(coef=50.0), learning_rate=1e-3)
     with th.no_grad():
         before = float(bc_loss(straight.actor, obs, act))
     ckpts = CheckpointCallback(100, tmp_path / "ckpt", keep=None)
@@ -162,15 +162,19 @@ def test_sacfd_with_the_bc_term_fits_the_demos_saves_loads_and_resumes_exactly(s
     # save / load keep the term; a checkpoint resumes to the very same parameters.
     straight.save(tmp_path / "m.zip")
     loaded = SACfD.load(tmp_path / "m.zip", env=model().get_env(), expert_demos=state_demos)
-    assert loaded.bc_term is not None and loaded.bc_coef == 50.0
+    assert loaded.bc_hook is not None and loaded.bc_term.coef == 50.0
     resumed = load_checkpoint(ckpts.saved[0], device="cpu")
-    assert resumed.num_timesteps == 100 and resumed.bc_term is not None
+    assert resumed.num_timesteps == 100 and resumed.bc_hook is not None
     resumed.learn(200 - resumed.num_timesteps, reset_num_timesteps=False)
     assert resumed._n_updates == straight._n_updates > 0
     for (name, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
         th.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
-    with pytest.raises(ValueError, match="bc_coef"):
-        model(bc_coef=-1.0)
-    bare = SACfD("MlpPolicy", make_env(**SMALL_STATE), learning_starts=0, bc_coef=1.0)
+    with pytest.raises(ValueError, match="bc_term.coef"):
+        model(bc_term=dict(coef=-1.0))
+    with pytest.raises(ValueError, match="SACfD's term draws from the demonstrations"):
+        model(bc_term=dict(coef=1.0, source="expert_buffer"))
+    with pytest.warns(DeprecationWarning, match="bc_coef"):
+        assert model(bc_coef=2.0).bc_term.coef == 2.0
+    bare = SACfD("MlpPolicy", make_env(**SMALL_STATE), learning_starts=0, bc_term=dict(coef=1.0))
     with pytest.raises(ValueError, match="needs the demonstrations"):
         bare._sample_demo_pairs(4)

@@ -160,9 +160,9 @@ def test_a_dotted_override_sets_one_entry_of_a_mapping_and_keeps_the_rest(tmp_pa
     with pytest.raises(ConfigError, match=r"hyperparams.n_disc_updatez: not an argument of GAILSAC"):
         config.with_overrides(**{"n_disc_updatez.x": 1})
     # SACfD's own keys go to its block, dotted or not.
-    sacfd = config.replace(algo="sacfd", sacfd={"bc_coef": 1.0})
-    with pytest.raises(ConfigError, match=r"sacfd.bc_coef: is 1.0, not a mapping"):
-        sacfd.with_overrides(**{"bc_coef.x": 2.0})
+    sacfd = config.replace(algo="sacfd", sacfd={"demo_ratio": 0.5})
+    with pytest.raises(ConfigError, match=r"sacfd.demo_ratio: is 0.5, not a mapping"):
+        sacfd.with_overrides(**{"demo_ratio.x": 2.0})
 
 
 def test_a_dotted_override_that_names_a_block_sets_that_block(tmp_path):
@@ -183,16 +183,26 @@ def test_a_dotted_override_that_names_a_block_sets_that_block(tmp_path):
 
 
 def test_overrides_go_where_the_algorithm_reads_them(tmp_path, state_demos):
-    """hyperparams' bc_* are GAILSAC's; SACfD's term is set in its own block, where --set puts it."""
-    config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "algo": "sacfd",
-                                                          "hyperparams": {**TINY["hyperparams"], "bc_coef": 300.0}}))
-    assert config.build_model(0, state_demos, verbose=0).bc_term is None, "GAILSAC's bc_coef is not SACfD's"
-    tuned = config.with_overrides(bc_coef=30.0, demo_ratio=0.25, gamma=0.9)
-    assert tuned.sacfd == {"bc_coef": 30.0, "demo_ratio": 0.25} and tuned.hyperparams["gamma"] == 0.9
+    """hyperparams' bc_term is GAILSAC's; SACfD's term is set in its own block, where --set puts it."""
+    config = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "algo": "sacfd", "hyperparams": {
+        **TINY["hyperparams"], "bc_term": {"coef": 300.0}}}))
+    assert config.build_model(0, state_demos, verbose=0).bc_hook is None, "GAILSAC's bc_term is not SACfD's"
+    tuned = config.with_overrides(**{"bc_term.coef": 30.0, "demo_ratio": 0.25, "gamma": 0.9})
+    assert tuned.sacfd == {"bc_term": {"coef": 30.0}, "demo_ratio": 0.25} and tuned.hyperparams["gamma"] == 0.9
     model = tuned.build_model(0, state_demos, verbose=0)
-    assert model.bc_coef == 30.0 and model.bc_term is not None and model.demo_ratio == 0.25
-    gail = ExperimentConfig.from_yaml(_write(tmp_path, TINY)).with_overrides(bc_coef=30.0)
-    assert gail.hyperparams["bc_coef"] == 30.0 and "bc_coef" not in gail.sacfd
+    assert model.bc_term.coef == 30.0 and model.bc_hook is not None and model.demo_ratio == 0.25
+    gail = ExperimentConfig.from_yaml(_write(tmp_path, TINY)).with_overrides(**{"bc_term.coef": 30.0})
+    assert gail.hyperparams["bc_term"] == {"coef": 30.0} and "bc_term" not in gail.sacfd
+    # The former flat names (a committed study's overrides) set the same entries, with a warning.
+    with pytest.warns(DeprecationWarning, match=r"overrides \['bc_coef'\] are deprecated"):
+        assert config.with_overrides(bc_coef=30.0).sacfd == {"bc_term": {"coef": 30.0}}
+    with pytest.warns(DeprecationWarning, match=r"cfg.yml: hyperparams: \['bc_coef'\] are deprecated"):
+        flat = ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "hyperparams": {**TINY["hyperparams"], "bc_coef": 3}}))
+    assert flat.hyperparams["bc_term"] == {"coef": 3} and "bc_coef" not in flat.hyperparams
+    with pytest.raises(ConfigError, match=r"hyperparams.bc_term.cof: unknown setting"):
+        ExperimentConfig.from_yaml(_write(tmp_path, {**TINY, "hyperparams": {**TINY["hyperparams"], "bc_term": {"cof": 3}}}))
+    with pytest.raises(ConfigError, match=r"sacfd.bc_term.loss: expected one of"):
+        config.with_overrides(**{"bc_term.loss": "l1"})
 
 
 def test_a_lin_learning_rate_decays_to_zero_over_training_in_every_algorithm(state_demos):
@@ -206,10 +216,13 @@ def test_a_lin_learning_rate_decays_to_zero_over_training_in_every_algorithm(sta
 
 
 def test_every_shipped_config_resolves_to_the_settings_it_had_before_the_overlays():
-    """Seven configs became overlays (``base:``) of the file they copied; each still gives the same settings."""
+    """Seven configs became overlays (``base:``) of the file they copied; each still gives the same settings (the
+    former flat ``bc_*`` keys of the recorded ones read as the library reads them today, in ``bc_term``)."""
     before = json.loads((ROOT / "tests" / "data" / "zoo_configs_before_overlays.json").read_text())
     for path in sorted((ROOT / "zoo_configs").glob("*.yml")):
-        assert ExperimentConfig.from_yaml(path).to_dict() == before[path.name], path.name
+        want = {env_id: ExperimentConfig.from_mapping(env_id, settings, source=path.name).to_dict()[env_id]
+                for env_id, settings in before[path.name].items()}
+        assert ExperimentConfig.from_yaml(path).to_dict() == want, path.name
     overlays = [p.name for p in (ROOT / "zoo_configs").glob("*.yml") if "\nbase: " in "\n" + p.read_text()]
     assert len(overlays) >= 7, overlays
 
@@ -244,3 +257,14 @@ def test_set_changes_the_algorithm_and_the_method_like_the_files_that_copied_a_c
     assert regime.with_overrides(algo="sacfd", demo_ratio=0.25).sacfd["demo_ratio"] == 0.25
     with pytest.raises(ConfigError, match="algo: expected one of"):
         regime.with_overrides(algo="ppo")
+
+
+def test_building_a_model_leaves_the_config_as_it_was(state_demos):
+    """SB3 writes into the policy_kwargs it is given (use_sde); the config hands out copies, so what a run records as
+    its settings is what it was built from."""
+    config = ExperimentConfig.from_mapping("GASIL-FastDrawer-v0", {**TINY, "hyperparams": {
+        **TINY["hyperparams"], "policy_kwargs": {"net_arch": [32]}}}, source="tiny")
+    before = json.loads(json.dumps(config.to_dict()))
+    for algo in ("gailsac", "sacfd", "bc"):
+        config.replace(algo=algo).build_model(seed=0, demos=state_demos, verbose=0)
+        assert config.to_dict() == before, algo

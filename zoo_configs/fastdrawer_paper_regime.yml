@@ -45,11 +45,11 @@ GASIL-FastDrawer-v0:
     disc_learning_rate: 5.0e-4
     disc_weight_decay: 5.0e-6
     disc_reward_form: logit     # the study runs neg_log_d (the paper's) too
-    # The learner that holds its peak: a behaviour-cloning term in the actor's loss (MSE to the demos'
-    # actions, weight 300, fixed). Method I, 5 seeds: 0.77 / 0.80 held-out det / stoch, no seed falls back,
-    # against 0.38 / 0.35 without it and BC's 0.58 / 0.64 (docs/bc_regularizer.md). --set bc_coef=0 gives the
-    # paper's method, as the committed study without the term (runs/noise05) ran it.
-    bc_coef: 300
+    # A behaviour-cloning term in the actor's loss (MSE to the demos' actions, weight 300, fixed): the
+    # learner that holds its peak in this regime (docs/bc_regularizer.md; measured in docs/results/bc_term.md).
+    # --set bc_term.coef=0 gives the paper's method, as the committed study without the term (runs/noise05) ran it.
+    bc_term:
+      coef: 300
     progressive_schedule:
       unit: env_steps
       stable_steps: 21000

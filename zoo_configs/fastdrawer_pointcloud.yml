@@ -26,11 +26,10 @@ GASIL-FastDrawer-v0:
       growth_steps: 3000
     policy_kwargs:
       net_arch: [128, 128]
-      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md): SAC updates about
-      # 2x cheaper, Method I as good or better on 3 seeds of fastdrawer_pointcloud.yml. The rows committed
-      # before it became the default were made with separate extractors: rerun them with --set
-      # policy_kwargs.encoder_layout=separate. A BC term (bc_coef > 0)
-      # on points wants separate extractors (docs: GAIL augmented with BC).
+      # One encoder for actor and critics, trained by the critic (docs/shared_encoder.md; measured in
+      # docs/results/shared_encoder.md). The rows committed before it became the default were made with
+      # separate extractors: rerun them with --set policy_kwargs.encoder_layout=separate. A BC term
+      # (bc_term.coef > 0) on points wants separate extractors or bc_term.encoder_coef > 0 (docs: GAIL augmented with BC).
       encoder_layout: shared-online-next
       # shared-online-next: the target Q on the online encoder's features of s' (DrQ-v2's target), s'
       # encoded once per update; rows committed before 2026-12-21 rerun with --set policy_kwargs.encoder_layout=shared

@@ -44,7 +44,7 @@ GASIL-OpenCabinetDrawer-v0:
       growth_steps: 64000
     policy_kwargs:
       net_arch: [128, 128]
-      encoder_layout: shared-online-next   # docs/shared_encoder.md; BC keeps its own extractor; with a BC term (bc_coef): separate, or bc_encoder_coef > 0
+      encoder_layout: shared-online-next   # docs/shared_encoder.md; BC keeps its own extractor; with a BC term: separate, or bc_term.encoder_coef > 0
       # shared-online-next: the target Q on the online encoder's features of s' (DrQ-v2's target), s'
       # encoded once per update; rows committed before 2026-12-21 rerun with --set policy_kwargs.encoder_layout=shared
       optimizer_kwargs:

@@ -32,10 +32,10 @@ GASIL-OpenCabinetDrawer-v0:
     disc_learning_rate: 5.0e-4
     disc_weight_decay: 5.0e-6
     disc_reward_form: logit
-    # The behaviour-cloning term of the paper-regime learner (docs/bc_regularizer.md). Here, 2 seeds each:
-    # Method I 0.62 / 0.32 held-out det / stoch with it against 0.10 / 0.07 without (BC 0.57 / 0.57), V 0.35 /
-    # 0.10 with it (docs/results/paper_regime.md). --set bc_coef=0 reruns the committed rows made without it.
-    bc_coef: 300
+    # The behaviour-cloning term of the paper-regime learner (docs/bc_regularizer.md; measured here in
+    # docs/results/paper_regime.md). --set bc_term.coef=0 reruns the committed rows made without it.
+    bc_term:
+      coef: 300
     progressive_schedule:
       unit: env_steps
       stable_steps: 21000

@@ -17,7 +17,7 @@ keeps the BC term's share of the loss whatever the scale of the discriminator's 
 
 With the critic's shared encoder (``policy_kwargs={"encoder_layout": "shared"}`` or another ``shared-*`` layout,
 :mod:`sb3_gasil.policies.shared_encoder`) the actor reads the encoder's features detached, so the term above fits the
-actor's head only. ``encoder_coef`` (GAILSAC's ``bc_encoder_coef``) adds ``encoder_coef * L_BC`` to the
+actor's head only. ``encoder_coef`` (``bc_term={"encoder_coef": ...}``) adds ``encoder_coef * L_BC`` to the
 *encoder's* loss as well: just before the critic's optimizer step, ``L_BC`` is taken on a batch of its own
 through the encoder with its graph (:meth:`~sb3_gasil.policies.shared_encoder.SharedEncoder.actor_gradients`) and
 its gradient with respect to the encoder's parameters alone is added to the critic loss's, so that the
@@ -33,8 +33,10 @@ the ``q_scaled`` weighting.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from typing import Any, Callable, Optional, cast
+from collections.abc import Mapping
+from typing import Any, Callable, Optional, Union, cast
 
 import numpy as np
 import torch as th
@@ -57,21 +59,129 @@ LOG_LIKELIHOOD_ACTION_BOUND = 0.999
 
 
 def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting: str,
-                  source: str = BC_SOURCES[0], batch_size: Optional[int] = None, encoder_coef: float = 0.0) -> None:
-    """Refuse a BC setting that cannot work, naming the argument."""
-    for name, value in (("bc_coef", coef), ("bc_coef_final", coef_final), ("bc_encoder_coef", encoder_coef)):
+                  source: str = BC_SOURCES[0], batch_size: Optional[int] = None, encoder_coef: float = 0.0,
+                  where: str = "bc_term") -> None:
+    """Refuse a BC setting that cannot work, naming it as ``<where>.<field>``."""
+    for name, value in (("coef", coef), ("coef_final", coef_final), ("encoder_coef", encoder_coef)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
                                   or not np.isfinite(value) or value < 0):
-            raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    for name, choice, allowed in (("bc_loss", loss, BC_LOSSES), ("bc_weighting", weighting, BC_WEIGHTINGS),
-                                  ("bc_source", source, BC_SOURCES)):
+            raise ValueError(f"{where}.{name}: expected a finite number >= 0, got {value!r}")
+    for name, choice, allowed in (("loss", loss, BC_LOSSES), ("weighting", weighting, BC_WEIGHTINGS),
+                                  ("source", source, BC_SOURCES)):
         if choice not in allowed:
-            raise ValueError(f"{name}: expected one of {allowed}, got {choice!r}")
+            raise ValueError(f"{where}.{name}: expected one of {allowed}, got {choice!r}")
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
                                    or batch_size < 1):
-        raise ValueError(f"bc_batch_size: expected a positive int or None, got {batch_size!r}")
+        raise ValueError(f"{where}.batch_size: expected a positive int or None, got {batch_size!r}")
     if encoder_coef and coef == 0 and not coef_final:
-        raise ValueError(f"bc_encoder_coef={encoder_coef!r} needs a behaviour-cloning term: set bc_coef > 0 too")
+        raise ValueError(f"{where}.encoder_coef={encoder_coef!r} needs a behaviour-cloning term: set "
+                         f"{where}.coef > 0 too")
+
+
+@dataclasses.dataclass(frozen=True)
+class BCTermSettings:
+    """The behaviour-cloning term's settings: the ``bc_term=`` of GAILSAC, GAILTQC and SACfD.
+
+    Those constructors take this or a mapping of the same fields (``bc_term={"coef": 300, "encoder_coef": 300}``;
+    a zoo config's ``hyperparams: {bc_term: {coef: 300}}``, ``--set bc_term.coef=300``). The default is no term.
+
+    :param coef: the term's weight at the start of training (0 with no ``coef_final``: no term, the paper's method)
+    :param coef_final: its weight at the end, reached linearly from ``coef`` (``None``: ``coef`` throughout)
+    :param loss: ``"mse"`` (the deterministic action against the expert's) or ``"log_likelihood"`` (the expert
+        action's negative log-likelihood under the policy)
+    :param weighting: ``"fixed"``, or ``"q_scaled"``: the weight times the batch's mean ``|Q(s, pi(s))|``
+        (TD3+BC's normalisation)
+    :param source: where the term's expert pairs come from: ``"demos"`` (the demonstrations alone, the same in
+        every method) or ``"expert_buffer"`` (GAIL's B_E, with the pushed successes of self-imitation)
+    :param batch_size: expert pairs per actor update (``None``: the model's ``batch_size``)
+    :param encoder_coef: with the critic's shared encoder (a ``shared*`` ``encoder_layout``), the term's weight
+        in the encoder's loss, added to the critic's (0: the critic alone trains the encoder, and the term fits
+        the actor's head only); needs ``coef > 0``
+    """
+
+    coef: float = 0.0
+    coef_final: Optional[float] = None
+    loss: str = "mse"
+    weighting: str = "fixed"
+    source: str = "demos"
+    batch_size: Optional[int] = None
+    encoder_coef: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_bc_args(self.coef, self.coef_final, self.loss, self.weighting, self.source, self.batch_size,
+                      self.encoder_coef)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether there is a term at all (a weight that is not 0 at some point of training)."""
+        return self.coef != 0 or bool(self.coef_final)
+
+    @classmethod
+    def of(cls, value: BCTermArg, where: str = "bc_term") -> BCTermSettings:
+        """``value`` as settings: ``None`` (no term), a mapping of the fields, or settings already."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if not isinstance(value, Mapping):
+            raise TypeError(f"{where}: expected a mapping of {FIELDS} or BCTermSettings, got {value!r}")
+        unknown = sorted(set(value) - set(FIELDS))
+        if unknown:
+            raise ValueError(f"{where}.{unknown[0]}: unknown setting (unknown: {unknown}); the term's settings are "
+                             f"{FIELDS}")
+        try:
+            return cls(**dict(value))
+        except ValueError as err:  # the fields' own checks name them bc_term.<field>
+            raise ValueError(str(err).replace("bc_term.", f"{where}.")) from None
+
+    def changed(self) -> dict[str, Any]:
+        """The settings that differ from the defaults (what a config needs to say)."""
+        default = BCTermSettings()
+        return {name: getattr(self, name) for name in FIELDS if getattr(self, name) != getattr(default, name)}
+
+
+#: the settings' names, in order
+FIELDS = tuple(field.name for field in dataclasses.fields(BCTermSettings))
+#: what ``bc_term=`` takes
+BCTermArg = Union[None, Mapping[str, Any], BCTermSettings]
+#: the former flat keywords, one per setting (still taken, with a DeprecationWarning)
+FLAT_NAMES = {f"bc_{name}": name for name in FIELDS}
+
+
+def fold_flat_bc_args(kwargs: dict[str, Any], where: str = "") -> dict[str, Any]:
+    """``kwargs`` with the former ``bc_*`` keywords (``bc_coef=300``) moved into its ``bc_term`` mapping.
+
+    Warns (``DeprecationWarning``) when it finds one; a setting given both ways with two values is refused.
+    The models saved before ``bc_term=`` existed keep their ``bc_*`` attributes: :func:`adopt_flat_bc_attributes`.
+
+    :param where: where the keywords came from, for the messages (``"hyperparams"``, a config's path)
+    """
+    flat = {name: kwargs[name] for name in kwargs if name in FLAT_NAMES}
+    if not flat:
+        return kwargs
+    prefix = f"{where}: " if where else ""
+    warnings.warn(
+        f"{prefix}{sorted(flat)} are deprecated: pass bc_term={{{', '.join(f'{FLAT_NAMES[k]!r}: {v!r}' for k, v in flat.items())}}}",
+        DeprecationWarning, stacklevel=3)
+    current = kwargs.get("bc_term")
+    settings = dict(dataclasses.asdict(current) if isinstance(current, BCTermSettings) else (current or {}))
+    for name, value in flat.items():
+        field = FLAT_NAMES[name]
+        if field in settings and settings[field] != value:
+            raise ValueError(f"{prefix}{name}={value!r} and bc_term.{field}={settings[field]!r}: give it once")
+        settings[field] = value
+    folded = {k: v for k, v in kwargs.items() if k not in flat}
+    folded["bc_term"] = settings
+    return folded
+
+
+def adopt_flat_bc_attributes(model: Any) -> BCTermSettings:
+    """The settings of ``model``: its ``bc_term``, or, for a model saved before ``bc_term=`` existed, its
+    ``bc_*`` attributes (removed from it)."""
+    flat = {FLAT_NAMES[name]: model.__dict__.pop(name) for name in list(model.__dict__) if name in FLAT_NAMES}
+    if flat:
+        return BCTermSettings(**flat)
+    return BCTermSettings.of(getattr(model, "bc_term", None))
 
 
 def bc_loss(actor: Any, observations: Any, actions: th.Tensor, loss: str = "mse") -> th.Tensor:
@@ -137,9 +247,9 @@ class BehaviourCloningTerm:
         and with ``encoder_coef`` the critic's optimizer (the term's gradient into the shared ``encoder``)."""
         self.detach()
         if self.encoder_coef and encoder is None:
-            raise ValueError("bc_encoder_coef > 0 trains the critic's shared encoder, and this policy has none "
+            raise ValueError("bc_term.encoder_coef > 0 trains the critic's shared encoder, and this policy has none "
                              "(policy_kwargs encoder_layout='separate'): the term already trains the actor's own "
-                             "encoder; set bc_encoder_coef=0")
+                             "encoder; set bc_term.encoder_coef=0")
         self._actor = actor
         self._handles = [actor.optimizer.register_step_pre_hook(self._before_actor_step)]
         if self.weighting == "q_scaled":  # only that weighting reads |Q|: no work per critic call otherwise
@@ -162,7 +272,7 @@ class BehaviourCloningTerm:
         weight = self.base_weight()
         if self.weighting == "q_scaled":
             if self._last_q_abs is None:
-                raise RuntimeError("bc_weighting='q_scaled' needs the critic's Q(s, pi(s)) before the actor's step")
+                raise RuntimeError("bc_term.weighting='q_scaled' needs the critic's Q(s, pi(s)) before the actor's step")
             weight *= self._last_q_abs
         if weight == 0.0:
             return
@@ -193,28 +303,29 @@ class BehaviourCloningTerm:
 
 
 def attach_bc_term(model: Any, sample: Callable[[], Callable[[int], SASamples]]) -> Optional[BehaviourCloningTerm]:
-    """The term of an SB3 SAC-family ``model``'s ``bc_*`` attributes, attached to its actor and critic.
+    """The term of an SB3 SAC-family ``model``'s ``bc_term`` settings, attached to its actor and critic.
 
-    Detaches the model's earlier term first (a rebuilt model, new demonstrations); ``None`` when the weight is 0.
+    Detaches the model's earlier term (its ``bc_hook``) first: a rebuilt model, new demonstrations. ``None`` when
+    the settings have no term.
 
     :param sample: makes the function that draws the term's expert pairs (called only when there is a term)
     """
-    old = getattr(model, "bc_term", None)
+    old = getattr(model, "bc_hook", None)
     if old is not None:
         old.detach()
-    if model.bc_coef == 0 and not model.bc_coef_final:
+    settings: BCTermSettings = model.bc_term
+    if not settings.enabled:
         return None
     encoder = getattr(model.policy, "shared_encoder", None)  # None: no shared encoder (AttributeError)
-    encoder_coef = float(getattr(model, "bc_encoder_coef", 0.0))
-    if encoder is not None and not encoder_coef:
+    if encoder is not None and not settings.encoder_coef:
         warnings.warn(
-            "bc_coef > 0 with a shared encoder (policy_kwargs encoder_layout 'shared*'): it is trained by the critic's loss "
-            "and the actor reads it detached, so the behaviour-cloning term fits only the actor's head (docs: GAIL "
-            "augmented with BC, 'Not with the critic's shared encoder'). Give the actor an encoder of its own "
-            "(encoder_layout='separate'), or set bc_encoder_coef > 0 to let the term train the shared encoder too",
+            "a behaviour-cloning term with a shared encoder (policy_kwargs encoder_layout 'shared*'): it is trained "
+            "by the critic's loss and the actor reads it detached, so the term fits only the actor's head (docs: "
+            "GAIL augmented with BC, 'Not with the critic's shared encoder'). Give the actor an encoder of its own "
+            "(encoder_layout='separate'), or set bc_term.encoder_coef > 0 to let the term train the shared encoder too",
             BCTermEncoderWarning, stacklevel=3)
-    term = BehaviourCloningTerm(model.bc_coef, model.bc_coef_final, model.bc_loss, model.bc_weighting,
-                                int(model.bc_batch_size or model.batch_size), sample(),
-                                lambda: model._current_progress_remaining, encoder_coef=encoder_coef)
+    term = BehaviourCloningTerm(settings.coef, settings.coef_final, settings.loss, settings.weighting,
+                                int(settings.batch_size or model.batch_size), sample(),
+                                lambda: model._current_progress_remaining, encoder_coef=settings.encoder_coef)
     term.attach(model.actor, model.critic, encoder)
     return term

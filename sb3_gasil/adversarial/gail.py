@@ -34,7 +34,13 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import MaybeCallback
 
-from sb3_gasil.adversarial.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
+from sb3_gasil.adversarial.bc_term import (
+    BCTermArg,
+    BCTermSettings,
+    BehaviourCloningTerm,
+    adopt_flat_bc_attributes,
+    attach_bc_term,
+)
 from sb3_gasil.adversarial.discriminator import Discriminator
 from sb3_gasil.adversarial.schedules import ProgressiveSchedule
 from sb3_gasil.adversarial.self_imitation import SelfImitationCallback
@@ -166,23 +172,10 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         nan_policy: str = "raise",
         amp: Optional[str] = None,
         compile: bool = False,
-        bc_coef: float = 0.0,
-        bc_coef_final: Optional[float] = None,
-        bc_loss: str = "mse",
-        bc_weighting: str = "fixed",
-        bc_source: str = "demos",
-        bc_batch_size: Optional[int] = None,
-        bc_encoder_coef: float = 0.0,
+        bc_term: BCTermArg = None,
     ) -> None:
         self.expert_demos = expert_demos
-        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, bc_source, bc_batch_size, bc_encoder_coef)
-        self.bc_coef = bc_coef
-        self.bc_coef_final = bc_coef_final
-        self.bc_loss = bc_loss
-        self.bc_weighting = bc_weighting
-        self.bc_source = bc_source
-        self.bc_batch_size = bc_batch_size
-        self.bc_encoder_coef = bc_encoder_coef
+        self.bc_term = BCTermSettings.of(bc_term)
         self.nan_policy = check_nan_policy(nan_policy)
         if amp not in AMP_MODES:
             raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")
@@ -333,15 +326,16 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         )
 
     def _setup_bc_term(self) -> None:
-        """The behaviour-cloning term of the actor's loss (:mod:`sb3_gasil.adversarial.bc_term`), when its weight is not 0."""
-        self.bc_term: Optional[BehaviourCloningTerm] = attach_bc_term(self, self._bc_sampler)
+        """The behaviour-cloning term of the actor's loss (:mod:`sb3_gasil.adversarial.bc_term`), when there is one."""
+        self.bc_term = adopt_flat_bc_attributes(self)  # a model saved before bc_term= has its bc_* attributes
+        self.bc_hook: Optional[BehaviourCloningTerm] = attach_bc_term(self, self._bc_sampler)
 
     def _bc_sampler(self) -> Any:
         """Draws the BC term's expert pairs: from B_E, or from :attr:`bc_demo_store` (the demonstrations alone).
 
         Both draw with B_E's generator, so that a checkpoint of B_E also restores where the BC batches were.
         """
-        if self.bc_source == "expert_buffer":
+        if self.bc_term.source == "expert_buffer":
             self.bc_demo_store: Optional[ExpertBuffer] = None
             return lambda n: self.adversary.expert_buffer.sample(n)
         demos = self._scaled_demos()
@@ -352,7 +346,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         def sample(n: int) -> Any:
             store = self.bc_demo_store
             if store is None or len(store) == 0:
-                raise ValueError("bc_source='demos' needs the demonstrations: pass expert_demos= to load() "
+                raise ValueError("bc_term.source='demos' needs the demonstrations: pass expert_demos= to load() "
                                  "or call set_expert_demos()")
             store.rng = self.adversary.expert_buffer.rng  # type: ignore[attr-defined]
             return store.sample(n)
@@ -481,8 +475,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         with self._autocast():
             super().train(gradient_steps, batch_size)
         self._check_sac_losses()
-        if self.bc_term is not None:
-            self.bc_term.record(self.logger)
+        if self.bc_hook is not None:
+            self.bc_hook.record(self.logger)
         self._iterations_since_disc_phase += 1
         n, unit = self._disc_phase_every
         done = self._episodes_since_disc_phase if unit == "episode" else self._iterations_since_disc_phase
@@ -524,7 +518,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
 
     # --- persistence --------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback", "bc_term",
+        return [*super()._excluded_save_params(), "adversary", "expert_demos", "self_imitation_callback", "bc_hook",
                 "bc_demo_store"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -548,7 +542,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self.adversary.expert_buffer = cls.load(path, device=self.device)
 
     def load_bc_demo_store(self, path: Union[str, pathlib.Path]) -> None:
-        """Restore the BC term's demonstrations (``bc_source="demos"``), as a checkpoint saved them."""
+        """Restore the BC term's demonstrations (``bc_term.source="demos"``), as a checkpoint saved them."""
         self.bc_demo_store = ExpertBuffer.load(path, device=self.device)
 
 
@@ -594,21 +588,11 @@ ADVERSARIAL_PARAMS_DOC = """
     :param compile: ``torch.compile`` the actor's extractor and latent MLP, the critics and the discriminator's
         parts, in place (parameters and ``state_dict`` keys unchanged, so saving and loading are too; a loaded
         model compiles again); the first updates pay for compiling (see :mod:`sb3_gasil.common.compiled`)
-    :param bc_coef: weight of a behaviour-cloning term added to the actor's loss (GAIL augmented with BC;
-        see :mod:`sb3_gasil.adversarial.bc_term`); 0 turns it off (the paper's method)
-    :param bc_coef_final: the term's weight at the end of training, reached linearly from ``bc_coef``;
-        ``None`` keeps ``bc_coef`` throughout
-    :param bc_loss: ``"mse"`` (deterministic action against the expert's) or ``"log_likelihood"``
-        (the expert action's negative log-likelihood under the policy)
-    :param bc_weighting: ``"fixed"``, or ``"q_scaled"``: the weight times the batch's mean ``|Q(s, pi(s))|``
-        (TD3+BC's normalisation)
-    :param bc_source: where the term's expert pairs come from: ``"demos"`` (the demonstrations alone, the same
-        in every method) or ``"expert_buffer"`` (B_E, with the pushed successes of self-imitation)
-    :param bc_batch_size: expert pairs per actor update (default: ``batch_size``)
-    :param bc_encoder_coef: with a shared encoder (``policy_kwargs={"encoder_layout": "shared"}`` or another
-        ``shared-*`` layout), the term's weight in the
-        shared encoder's loss, added to the critic's (0: the critic alone trains the encoder and the term fits
-        the actor's head only; see :mod:`sb3_gasil.adversarial.bc_term`); needs ``bc_coef > 0`` and the shared encoder
+    :param bc_term: a behaviour-cloning term in the actor's loss (GAIL augmented with BC,
+        :mod:`sb3_gasil.adversarial.bc_term`): a mapping of
+        :class:`~sb3_gasil.adversarial.bc_term.BCTermSettings`' fields (``{"coef": 300, "encoder_coef": 300}``)
+        or the settings; ``None``: no term (the paper's method). The former ``bc_coef=``, ``bc_loss=``, ... are
+        taken with a DeprecationWarning
 """
 
 

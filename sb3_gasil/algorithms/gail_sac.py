@@ -25,6 +25,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, Schedule
 
+from sb3_gasil.adversarial.bc_term import fold_flat_bc_args
 from sb3_gasil.adversarial.gail import (
     ADVERSARIAL_PARAMS_DOC,
     GAIL_ARGS,
@@ -92,6 +93,7 @@ class GAILSAC(AdversarialImitationMixin, SAC):
         **adversarial_kwargs: Any,
     ) -> None:
         passed = {k: v for k, v in locals().items() if k not in ("self", "adversarial_kwargs")}
+        adversarial_kwargs = fold_flat_bc_args(adversarial_kwargs)
         check_arguments(GAILSAC, {**passed, **adversarial_kwargs})
         self._init_adversarial(expert_demos=expert_demos, **adversarial_kwargs)
         SAC.__init__(self, policy, env, **{name: passed[name] for name in _SAC_ARGS}, _init_setup_model=False)  # type: ignore[arg-type]

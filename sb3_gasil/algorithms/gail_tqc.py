@@ -12,6 +12,7 @@ from sb3_contrib import TQC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
+from sb3_gasil.adversarial.bc_term import fold_flat_bc_args
 from sb3_gasil.adversarial.gail import (
     ADVERSARIAL_PARAMS_DOC,
     GAIL_ARGS,
@@ -39,6 +40,7 @@ class GAILTQC(AdversarialImitationMixin, TQC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        kwargs = fold_flat_bc_args(kwargs)
         check_arguments(GAILTQC, {"policy": policy, "env": env, "expert_demos": expert_demos, **kwargs})
         gail_kwargs = {k: kwargs.pop(k) for k in list(kwargs) if k in GAIL_ARGS}
         self._init_adversarial(expert_demos=expert_demos, **gail_kwargs)

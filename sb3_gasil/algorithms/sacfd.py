@@ -15,12 +15,10 @@ ends an episode by success, 0 elsewhere.
 The entropy coefficient starts at 0.01 (``ent_coef="auto_0.01"``), not at SAC's 1.0. The actor
 trades ``alpha * log pi`` against differences in Q between actions, and with a 0/1 reward those
 are at most 1 and shrink by gamma per step from success; at alpha near 1 the entropy term wins
-and the policy stays near uniform (a 4-D tanh-Gaussian has at most 4 log 2 = 2.8 nats). SAC
-auto-tunes alpha down at its learning rate, slowly: on FastDrawer (state, 40k env steps, 9,500
-updates) alpha was still 0.06 at the end from 1.0 and no rollout succeeded; from 0.01 the
-rollouts did. Pass ``ent_coef`` to choose otherwise.
+and the policy stays near uniform (a 4-D tanh-Gaussian has at most 4 log 2 = 2.8 nats), while SAC
+tunes alpha down only at its learning rate. Pass ``ent_coef`` to choose otherwise.
 
-With ``bc_coef > 0`` the actor's loss gets the same behaviour-cloning term as GAILSAC's
+With a ``bc_term`` the actor's loss gets the same behaviour-cloning term as GAILSAC's
 (:mod:`sb3_gasil.adversarial.bc_term`), on pairs drawn from the demo part of the replay buffer: SAC + BC on the
 sparse reward, the control that tells what GAIL's reward adds to a GAILSAC run with the term.
 """
@@ -36,7 +34,14 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_gasil.adversarial.bc_term import BehaviourCloningTerm, attach_bc_term, check_bc_args
+from sb3_gasil.adversarial.bc_term import (
+    BCTermArg,
+    BCTermSettings,
+    BehaviourCloningTerm,
+    adopt_flat_bc_attributes,
+    attach_bc_term,
+    fold_flat_bc_args,
+)
 from sb3_gasil.buffers.replay import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.common.arguments import check_arguments
 from sb3_gasil.common.atomic import AtomicSaveMixin
@@ -57,9 +62,10 @@ class SACfD(AtomicSaveMixin, SAC):
     :param demo_ratio: share of every batch drawn from the demonstrations (RLPD: 0.5)
     :param ent_coef: SAC's entropy coefficient; ``"auto_0.01"`` auto-tunes it from 0.01 (see the module's
         docstring for why not from SAC's 1.0)
-    :param bc_coef: weight of the behaviour-cloning term in the actor's loss (0: none, plain SACfD); the
-        term and ``bc_coef_final``, ``bc_loss``, ``bc_weighting``, ``bc_batch_size`` and ``bc_encoder_coef`` are GAILSAC's
-        (:mod:`sb3_gasil.adversarial.bc_term`), its pairs drawn from the demonstrations
+    :param bc_term: a behaviour-cloning term in the actor's loss, GAILSAC's
+        (:class:`~sb3_gasil.adversarial.bc_term.BCTermSettings` or a mapping of its fields), its pairs drawn from
+        the demonstrations (``source="demos"``); ``None``: none, plain SACfD. The former ``bc_coef=``, ... are
+        taken with a DeprecationWarning
     :param kwargs: SAC's arguments, with SAC's defaults
     """
 
@@ -77,28 +83,21 @@ class SACfD(AtomicSaveMixin, SAC):
         expert_demos: Union[DemoDataset, str, pathlib.Path, None] = None,
         demo_ratio: float = 0.5,
         ent_coef: Union[str, float] = "auto_0.01",
-        bc_coef: float = 0.0,
-        bc_coef_final: Optional[float] = None,
-        bc_loss: str = "mse",
-        bc_weighting: str = "fixed",
-        bc_batch_size: Optional[int] = None,
-        bc_encoder_coef: float = 0.0,
+        bc_term: BCTermArg = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        kwargs = fold_flat_bc_args({"bc_term": bc_term, **kwargs})
+        bc_term = kwargs.pop("bc_term")
         check_arguments(SACfD, {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")} | kwargs)
         if not 0.0 <= demo_ratio <= 1.0:
             raise ValueError(f"demo_ratio: expected a value in [0, 1], got {demo_ratio}")
-        check_bc_args(bc_coef, bc_coef_final, bc_loss, bc_weighting, batch_size=bc_batch_size,
-                      encoder_coef=bc_encoder_coef)
         self.expert_demos = expert_demos
         self.demo_ratio = demo_ratio
-        self.bc_coef = bc_coef
-        self.bc_coef_final = bc_coef_final
-        self.bc_loss = bc_loss
-        self.bc_weighting = bc_weighting
-        self.bc_batch_size = bc_batch_size
-        self.bc_encoder_coef = bc_encoder_coef
+        self.bc_term = BCTermSettings.of(bc_term)
+        if self.bc_term.source != "demos":
+            raise ValueError(f"bc_term.source={self.bc_term.source!r}: SACfD's term draws from the demonstrations "
+                             "(source='demos'); it has no expert buffer")
         super().__init__(policy, env, ent_coef=ent_coef, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
         if _init_setup_model:
             self._setup_model()
@@ -119,21 +118,22 @@ class SACfD(AtomicSaveMixin, SAC):
         self._setup_bc_term()
 
     def _setup_bc_term(self) -> None:
-        """The behaviour-cloning term of the actor's loss, when its weight is not 0 (as GAILSAC's)."""
-        self.bc_term: Optional[BehaviourCloningTerm] = attach_bc_term(self, lambda: self._sample_demo_pairs)
+        """The behaviour-cloning term of the actor's loss, when there is one (as GAILSAC's)."""
+        self.bc_term = adopt_flat_bc_attributes(self)  # a model saved before bc_term= has its bc_* attributes
+        self.bc_hook: Optional[BehaviourCloningTerm] = attach_bc_term(self, lambda: self._sample_demo_pairs)
 
     def _sample_demo_pairs(self, n: int) -> Any:
         """``n`` demonstration pairs from the replay buffer's demo part (numpy's global generator, as SB3's)."""
         demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)
         if demo_buffer is None:
-            raise ValueError("bc_coef > 0 needs the demonstrations: pass expert_demos= (to load() too) "
+            raise ValueError("a behaviour-cloning term needs the demonstrations: pass expert_demos= (to load() too) "
                              "or call set_expert_demos()")
         return demo_buffer.sample(n)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         super().train(gradient_steps, batch_size)
-        if self.bc_term is not None:
-            self.bc_term.record(self.logger)
+        if self.bc_hook is not None:
+            self.bc_hook.record(self.logger)
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:
         """Put these demonstrations in the replay buffer's demo part (replacing any there)."""
@@ -152,7 +152,7 @@ class SACfD(AtomicSaveMixin, SAC):
         return super().learn(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "expert_demos", "bc_term"]
+        return [*super()._excluded_save_params(), "expert_demos", "bc_hook"]
 
     def load_replay_buffer(self, path: Union[str, pathlib.Path, Any], truncate_last_traj: bool = True) -> None:
         demo_buffer = getattr(self.replay_buffer, "demo_buffer", None)

@@ -50,7 +50,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_gasil.common.atomic import atomic_write, atomic_write_text, fsync_dir
 
 MANIFEST = "manifest.json"
-#: the behaviour-cloning term's demonstrations (``bc_source="demos"``), when the model has them
+#: the behaviour-cloning term's demonstrations (``bc_term.source="demos"``), when the model has them
 BC_DEMO_STORE = "bc_demo_store.pkl"
 FORMAT = 1
 _STEP_DIR = re.compile(r"^step_(\d+)$")

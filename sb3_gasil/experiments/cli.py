@@ -329,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-best-model", action="store_true",
                    help="do not keep OUT/best_model.zip (the model of the best held-out evaluation during training)")
     p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="override the config's settings (YAML values): hyperparameters, e.g. --set bc_coef=0 for the "
+                   help="override the config's settings (YAML values): hyperparameters, e.g. --set bc_term.coef=0 for the "
                         "paper's method without the behaviour-cloning term; a block's entry, e.g. env_kwargs.n_points=128; "
                         "or a top-level setting, e.g. algo=bc method=I; the run's config.yml keeps them")
     p.set_defaults(func=cmd_train)

@@ -17,10 +17,12 @@ Only the command line turns a :class:`ConfigError` into an exit status.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
 import json
 import subprocess
+import warnings
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Optional, Union
@@ -56,10 +58,12 @@ def learning_rate(value: Any) -> Union[float, Callable[[float], float]]:
 
 
 def _with_schedules(values: dict[str, Any]) -> dict[str, Any]:
-    """``values`` with a ``learning_rate`` string made the schedule it names."""
-    if "learning_rate" not in values:
-        return dict(values)
-    return {**values, "learning_rate": learning_rate(values["learning_rate"])}
+    """A deep copy of ``values`` (an algorithm may change the mappings it is given in place: SB3 adds ``use_sde``
+    to ``policy_kwargs``, which must not reach the config), a ``learning_rate`` string made the schedule it names."""
+    values = copy.deepcopy(values)
+    if "learning_rate" in values:
+        values["learning_rate"] = learning_rate(values["learning_rate"])
+    return values
 
 
 class ConfigError(ValueError):
@@ -74,13 +78,12 @@ def _methods() -> dict[str, dict[str, bool]]:
 
 def _hyperparam_choices() -> dict[str, tuple[Any, ...]]:
     """The names a ``str`` argument of GAILSAC or SACfD may take (for the frequencies, their unit's)."""
-    from sb3_gasil.adversarial.bc_term import BC_LOSSES, BC_SOURCES, BC_WEIGHTINGS
     from sb3_gasil.adversarial.discriminator import REWARD_FORMS
     from sb3_gasil.adversarial.gail import DISC_FREQ_UNITS, SELF_IMITATION_ACTIONS
     from sb3_gasil.common.guards import NAN_POLICIES
 
-    return {"train_freq": DISC_FREQ_UNITS, "disc_train_freq": DISC_FREQ_UNITS, "disc_reward_form": REWARD_FORMS, "nan_policy": NAN_POLICIES, "bc_loss": BC_LOSSES,
-            "bc_weighting": BC_WEIGHTINGS, "bc_source": BC_SOURCES, "self_imitation_actions": SELF_IMITATION_ACTIONS}
+    return {"train_freq": DISC_FREQ_UNITS, "disc_train_freq": DISC_FREQ_UNITS, "disc_reward_form": REWARD_FORMS, "nan_policy": NAN_POLICIES,
+            "self_imitation_actions": SELF_IMITATION_ACTIONS}
 
 
 def _default(cls: type, name: str) -> Any:
@@ -153,6 +156,20 @@ def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _dotted_bc_overrides(values: dict[str, Any]) -> dict[str, Any]:
+    """Overrides with the former flat names of the BC term's settings (``bc_coef``) as ``bc_term.<field>`` keys."""
+    flat = [key for key in values if key.startswith("bc_") and key != "bc_term" and "." not in key]
+    if not flat:
+        return values
+    from sb3_gasil.adversarial.bc_term import FLAT_NAMES
+
+    flat = [key for key in flat if key in FLAT_NAMES]
+    if flat:
+        warnings.warn(f"overrides {flat} are deprecated: set {[f'bc_term.{FLAT_NAMES[k]}' for k in flat]}",
+                      DeprecationWarning, stacklevel=3)
+    return {(f"bc_term.{FLAT_NAMES[k]}" if k in flat else k): v for k, v in values.items()}
+
+
 @dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
     """The settings of one experiment; see the module docstring. Build it with :meth:`from_yaml`."""
@@ -174,6 +191,18 @@ class ExperimentConfig:
     log_interval: int = 20
     #: where it came from (the file), for error messages
     source: str = dataclasses.field(default="<dict>", compare=False)
+
+    def __post_init__(self) -> None:
+        # the former flat bc_* keywords of a config's blocks, folded into their bc_term (with a warning)
+        for block in ("hyperparams", "sacfd"):
+            settings = getattr(self, block)
+            if isinstance(settings, dict) and any(key.startswith("bc_") and key != "bc_term" for key in settings):
+                from sb3_gasil.adversarial.bc_term import fold_flat_bc_args
+
+                try:
+                    object.__setattr__(self, block, fold_flat_bc_args(settings, f"{self.source}: {block}"))
+                except ValueError as err:
+                    raise ConfigError(str(err)) from None
 
     # --- reading and checking ----------------------------------------------------------
     @classmethod
@@ -288,6 +317,13 @@ class ExperimentConfig:
         skip = ("self", "policy", "env", "expert_demos", "seed", "verbose", "_init_setup_model")
         hyper = _with_schedules(self.hyperparams)
         check_arguments(GAILSAC, hyper, "hyperparams", skip=skip, choices=_hyperparam_choices())
+        from sb3_gasil.adversarial.bc_term import BCTermSettings
+
+        for block, settings in (("hyperparams", hyper), ("sacfd", self.sacfd)):
+            try:
+                BCTermSettings.of(settings.get("bc_term"), f"{block}.bc_term")
+            except (TypeError, ValueError) as err:
+                raise ArgumentError(str(err)) from None
         check_arguments(SACfD, _with_schedules(self.sacfd), "sacfd", skip=skip, choices=_hyperparam_choices())
         check_arguments(BC, _with_schedules({k: v for k, v in self.bc.items() if k != "n_updates"}), "bc", skip=skip)
         if "n_updates" in self.bc:
@@ -341,16 +377,16 @@ class ExperimentConfig:
 
     #: keys that belong in the ``sacfd`` / ``bc`` blocks rather than the shared ``hyperparams``
     _ALGO_KEYS: ClassVar[dict[str, tuple[str, ...]]] = {
-        "sacfd": ("demo_ratio", "bc_coef", "bc_coef_final", "bc_loss", "bc_weighting", "bc_batch_size",
-                  "bc_encoder_coef"),
+        "sacfd": ("demo_ratio", "bc_term"),
         "bc": ("weight_decay", "std_loss_coef", "n_updates"),
     }
 
     def with_overrides(self, **values: Any) -> ExperimentConfig:
         """These values over the config's, each where the algorithm reads it: SACfD's own (``demo_ratio``,
-        its BC term's ``bc_*``) in the ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in
-        ``hyperparams`` (a tuned value thus wins over the block's). ``hyperparams``' ``bc_*`` are GAILSAC's:
-        SACfD takes its term from its own block only, so a config shared by both sets them apart.
+        its BC term's ``bc_term``) in the ``sacfd`` block, BC's own arguments in the ``bc`` block, the rest in
+        ``hyperparams`` (a tuned value thus wins over the block's). ``hyperparams``' ``bc_term`` is GAILSAC's:
+        SACfD takes its term from its own block only, so a config shared by both sets them apart. A former flat
+        name (``bc_coef=0``) sets its ``bc_term`` entry (``bc_term.coef=0``), with a DeprecationWarning.
 
         The config's own top-level settings are set in place, before the rest: ``algo=bc`` (the ``bc`` block then
         takes BC's keys), ``method=I`` (as :meth:`with_method`), ``n_envs``, ``n_timesteps``, ``policy``,
@@ -361,6 +397,7 @@ class ExperimentConfig:
         ``policy_kwargs={...}`` replaces the whole mapping. A dotted key that starts with one of the config's
         own blocks sets an entry of that block: ``demos.execution_noise=0.1``, ``env_kwargs.n_points=128``,
         ``bc.n_updates=20000``, ``hyperparams.gamma=0.9``. Plain keys are applied first, dotted ones after."""
+        values = _dotted_bc_overrides(values)
         top = {k: v for k, v in values.items() if k in self._TOP_KEYS}
         values = {k: v for k, v in values.items() if k not in top}
         config = self

@@ -44,7 +44,7 @@ Polyak-averaged, goes unused; only the target's Q-networks are the moving averag
 
 One caller may train the encoder through the actor: inside :meth:`SharedEncoder.actor_gradients` the
 actor's features are encoded afresh *with* their graph and nothing is kept, so that a loss on the actor's
-output (the behaviour-cloning term's ``bc_encoder_coef``, :mod:`sb3_gasil.adversarial.bc_term`) reaches the encoder.
+output (the behaviour-cloning term's ``encoder_coef``, :mod:`sb3_gasil.adversarial.bc_term`) reaches the encoder.
 
 Why this hook rather than an override of ``train``: SB3's update order is the contract, every
 caller keeps the semantics it would have without a cache (features fresh for the current parameters,

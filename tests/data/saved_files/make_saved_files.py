@@ -2,7 +2,8 @@
 
 They were written once, by the package as it stood before its modules moved into subpackages (commit 40eea63),
 and are committed as they came out, so that the test reads what a user's older run left on disk. Running this
-again overwrites them with files of today's layout, which tests nothing about older ones: leave them be.
+again overwrites them with files of today's layout, which tests nothing about older ones: leave them be. The two
+``model.zip`` are committed with ``git add -f`` (``*.zip`` is ignored).
 
     OMP_NUM_THREADS=1 python tests/data/saved_files/make_saved_files.py
 """
