@@ -58,10 +58,10 @@ bench-quick:
 # bench-paper-noterm: the paper's method without it, as the committed study ran it (runs/noise05/;
 # runs/main/ is the full-noise study).
 bench-paper:
-	$(PY) -m benchmarks.paper_regime --workers 2 --tag bc_mse300 --set bc_term.coef=300
+	$(PY) -m benchmarks.studies.paper_regime --workers 2 --tag bc_mse300 --set bc_term.coef=300
 
 bench-paper-noterm:
-	$(PY) -m benchmarks.paper_regime --workers 2 --tag noise05 --set bc_term.coef=0
+	$(PY) -m benchmarks.studies.paper_regime --workers 2 --tag noise05 --set bc_term.coef=0
 
 # The main job on its embedded default: procedural instances, demos made on the spot.
 train:

@@ -150,7 +150,7 @@ def run(methods: list[str], seeds: list[int], steps: int, profile: str = "state"
                   "held-out success", f"FastDrawer, {steps} steps, {len(seeds)} seeds")
         plot_curves({f"{r['method']} s{r['seed']}": r["expert_reward_curve"] for r in results},
                     out / f"{name}_expert_reward.png", "-log D on policy data", "expert reward")
-        from benchmarks.plot_paper_regime import plot_heldout_curves
+        from benchmarks.studies.plot_paper_regime import plot_heldout_curves
 
         plot_heldout_curves([{"reward_form": profile, "heldout_det_curve": r["heldout_curve"] or [(0, 0.0)],
                               "heldout_det": r["success_heldout"], **r} for r in results],

@@ -8,7 +8,7 @@ with no observation at all (``obs_mode="none"``, no wrapper). Expert success:
 one episode per instance of each split (seed = instance id), with the mesh
 source (the expert reads privileged state, the observation does not matter),
 next to a seeded uniform-random policy on the same episodes. On the fixed Panda(s)
-(``robot="panda_fixed"``, pinned: the task table of docs/results/sapien.md is theirs); ``benchmarks.mobile_tasks``
+(``robot="panda_fixed"``, pinned: the task table of docs/results/sapien.md is theirs); ``benchmarks.studies.mobile_tasks``
 sets the mobile robots, the tasks' default, beside them.
 """
 

@@ -1,17 +1,17 @@
-"""benchmarks.policy_sensitivity and benchmarks.handle_probe in miniature, on the SAPIEN drawer (fixed Panda)."""
+"""benchmarks.studies.policy_sensitivity and benchmarks.studies.handle_probe in miniature, on the SAPIEN drawer (fixed Panda)."""
 
 import json
 
 import pytest
 
-from benchmarks import handle_probe, policy_sensitivity
+from benchmarks.studies import handle_probe, policy_sensitivity
 from tests.test_cli import ROOT
 
 pytestmark = pytest.mark.maniskill
 
 
 def _untrained_bc_run(tmp_path, config_name):
-    """A run directory as benchmarks.paper_regime leaves it, of an untrained BC policy on ``config_name``."""
+    """A run directory as benchmarks.studies.paper_regime leaves it, of an untrained BC policy on ``config_name``."""
     from sb3_gasil.experiments.zoo import ExperimentConfig
 
     config = ROOT / "zoo_configs" / config_name

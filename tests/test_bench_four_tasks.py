@@ -1,10 +1,10 @@
-"""benchmarks.four_tasks: the runs it asks paper_regime for, and its Table III from finished runs."""
+"""benchmarks.studies.four_tasks: the runs it asks paper_regime for, and its Table III from finished runs."""
 
 import json
 
 import pytest
 
-from benchmarks import four_tasks, paper_regime
+from benchmarks.studies import four_tasks, paper_regime
 
 
 def test_run_asks_for_bc_without_the_term_and_the_gail_rows_with_it(monkeypatch, tmp_path):

@@ -52,7 +52,7 @@ def test_cadence_benchmark_runs_both_cadences_and_gives_summary_rows(tmp_path):
 
 
 def test_gpu_check_runs_its_cpu_part_and_reports_the_gpu_parts_skipped():
-    from benchmarks import gpu_check
+    from benchmarks.devtools import gpu_check
 
     result = gpu_check.run(device="cpu", quick=True)
     speed = result["update_speed"]
@@ -66,7 +66,7 @@ def test_gpu_check_runs_its_cpu_part_and_reports_the_gpu_parts_skipped():
 @pytest.mark.slow
 @pytest.mark.maniskill
 def test_mobile_tasks_benchmark_times_both_sources_for_both_robots():
-    from benchmarks import mobile_tasks
+    from benchmarks.studies import mobile_tasks
 
     result = mobile_tasks.run(quick=True, tasks=("GASIL-PushChair-v0",))
     assert set(result) == {"GASIL-PushChair-v0 panda_fixed", "GASIL-PushChair-v0 mobile_dual_panda"}
@@ -159,7 +159,7 @@ def test_a_partial_rerun_keeps_the_other_benchmarks_rows_and_says_when_they_ran(
 
 
 def test_rollout_windows_tell_a_run_that_holds_from_one_that_falls(tmp_path):
-    from benchmarks.paper_regime import rollout_windows
+    from benchmarks.studies.paper_regime import rollout_windows
 
     def progress(name, success):
         path = tmp_path / name
@@ -235,7 +235,7 @@ def test_the_shared_encoder_learning_study_resumes_and_merges_seeds_run_side_by_
 def test_expert_gap_names_fetchs_action_parts_and_reads_its_gripper(tmp_path):
     import numpy as np
 
-    from benchmarks import expert_gap
+    from benchmarks.studies import expert_gap
     from sb3_gasil.experiments.evaluation import ExpertGapEpisode
 
     expert = np.zeros((4, 12), np.float32)
@@ -273,7 +273,7 @@ def test_heap_cost_times_each_heap_in_processes_of_its_own_by_turns(tmp_path):
 def test_backbone_against_a_revision_swaps_the_backbones_by_turns_and_puts_its_own_back(tmp_path):
     import types
 
-    from benchmarks import backbone_against
+    from benchmarks.devtools import backbone_against
     from sb3_gasil.policies import torch_layers
 
     own = torch_layers.PointCloudBackbone.forward

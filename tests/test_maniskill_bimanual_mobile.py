@@ -15,7 +15,7 @@ from .helpers import assert_expert_solves
 pytestmark = pytest.mark.maniskill
 TASKS = ("GASIL-PushChair-v0", "GASIL-MoveBucket-v0")
 STATE_DIMS = {"GASIL-PushChair-v0": 58, "GASIL-MoveBucket-v0": 56}  # qpos 21, qvel 21, two TCP poses (+ the goal's xy)
-# a training and a held-out instance per task, each solved by the mobile expert in benchmarks/mobile_tasks.py's runs
+# a training and a held-out instance per task, each solved by the mobile expert in benchmarks/studies/mobile_tasks.py's runs
 EXPERT_CASES = {"GASIL-PushChair-v0": (0, 26), "GASIL-MoveBucket-v0": (1, 30)}
 
 

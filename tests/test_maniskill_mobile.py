@@ -15,7 +15,7 @@ from .helpers import assert_expert_solves
 
 pytestmark = pytest.mark.maniskill
 TASKS = ("GASIL-OpenCabinetDrawer-v0", "GASIL-OpenCabinetDoor-v0")
-# a training and a held-out instance per task, each solved by the mobile expert in benchmarks/mobile_tasks.py's runs
+# a training and a held-out instance per task, each solved by the mobile expert in benchmarks/studies/mobile_tasks.py's runs
 EXPERT_CASES = {"GASIL-OpenCabinetDrawer-v0": (3, 44), "GASIL-OpenCabinetDoor-v0": (1, 28)}
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
-from benchmarks import paper_regime
+from benchmarks.studies import paper_regime
 
 
 def _write_tiny_config(tmp_path):
@@ -121,7 +121,7 @@ def test_summary_orders_methods_and_reports_every_split_and_policy():
 
 def test_bc_term_study_keeps_reward_forms_apart_and_compares_the_chosen_learner_with_i_bc_and_no_term(tmp_path):
 
-    from benchmarks import bc_term_study
+    from benchmarks.studies import bc_term_study
 
     def run(method, form, seed, det):
         return {"method": method, "reward_form": form, "seed": seed, "steps": 100, "env_steps": 100,
@@ -186,7 +186,7 @@ def test_sacfd_takes_the_bc_term_from_set_and_ignores_gailsacs(tiny_config, tmp_
 
 
 def test_validation_demos_give_a_validation_loss_and_its_plot(tiny_config, tmp_path):
-    from benchmarks.plot_paper_regime import plot_validation
+    from benchmarks.studies.plot_paper_regime import plot_validation
 
     runs_dir = tmp_path / "runs" / "val"
     r = paper_regime.run_one("BC", "logit", 0, str(runs_dir / "BC_logit_s0"), config=str(tiny_config),
@@ -198,7 +198,7 @@ def test_validation_demos_give_a_validation_loss_and_its_plot(tiny_config, tmp_p
 
 
 def test_expert_gap_reruns_a_runs_evaluation_and_asks_the_expert_on_both_drives(tiny_config, tmp_path):
-    from benchmarks import expert_gap
+    from benchmarks.studies import expert_gap
 
     run_dir = tmp_path / "runs" / "gap" / "BC_logit_s0"
     r = paper_regime.run_one("BC", "logit", 0, str(run_dir), config=str(tiny_config))
@@ -281,7 +281,7 @@ def test_a_finished_runs_config_is_the_one_it_was_built_from(tiny_config):
 
 
 def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(finished_runs, tmp_path):
-    from benchmarks import reevaluate
+    from benchmarks.studies import reevaluate
 
     runs, own = finished_runs
     # On the run's own seeds and count it gives the run's own evaluation: the same model, env and episodes.
@@ -316,7 +316,7 @@ def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(finished_ru
 
 
 def test_policy_spread_reads_the_actors_std_on_demo_states(finished_runs, tmp_path):
-    from benchmarks import policy_spread
+    from benchmarks.studies import policy_spread
 
     runs, _ = finished_runs
     out = tmp_path / "spread"

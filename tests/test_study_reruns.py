@@ -1,5 +1,5 @@
 """Every committed study run reruns from main: its config file and its overrides, resolved as the study resolves
-them (``benchmarks.paper_regime.run_settings``), give the settings its ``result.json`` recorded.
+them (``benchmarks.studies.paper_regime.run_settings``), give the settings its ``result.json`` recorded.
 
 What is compared is the settings as they mean, not as they were spelled: the former flat ``bc_*`` keywords are
 folded into ``bc_term`` and the former encoder booleans named as their ``encoder_layout``, both as the library
@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from benchmarks import paper_regime
+from benchmarks.studies import paper_regime
 from sb3_gasil.adversarial.bc_term import fold_flat_bc_args
 from sb3_gasil.policies.sac import layout_of, with_encoder_layout
 

@@ -18,7 +18,7 @@ BASELINES = {"bc": "BC", "sacfd": "SACfD"}
 
 @pytest.mark.parametrize("algo", list(BASELINES))
 def test_baseline_config_is_the_paper_regime_row(algo):
-    """The file is what ``benchmarks.paper_regime --methods BC / SACfD`` runs: the regime's config as its row."""
+    """The file is what ``benchmarks.studies.paper_regime --methods BC / SACfD`` runs: the regime's config as its row."""
     shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml")
     assert shipped.algo == algo
     assert shipped == variant(ExperimentConfig.from_yaml(PAPER_REGIME), BASELINES[algo])

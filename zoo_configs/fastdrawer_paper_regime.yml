@@ -11,7 +11,7 @@
 # env steps so that it keeps its official place in the budget (about 2000 of 9400 D updates at
 # alpha = 0, full at about 5000: 21% and 53% of the run). SB3 gives actor and critic one learning
 # rate (3e-4); the authors' critic uses 5e-4.
-# python -m benchmarks.paper_regime runs Methods I-V on it (make bench-paper: with the BC term below;
+# python -m benchmarks.studies.paper_regime runs Methods I-V on it (make bench-paper: with the BC term below;
 # make bench-paper-noterm: the paper's method, without it).
 GASIL-FastDrawer-v0:
   env_kwargs:
@@ -66,7 +66,7 @@ GASIL-FastDrawer-v0:
       flat_hidden: [128]
       mlp_hidden: [128]
       n_heads: 2
-  # The baselines' rows (benchmarks.paper_regime --methods BC SACfD) share the env, demos, SAC settings
+  # The baselines' rows (benchmarks.studies.paper_regime --methods BC SACfD) share the env, demos, SAC settings
   # and evaluation; the discriminator's settings do not apply to them.
   sacfd:
     demo_ratio: 0.5             # RLPD's symmetric sampling; LayerNorm critics are SACfD's default

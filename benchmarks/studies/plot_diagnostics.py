@@ -1,6 +1,6 @@
 """Plots of :mod:`sb3_gasil.adversarial.diagnostics`' ``diag/*`` over env steps, several runs side by side.
 
-    python -m benchmarks.plot_diagnostics benchmarks/results/runs/diag_main/I_logit_s0 \\
+    python -m benchmarks.studies.plot_diagnostics benchmarks/results/runs/diag_main/I_logit_s0 \\
         benchmarks/results/runs/bc_mse100/V_logit_s0 --labels "I" "V + BC" --out diag.png
 
 One colour per run; the panels: rollout success; D's reward on the policy's pairs, on the demos and on the demos'

@@ -1,10 +1,10 @@
 """A larger evaluation of finished study runs: more episodes per instance, on episode seeds the run never used.
 
-    python -m benchmarks.reevaluate --runs benchmarks/results/runs/sapien_drawer_pc_tcp_novel/BC_logit_s* \\
+    python -m benchmarks.studies.reevaluate --runs benchmarks/results/runs/sapien_drawer_pc_tcp_novel/BC_logit_s* \\
         benchmarks/results/runs/sapien_drawer_pc_tcp_novel_separate/*_logit_s* \\
         --episodes 10 --workers 2 --name reevaluate_sapien_drawer_pc
 
-A :mod:`benchmarks.paper_regime` run measures success at the config's episodes per instance (2 on the SAPIEN
+A :mod:`benchmarks.studies.paper_regime` run measures success at the config's episodes per instance (2 on the SAPIEN
 drawer: 20 held-out episodes, a standard error of about 0.11 at a success of 0.4), enough to tell a run that
 learns from one that does not, not to rank two that both learn. This evaluates each run's saved ``model.zip``
 again, deterministic and stochastic, with ``--episodes`` per instance, on episode seeds
@@ -29,7 +29,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.paper_regime import METHOD_ORDER, POLICIES, _exit_on_signal, bootstrap_difference, load_trained
+from benchmarks.studies.paper_regime import METHOD_ORDER, POLICIES, _exit_on_signal, bootstrap_difference, load_trained
 
 #: episode seeds of this evaluation: ``SEED_BASE + 1000 * run seed + k`` (the run's own: 500,000 + ...)
 SEED_BASE = 700_000
@@ -92,7 +92,7 @@ def evaluate_runs(run_dirs: Sequence[Path], split: str = "heldout", episodes: in
     for run_dir in run_dirs:  # every run checked before any is evaluated
         for name in ("result.json", "model.zip"):
             if not (run_dir / name).is_file():
-                raise SystemExit(f"reevaluate: {run_dir / name}: no such file (a finished benchmarks.paper_regime "
+                raise SystemExit(f"reevaluate: {run_dir / name}: no such file (a finished benchmarks.studies.paper_regime "
                                  "run keeps both)")
     todo = [str(d) for d in run_dirs if not evaluation_path(d, split, episodes).is_file()]
     print(f"{len(todo)} of {len(run_dirs)} runs to evaluate ({episodes} episodes per {split} instance, "

@@ -1,6 +1,6 @@
 """Every SAPIEN task on its mobile robot (``robot="mobile"``, the default) against the fixed Panda(s) (``"panda_fixed"``).
 
-    python -m benchmarks.mobile_tasks [--quick] [--out bench_results] [--tasks ...] [--robots mobile panda_fixed]
+    python -m benchmarks.studies.mobile_tasks [--quick] [--out bench_results] [--tasks ...] [--robots mobile panda_fixed]
 
 Per task and robot:
 

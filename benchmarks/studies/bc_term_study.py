@@ -1,12 +1,12 @@
 """The behaviour-cloning term's study: its variants and Methods I-V with it, beside the paper regime's rows without it.
 
 Every row is the paper regime (``zoo_configs/fastdrawer_paper_regime.yml``, logit reward, 100k env steps, the
-authors' cadence), run by ``benchmarks.paper_regime`` under a tag (``runs/<tag>/``); the rows without the term
+authors' cadence), run by ``benchmarks.studies.paper_regime`` under a tag (``runs/<tag>/``); the rows without the term
 and BC's are the committed study's (``paper_regime_noise05.json``, same seeds and evaluation).
 
-    python -m benchmarks.bc_term_study          # benchmarks/results/bc_term_study.{md,json} and _heldout_curves.png
+    python -m benchmarks.studies.bc_term_study          # benchmarks/results/bc_term_study.{md,json} and _heldout_curves.png
 
-The no-collapse criterion is :func:`benchmarks.paper_regime.rollout_windows`' (rollout success over the last 20%
+The no-collapse criterion is :func:`benchmarks.studies.paper_regime.rollout_windows`' (rollout success over the last 20%
 of training >= 0.8 x its best 10k-step window); the committed study kept no progress files, so its rows have none.
 """
 
@@ -19,9 +19,9 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.paper_regime import bootstrap_difference, load_runs, rollout_windows, run_name
+from benchmarks.studies.paper_regime import bootstrap_difference, load_runs, rollout_windows, run_name
 
-RESULTS = Path(__file__).resolve().parent / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results"
 #: the processor of the committed study's runs (their result files predate the ``machine`` record)
 COMMITTED_CPU = "Intel Xeon"
 #: the processor of the tags' first runs, made before result files recorded it (the BC term's first session)

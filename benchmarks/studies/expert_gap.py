@@ -1,9 +1,9 @@
 """How far a trained policy's actions are from the scripted expert's, on the states the policy itself reaches.
 
-    python -m benchmarks.expert_gap --run-dir benchmarks/results/runs/sapien_drawer_pc_bc_val/BC_logit_s0 \\
+    python -m benchmarks.studies.expert_gap --run-dir benchmarks/results/runs/sapien_drawer_pc_bc_val/BC_logit_s0 \\
         [--run-dir ...] [--split train] [--episodes 2] [--instances 10] --out benchmarks/results/expert_gap_drawer
 
-Each ``--run-dir`` is a :mod:`benchmarks.paper_regime` run (its ``result.json`` names the config, method and
+Each ``--run-dir`` is a :mod:`benchmarks.studies.paper_regime` run (its ``result.json`` names the config, method and
 seed; ``model.zip`` is the trained policy). The policy drives its own episodes, deterministic, on the run's
 env with the evaluation's seeds (so the successes are those of the run's own evaluation, a check that the
 model and env are the ones measured), and at every step :func:`sb3_gasil.experiments.evaluation.expert_gap` asks the
@@ -25,7 +25,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.paper_regime import load_trained
+from benchmarks.studies.paper_regime import load_trained
 
 # Action parts of the project's arm tasks (pd_ee_delta_pose: 3 translation, 3 rotation, then the gripper).
 PARTS = {"move": slice(0, 3), "turn": slice(3, 6), "grip": slice(6, None)}
@@ -130,7 +130,7 @@ def measure(run_dir: Path, split: str, episodes: int, instances: Optional[int], 
     env = config.make_env(split)
     ids = list(env.unwrapped.instance_ids(split))[: instances or None]  # type: ignore[attr-defined]
     t0 = time.time()
-    # The evaluation's seeds in benchmarks.paper_regime: episode k of the split is reset with 500_000 + 1000 * seed + k.
+    # The evaluation's seeds in benchmarks.studies.paper_regime: episode k of the split is reset with 500_000 + 1000 * seed + k.
     base = env.unwrapped
     # The cabinets: how far from the handle the gripper closes (a policy that cannot place its hand closes short).
     probe = None

@@ -1,6 +1,6 @@
 """A few frames' points as a policy sees them, coloured by task mask, with each mask's count.
 
-    python -m benchmarks.plot_point_masks --config zoo_configs/opencabinetdrawer_balanced.yml \\
+    python -m benchmarks.studies.plot_point_masks --config zoo_configs/opencabinetdrawer_balanced.yml \\
         --out benchmarks/results/point_masks_drawer_balanced.png
 
 The frames are the config's env (its robot, source, N and sampling) on the training split: resets with seeds

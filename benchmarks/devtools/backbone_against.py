@@ -7,7 +7,7 @@ the revision's tree (``git archive``) and swapped in for its turns. Everything e
 critics, SB3's ``SAC.train``) is this checkout's. Median per update of each layout (separate
 extractors, shared encoder with ``a'`` from the target), revision / this checkout.
 
-    python -m benchmarks.backbone_against --rev 191d6a0 [--profiles NAME ...] [--rounds 6] [--out DIR]
+    python -m benchmarks.devtools.backbone_against --rev 191d6a0 [--profiles NAME ...] [--rounds 6] [--out DIR]
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import types
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
-from benchmarks.profile_compare import _module_from, export_revision
+from benchmarks.devtools.profile_compare import _module_from, export_revision
 from benchmarks.shared_encoder import UPDATE_PROFILES, profile_models
 from benchmarks.summary import write_result
 
@@ -29,7 +29,7 @@ LAYOUTS = ("separate", "shared-next-target")
 
 
 def load_revision(rev: str) -> types.ModuleType:
-    """``sb3_gasil.policies.torch_layers`` as it is at ``rev``, as a module of its own (:mod:`benchmarks.profile_compare`'s loaders)."""
+    """``sb3_gasil.policies.torch_layers`` as it is at ``rev``, as a module of its own (:mod:`benchmarks.devtools.profile_compare`'s loaders)."""
     with tempfile.TemporaryDirectory() as tmp:
         try:
             export_revision(rev, Path(tmp))

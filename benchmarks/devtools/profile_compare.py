@@ -15,7 +15,7 @@
 Written: ``<name>.json`` and ``<name>.md`` (the interleaved table, both whole-run tables of the last
 round and the after / before ratio of env steps/s of every round).
 
-    python -m benchmarks.profile_compare --before HEAD~1 [--after HEAD] [--rounds 2] [--steps 6400]
+    python -m benchmarks.devtools.profile_compare --before HEAD~1 [--after HEAD] [--rounds 2] [--steps 6400]
         [--swap sb3_gasil.policies.torch_layers:PointCloudBackbone.forward [--paper-backbone]]
 """
 
@@ -39,7 +39,7 @@ from benchmarks.profile_breakdown import CADENCES, PROFILES
 from benchmarks.summary import write_result
 from sb3_gasil._moved import FORMER_PATHS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def export_revision(revision: str, dest: Path) -> str:
@@ -175,7 +175,7 @@ def interleaved(before_tree: Path, swaps: Sequence[str], profile: str, method: s
 
 def markdown(result: dict[str, Any]) -> str:
     lines = [f"# Profile before ({result['before_commit'][:10]}) and after ({result['after_commit'][:10]})", "",
-             f"`python -m benchmarks.profile_compare {' '.join(result['argv'])}`; one torch thread.", ""]
+             f"`python -m benchmarks.devtools.profile_compare {' '.join(result['argv'])}`; one torch thread.", ""]
     ab = result.get("interleaved")
     if ab:
         lines += [f"## Interleaved in one process ({ab['profile']} profile, Method {ab['method']}, batch {ab['batch_size']}; "

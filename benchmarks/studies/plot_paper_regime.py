@@ -1,4 +1,4 @@
-"""Plots of the paper-regime study (``benchmarks.paper_regime``), after the paper's figures.
+"""Plots of the paper-regime study (``benchmarks.studies.paper_regime``), after the paper's figures.
 
 - ``<stem>_success.png``: held-out and train success per method, deterministic and stochastic, seeds as dots;
 - ``<stem>_heldout_curves.png``: held-out success over env steps per method, the baselines drawn in;

@@ -1,12 +1,12 @@
 """The paper's four tasks on their default (mobile) robots from points: BC, Method I and Method V, a Table III of ours.
 
-    python -m benchmarks.four_tasks run --tasks drawer door chair bucket --methods BC I V --seeds 0 1
-    python -m benchmarks.four_tasks evaluate          # 10 episodes per held-out instance, each finished run
-    python -m benchmarks.four_tasks report            # benchmarks/results/four_tasks.{md,json,png}
+    python -m benchmarks.studies.four_tasks run --tasks drawer door chair bucket --methods BC I V --seeds 0 1
+    python -m benchmarks.studies.four_tasks evaluate          # 10 episodes per held-out instance, each finished run
+    python -m benchmarks.studies.four_tasks report            # benchmarks/results/four_tasks.{md,json,png}
 
 Each task runs its shipped config (:data:`TASKS`: Fetch for the drawer and the door, the dual-arm mobile Panda for
 the chair and the bucket; 256 part-balanced mesh points measured from the TCP, no joint velocities) through
-:mod:`benchmarks.paper_regime`, one process per run, into ``benchmarks/results/runs/four_tasks_<task>/``. The GAIL
+:mod:`benchmarks.studies.paper_regime`, one process per run, into ``benchmarks/results/runs/four_tasks_<task>/``. The GAIL
 rows carry the behaviour-cloning term through the shared encoder (:data:`TERM`); BC runs the config's ``bc``
 block. ``run`` and ``evaluate`` skip what is done, so the study resumes where it stopped.
 
@@ -25,10 +25,10 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks import paper_regime
+from benchmarks.studies import paper_regime
 from benchmarks.summary import write_result
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 #: task -> its shipped config
 TASKS = {
     "drawer": "zoo_configs/opencabinetdrawer_mobile_pointcloud.yml",
@@ -58,7 +58,7 @@ def runs_dir(task: str, out: Path) -> Path:
 
 def run(tasks: Sequence[str], methods: Sequence[str], seeds: Sequence[int], steps: int, workers: int, out: Path,
         demo_cache: Optional[str]) -> None:
-    """Every (task, method, seed) run not yet finished, through :func:`benchmarks.paper_regime.main`."""
+    """Every (task, method, seed) run not yet finished, through :func:`benchmarks.studies.paper_regime.main`."""
     for task in tasks:
         common = ["--config", TASKS[task], "--reward-forms", "logit", "--seeds", *map(str, seeds), "--steps",
                   str(steps), "--workers", str(workers), "--tag", tag(task), "--out", str(out)]
@@ -77,8 +77,8 @@ def finished(task: str, out: Path) -> list[Path]:
 
 
 def evaluate(tasks: Sequence[str], out: Path, workers: int) -> None:
-    """The larger held-out evaluation of every finished run that has its model (:mod:`benchmarks.reevaluate`)."""
-    from benchmarks import reevaluate
+    """The larger held-out evaluation of every finished run that has its model (:mod:`benchmarks.studies.reevaluate`)."""
+    from benchmarks.studies import reevaluate
 
     for task in tasks:
         dirs = [d for d in finished(task, out) if (d / "model.zip").is_file()]
@@ -88,7 +88,7 @@ def evaluate(tasks: Sequence[str], out: Path, workers: int) -> None:
 
 def run_row(run_dir: Path) -> dict[str, Any]:
     """One run's figures: the 100-episode held-out evaluation where there is one, else the run's own."""
-    from benchmarks import reevaluate
+    from benchmarks.studies import reevaluate
 
     result = json.loads((run_dir / "result.json").read_text())
     larger = reevaluate.evaluation_path(run_dir, "heldout", EPISODES)

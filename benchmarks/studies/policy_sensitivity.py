@@ -1,11 +1,11 @@
 """What a trained cabinet policy reads: its action's response to a moved handle and to hidden joint velocities.
 
-    python -m benchmarks.policy_sensitivity --run-dir benchmarks/results/runs/sapien_drawer_pc_bc_val/BC_logit_s0 \\
+    python -m benchmarks.studies.policy_sensitivity --run-dir benchmarks/results/runs/sapien_drawer_pc_bc_val/BC_logit_s0 \\
         [--run-dir ...] [--instances 10] [--shift 0.01] --out benchmarks/results/policy_sensitivity_drawer
 
 On the scripted expert's own episodes (the states the demos hold: seeds 900 + k on the first ``--instances``
 training cabinets), in the expert's "align" and "approach" phases (the hand on its way to the handle), each
-``--run-dir``'s policy (a :mod:`benchmarks.paper_regime` run of a cabinet config) is asked twice more:
+``--run-dir``'s policy (a :mod:`benchmarks.studies.paper_regime` run of a cabinet config) is asked twice more:
 
 - **the handle moved**: the target drawer and its handle ``--shift`` metres along world x, y and z in turn (for a
   point-cloud policy the points of the two task masks move, for a state policy the target's position, the
@@ -76,7 +76,7 @@ def measure(run_dir: Path, instances: int, shift: float) -> dict[str, Any]:
     import torch as th
 
     import sb3_gasil  # noqa: F401  (registers the envs)
-    from benchmarks.paper_regime import load_trained
+    from benchmarks.studies.paper_regime import load_trained
 
     th.set_num_threads(1)
     model, config, result = load_trained(run_dir)

@@ -1,6 +1,6 @@
 """How wide a trained SAC policy's actions are on the demos' states: what its stochastic evaluation samples from.
 
-    python -m benchmarks.policy_spread --run-dir benchmarks/results/runs/sapien_drawer_pc_tcp_novel_separate/I_logit_s0 \\
+    python -m benchmarks.studies.policy_spread --run-dir benchmarks/results/runs/sapien_drawer_pc_tcp_novel_separate/I_logit_s0 \\
         benchmarks/results/runs/sapien_drawer_pc_tcp_novel_separate/V_logit_s0 \\
         --demos benchmarks/results/demo_cache/da07b02f0ecf6f6139fefef1.h5 --out benchmarks/results/policy_spread_drawer_pc
 
@@ -8,7 +8,7 @@ A deterministic and a stochastic evaluation of the same SAC policy can differ by
 samples ``tanh(mean + std * noise)``; this reads each run's actor (``actor.get_action_dist_params``) on the states of
 the first ``--episodes`` demo episodes and reports the Gaussian's std per action dimension before the squashing, and
 the share of states whose squashed mean is within 0.05 of the box's edge there (where the std hardly moves the
-action). Each ``--run-dir`` is a :mod:`benchmarks.paper_regime` run (``model.zip`` and ``result.json``; every
+action). Each ``--run-dir`` is a :mod:`benchmarks.studies.paper_regime` run (``model.zip`` and ``result.json``; every
 method's policy, BC's too, is a SAC actor); ``--demos`` defaults to the file its result names. Writes ``<out>.json`` and ``<out>.md``.
 """
 
@@ -21,7 +21,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.paper_regime import load_trained
+from benchmarks.studies.paper_regime import load_trained
 
 
 def demo_states(demos: Any, episodes: int) -> Any:

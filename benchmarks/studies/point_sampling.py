@@ -1,6 +1,6 @@
 """Part-balanced against area-proportional point sampling on the SAPIEN tasks: mask points and env steps/s.
 
-    python -m benchmarks.point_sampling [--quick] [--out benchmarks/results] [--n-points 256]
+    python -m benchmarks.studies.point_sampling [--quick] [--out benchmarks/results] [--n-points 256]
 
 Per task, robot (``"mobile"``, the default, and ``"panda_fixed"``) and point source (mesh, camera), for
 ``sampling="area"`` (the earlier draw) and ``sampling="balanced"`` (the default, :mod:`sb3_gasil.common.point_sampling`):

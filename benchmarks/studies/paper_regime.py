@@ -8,11 +8,11 @@ its own process with one torch thread, writes SB3's ``progress.csv`` and a ``res
 a study can be stopped and resumed. Success is measured with the deterministic *and* the
 stochastic policy on every train and held-out instance.
 
-    python -m benchmarks.paper_regime --methods I II III IV V --seeds 0 1 2 3 4 \\
+    python -m benchmarks.studies.paper_regime --methods I II III IV V --seeds 0 1 2 3 4 \\
         --reward-forms logit neg_log_d --workers 2 --tag bc_mse300 --set bc_term.coef=300   # make bench-paper
-    python -m benchmarks.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
-    python -m benchmarks.paper_regime --report-only          # tables and plots from the runs on disk
-    python -m benchmarks.paper_regime --report-only --tag sapien_drawer_pc_tcp_novel_separate \
+    python -m benchmarks.studies.paper_regime --methods IV --tag mean_actions --set self_imitation_actions=mean
+    python -m benchmarks.studies.paper_regime --report-only          # tables and plots from the runs on disk
+    python -m benchmarks.studies.paper_regime --report-only --tag sapien_drawer_pc_tcp_novel_separate \
         --methods BC I V --reward-forms logit --runs-from sapien_drawer_pc_tcp_novel   # BC read from another tag
 
 Outputs in ``<out>``: ``paper_regime[_<tag>].{md,json,csv}`` (a Table III layout with mean +/- std,
@@ -33,7 +33,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import yaml
 
-CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "fastdrawer_paper_regime.yml"
+CONFIG = Path(__file__).resolve().parents[2] / "zoo_configs" / "fastdrawer_paper_regime.yml"
 SPLITS = ("train", "heldout")
 POLICIES = ("det", "stoch")
 METHOD_ORDER = ("BC", "SACfD", "I", "II", "III", "IV", "V")
@@ -287,7 +287,7 @@ def load_trained(run_dir: Path) -> tuple[Any, Any, dict[str, Any]]:
     result_path, model_path = run_dir / "result.json", run_dir / "model.zip"
     for path in (result_path, model_path):
         if not path.is_file():
-            raise SystemExit(f"{path}: no such file (a finished benchmarks.paper_regime run keeps both)")
+            raise SystemExit(f"{path}: no such file (a finished benchmarks.studies.paper_regime run keeps both)")
     result = json.loads(result_path.read_text())
     classes = {"BC": BC, "SACfD": SACfD}
     model = classes.get(result["method"], GAILSAC).load(model_path, device="cpu")
@@ -490,7 +490,7 @@ def write_report(runs: list[dict[str, Any]], out: Path, tag: str = "main", title
             lines.append(f"| {name} | " + " | ".join("" if c is None else f"{c:.3g}" for c in cells) + " |")
         lines.append("")
     (out / f"{stem}.md").write_text("\n".join(lines))
-    from benchmarks.plot_paper_regime import plot_all
+    from benchmarks.studies.plot_paper_regime import plot_all
 
     plot_all(runs, out / "runs" / tag, out, stem)
     return table
