@@ -65,7 +65,7 @@ from sb3_gasil.common.guards import (
 )
 from sb3_gasil.common.obs import index_obs, stack_obs
 from sb3_gasil.common.spaces import is_pointcloud_space
-from sb3_gasil.data.demos import DemoDataset, load_demos, scale_demo_actions, trajectories_to_transitions
+from sb3_gasil.data.demos import DemoDataset, demos_for, scale_demo_actions, trajectories_to_transitions
 from sb3_gasil.policies.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -239,10 +239,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
                 f"got {self.replay_buffer_class.__name__}; its rewards would not come from the discriminator"
             )
         super()._setup_model()
-        if isinstance(self.expert_demos, (str, pathlib.Path)):
-            self.expert_demos = load_demos(self.expert_demos)
-        if self.expert_demos is not None:
-            self.expert_demos.check_spaces(self.observation_space, self.action_space)
+        if self.expert_demos is not None:  # a dataset or a .h5 path, loaded and checked as every algorithm does
+            self.expert_demos = demos_for(self.expert_demos, self.observation_space, self.action_space)  # type: ignore[arg-type]
             self._warn_edge_actions()
         if self.compile:
             check_can_compile(self.device)
@@ -412,10 +410,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         The discriminator, its optimizer, the schedule and the self-imitation counters are kept;
         self-imitation data in the old buffer is dropped with it.
         """
-        if isinstance(demos, (str, pathlib.Path)):
-            demos = load_demos(demos)
         if demos is not None:
-            demos.check_spaces(self.observation_space, self.action_space)
+            demos = demos_for(demos, self.observation_space, self.action_space)  # type: ignore[arg-type]
         state = self.adversary.state_dict()
         counters = self.self_imitation_callback.state_dict() if self.self_imitation_callback is not None else None
         self.expert_demos = demos

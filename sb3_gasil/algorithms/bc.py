@@ -29,7 +29,7 @@ from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 from sb3_gasil.common.arguments import check_arguments
 from sb3_gasil.common.atomic import AtomicSaveMixin
 from sb3_gasil.common.obs import to_torch_obs
-from sb3_gasil.data.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
+from sb3_gasil.data.demos import DemoDataset, demos_for, scale_demo_actions
 from sb3_gasil.policies.sac import PointCloudPolicy, layout_of
 
 SelfBC = TypeVar("SelfBC", bound="BC")
@@ -93,9 +93,7 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         self.policy = self.policy.to(self.device)
         self._rng = np.random.default_rng(self.seed)
         self._data: Optional[tuple[Any, np.ndarray]] = None
-        if isinstance(self.expert_demos, (str, pathlib.Path)):
-            self.expert_demos = load_demos(self.expert_demos)
-        if self.expert_demos is not None:
+        if self.expert_demos is not None:  # a dataset or a .h5 path (set_expert_demos loads and checks it)
             self.set_expert_demos(self.expert_demos)
 
     def set_expert_demos(self, demos: Union[DemoDataset, str, pathlib.Path]) -> None:

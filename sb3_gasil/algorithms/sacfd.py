@@ -45,7 +45,7 @@ from sb3_gasil.adversarial.bc_term import (
 from sb3_gasil.buffers.replay import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.common.arguments import check_arguments
 from sb3_gasil.common.atomic import AtomicSaveMixin
-from sb3_gasil.data.demos import DemoDataset, demos_for, load_demos, scale_demo_actions
+from sb3_gasil.data.demos import DemoDataset, demos_for, scale_demo_actions
 from sb3_gasil.policies.sac import LayerNormMlpPolicy, LayerNormMultiInputPolicy, PointCloudPolicy
 
 __all__ = ["SACfD"]
@@ -111,9 +111,7 @@ class SACfD(AtomicSaveMixin, SAC):
                             f"{self.replay_buffer_class.__name__}; it would not sample the demonstrations")
         self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "demo_ratio": self.demo_ratio}
         super()._setup_model()
-        if isinstance(self.expert_demos, (str, pathlib.Path)):
-            self.expert_demos = load_demos(self.expert_demos)
-        if self.expert_demos is not None:
+        if self.expert_demos is not None:  # a dataset or a .h5 path (set_expert_demos loads and checks it)
             self.set_expert_demos(self.expert_demos)
         self._setup_bc_term()
 
