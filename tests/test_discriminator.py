@@ -6,7 +6,7 @@ from torch.nn import functional as F
 
 from sb3_gasil.adversarial.discriminator import Discriminator
 
-from .conftest import TINY_DISC, make_env
+from .conftest import SMALL_STATE, TINY_DISC, make_env
 
 
 def test_label_convention_and_stable_reward():
@@ -75,3 +75,51 @@ def test_progressive_needs_pointclouds_or_flat_tokens():
     assert th.allclose(d(obs, th.zeros(5, 4)), max_only)
     d.set_alpha(1.0)
     assert not th.allclose(d(obs, th.zeros(5, 4)), max_only)
+
+
+@pytest.mark.parametrize("kind", ["pointcloud", "flat", "flat_tokens"])
+def test_action_dims_are_all_that_d_sees_of_the_action(kind):
+    """D with action_dims=[0, 2] is blind to dimensions 1 and 3 and sees 0; [] is a state-only D."""
+    th.manual_seed(0)
+    if kind == "pointcloud":
+        env = make_env(n_points=64)
+        obs, _ = env.reset(seed=0)
+        batch = {k: th.as_tensor(np.stack([v, v])) for k, v in obs.items()}
+        obs_space, act_space, kw = env.observation_space, env.action_space, dict(TINY_DISC)
+    else:
+        obs_space, act_space = spaces.Box(-5, 5, (3,), np.float32), spaces.Box(-1, 1, (4,), np.float32)
+        batch = th.randn(1, 3).repeat(2, 1)
+        kw = dict(mlp_hidden=(8,), **({"flat_tokens": 2, "width": 8} if kind == "flat_tokens" else {}))
+    d = Discriminator(obs_space, act_space, action_dims=[0, 2], **kw)
+    with th.no_grad():
+        other = d(batch, th.tensor([[0.5, 1.0, 0.5, -1.0], [0.5, -1.0, 0.5, 1.0]]))
+        seen = d(batch, th.tensor([[0.5, 0.0, 0.5, 0.0], [-0.5, 0.0, 0.5, 0.0]]))
+    assert th.allclose(other[0], other[1], rtol=0, atol=1e-6), "dimensions 1 and 3 are not seen"
+    assert abs(float(seen[0] - seen[1])) > 1e-4, "dimension 0 is"
+    blind = Discriminator(obs_space, act_space, action_dims=[], **kw)
+    with th.no_grad():
+        out = blind(batch, th.tensor([[1.0, 1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, -1.0]]))
+    assert th.allclose(out[0], out[1], rtol=0, atol=1e-6), "a state-only D"
+    assert "_action_index" not in d.state_dict(), "the settings rebuild the index: state_dicts stay as they were"
+
+
+def test_bad_action_dims_are_refused_by_name():
+    obs_space, act_space = spaces.Box(-5, 5, (3,), np.float32), spaces.Box(-1, 1, (4,), np.float32)
+    for bad, error, match in (([4], ValueError, r"action_dims: \[4\] not dimensions of the 4-D action"),
+                              ([1, 1], ValueError, "names a dimension twice"), ("03", TypeError, "action_dims"),
+                              ([0.5], ValueError, r"action_dims: \[0.5\]")):
+        with pytest.raises(error, match=match):
+            Discriminator(obs_space, act_space, action_dims=bad)
+
+
+def test_a_gailsac_model_with_action_dims_trains_saves_and_loads(tmp_path, state_demos):
+    from sb3_gasil import GAILSAC, METHODS
+
+    model = GAILSAC("MlpPolicy", make_env(**SMALL_STATE), expert_demos=state_demos, seed=0, learning_starts=40,
+                    batch_size=16, disc_batch_size=16, buffer_size=500, disc_train_freq=4, **METHODS["I"],
+                    disc_kwargs=dict(mlp_hidden=[8], action_dims=[0, 1, 2]))
+    model.learn(80)
+    assert model.adversary.discriminator.action_dims == (0, 1, 2)
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=make_env(**SMALL_STATE), expert_demos=state_demos)
+    assert loaded.adversary.discriminator.action_dims == (0, 1, 2)

@@ -127,7 +127,8 @@ def test_demo_actions_at_the_box_edge_are_warned_about_by_dimension(state_demos,
 
     actions = np.array([[0.3, 1.0, -1.0], [0.2, 1.0, 0.5], [-0.9, -1.0, 0.1], [1.0, 1.0, 0.0]])
     np.testing.assert_allclose(edge_action_shares(actions), [0.25, 1.0, 0.25])
-    with pytest.warns(EdgeActionWarning, match=r"demos\.h5: action dimension 1 .* 100% of the 4 demo steps"):
+    with pytest.warns(EdgeActionWarning, match=r"demos\.h5: action dimension 1 .* 100% of the 4 demo steps.*"
+                                               r"disc_kwargs=\{'action_dims': \[0, 2\]\}"):
         assert warn_edge_actions(actions, "demos.h5") == [1]
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.preprocessing import get_flattened_obs_dim, preprocess_obs
@@ -53,6 +54,21 @@ def _mlp(in_dim: int, hidden: Sequence[int], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def _checked_action_dims(dims: Optional[Sequence[int]], action_dim: int) -> Optional[tuple[int, ...]]:
+    """``action_dims`` as a tuple, refused (naming it) unless distinct ints in ``[0, action_dim)``."""
+    if dims is None:
+        return None
+    if isinstance(dims, (str, bytes)) or not isinstance(dims, Sequence):
+        raise TypeError(f"action_dims: expected a list of action dimensions or None, got {dims!r}")
+    out = tuple(dims)
+    bad = [d for d in out if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d < action_dim]
+    if bad:
+        raise ValueError(f"action_dims: {bad} not dimensions of the {action_dim}-D action (0 to {action_dim - 1})")
+    if len(set(out)) != len(out):
+        raise ValueError(f"action_dims: {list(out)} names a dimension twice")
+    return tuple(int(d) for d in out)
+
+
 class Discriminator(nn.Module):
     """D(s, a) for point-cloud or flat observations.
 
@@ -75,6 +91,10 @@ class Discriminator(nn.Module):
     :param flat_token_groups: on flat observations, disjoint ``[start, stop)`` ranges of the
         observation, one token each, plus one token for the action (instead of ``flat_tokens``
         branches that each see everything); see :class:`~sb3_gasil.policies.torch_layers.FlatTokenBackbone`
+    :param action_dims: the action dimensions D sees (``None``: all of them; ``[]``: none, a state-only D). Leaving
+        out a dimension the demonstrations hold at the box's edge (a gripper commanded at exactly -1 throughout,
+        :class:`~sb3_gasil.common.guards.EdgeActionWarning`) keeps D from telling the tanh-squashed policy apart by
+        that dimension alone
     :param warm_attention: with ``progressive``, train the attention branch on a loss of its own
         while alpha < 1, so that it is not blended in untrained (the paper's, and the authors',
         attention branch gets no gradient while alpha = 0)
@@ -95,23 +115,28 @@ class Discriminator(nn.Module):
         flat_hidden: Sequence[int] = (64,),
         flat_token_groups: Optional[Sequence[Sequence[int]]] = None,
         warm_attention: bool = False,
+        action_dims: Optional[Sequence[int]] = None,
     ) -> None:
         super().__init__()
         self.observation_space = observation_space
         self.action_space = action_space
         self.action_dim = int(action_space.shape[0])
+        self.action_dims = _checked_action_dims(action_dims, self.action_dim)
+        seen = self.action_dim if self.action_dims is None else len(self.action_dims)
+        # the index of the dimensions seen, on the module's device (not in the state_dict: the settings rebuild it)
+        self.register_buffer("_action_index", th.as_tensor(self.action_dims or (), dtype=th.long), persistent=False)
         self.progressive = progressive
         self.is_pointcloud = is_pointcloud_space(observation_space)
         if self.is_pointcloud:
             layout = PointCloudLayout.from_space(observation_space)
             self.backbone: Optional[nn.Module] = PointCloudBackbone(
-                layout, extra_dim=self.action_dim, width=width, pointnet_hidden=pointnet_hidden
+                layout, extra_dim=seen, width=width, pointnet_hidden=pointnet_hidden
             )
             self.head: nn.Module = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
             feature_dim = width
         elif flat_tokens > 0 or flat_token_groups is not None:
             self.backbone = FlatTokenBackbone(
-                get_flattened_obs_dim(observation_space), self.action_dim, flat_tokens, width, flat_hidden,
+                get_flattened_obs_dim(observation_space), seen, flat_tokens, width, flat_hidden,
                 groups=flat_token_groups,
             )
             self.head = ProgressiveHead(width, n_heads) if progressive else MaxPoolHead()
@@ -124,7 +149,7 @@ class Discriminator(nn.Module):
                 )
             self.backbone = None
             self.head = nn.Identity()
-            feature_dim = get_flattened_obs_dim(observation_space) + self.action_dim
+            feature_dim = get_flattened_obs_dim(observation_space) + seen
         self.mlp = _mlp(feature_dim, mlp_hidden, 1)
         if warm_attention and not progressive:
             raise ValueError("warm_attention=True trains the progressive head's attention branch: it needs progressive=True")
@@ -142,10 +167,17 @@ class Discriminator(nn.Module):
     def features(self, obs: TensorObs, actions: th.Tensor) -> th.Tensor:
         """The global feature before the logit MLP (the paper's Fig. 4 t-SNE input)."""
         obs = preprocess_obs(obs, self.observation_space, normalize_images=False)  # type: ignore[arg-type]
+        actions = self._seen(actions)
         if self.backbone is not None:
             return self.head(self.backbone(obs, actions))  # type: ignore[arg-type]
         flat = th.flatten(obs, start_dim=1)  # type: ignore[arg-type]
         return th.cat([flat.float(), actions.float()], dim=1)
+
+    def _seen(self, actions: th.Tensor) -> th.Tensor:
+        """The action dimensions D sees (:attr:`action_dims`)."""
+        if self.action_dims is None:
+            return actions
+        return actions.index_select(1, self._action_index)
 
     def forward(self, obs: TensorObs, actions: th.Tensor) -> th.Tensor:
         """Logits ``(B, 1)``; high means *generated*."""
@@ -156,7 +188,7 @@ class Discriminator(nn.Module):
         if not isinstance(self.head, ProgressiveHead) or self.backbone is None:
             raise TypeError("attention logits need the progressive head")
         obs = preprocess_obs(obs, self.observation_space, normalize_images=False)  # type: ignore[arg-type]
-        tokens = self.backbone(obs, actions)
+        tokens = self.backbone(obs, self._seen(actions))
         return self.mlp(self.head(tokens)), self.mlp(self.head.attention_pool(tokens))
 
     def reward(self, obs: TensorObs, actions: th.Tensor, form: str = "neg_log_d") -> th.Tensor:

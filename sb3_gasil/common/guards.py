@@ -175,7 +175,9 @@ def warn_edge_actions(actions: np.ndarray, source: str, share: float = EDGE_ACTI
         warnings.warn(
             f"{source}: action dimension {d} is at the edge of the action box (|a| = 1) in {shares[d]:.0%} of the "
             f"{len(actions)} demo steps; a tanh-squashed policy never reaches it, so the discriminator can tell the "
-            "policy apart by that dimension alone. Consider recording the expert inside the box, or a "
-            "behaviour-cloning term (bc_term) that holds the policy to the demos",
+            "policy apart by that dimension alone. Consider recording the expert inside the box, leaving the "
+            f"dimension out of what the discriminator sees (disc_kwargs={{'action_dims': "
+            f"{[i for i in range(len(shares)) if shares[i] <= share]}}}), or a behaviour-cloning term (bc_term) "
+            "that holds the policy to the demos",
             EdgeActionWarning, stacklevel=3)
     return flagged
