@@ -70,11 +70,11 @@ UNIT = Bound(0.0, 1.0)
 #: parameter name -> the range its numbers must lie in, wherever it appears (SB3's names and the project's)
 BOUNDS: dict[str, Bound] = {
     **{name: POSITIVE for name in (
-        "learning_rate", "disc_learning_rate", "batch_size", "disc_batch_size", "buffer_size",
+        "learning_rate", "disc_learning_rate", "batch_size", "disc_batch_size", "bc_batch_size", "buffer_size",
         "generated_buffer_size", "target_update_interval", "stats_window_size", "n_points", "width", "n_heads",
         "camera_size", "lr", "n_updates", "n_envs", "n_timesteps", "growth_steps")},
     **{name: NON_NEGATIVE for name in (
-        "learning_starts", "disc_weight_decay", "weight_decay",
+        "learning_starts", "disc_weight_decay", "weight_decay", "bc_coef", "bc_coef_final", "bc_encoder_coef",
         "std_loss_coef", "self_imitation_start", "stable_steps", "flat_tokens", "robot_init_qpos_noise",
         "n_disc_updates",  # 0: D off
         "execution_noise", "verbose")},
