@@ -52,9 +52,20 @@ def _rerun_settings(result: dict[str, Any]) -> dict[str, Any]:
     bc_updates = recorded.get("bc", {}).get("n_updates") if result["method"] == "BC" else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        config = paper_regime.run_settings(str(ROOT / result["config"]), result["method"], result["reward_form"],
+        config = paper_regime.run_settings(str(paper_regime.config_file(result["config"])), result["method"], result["reward_form"],
                                            result.get("overrides", {}), bc_updates)
     return config.to_dict()[config.env_id]
+
+
+def test_a_recorded_config_path_is_read_in_any_checkout(tmp_path) -> None:
+    """Results record their config relative to the repository; older ones hold another checkout's absolute path,
+    read from this one's zoo_configs/."""
+    assert paper_regime.recorded_config(str(ROOT / "zoo_configs" / "fastdrawer.yml")) == "zoo_configs/fastdrawer.yml"
+    assert paper_regime.config_file("zoo_configs/fastdrawer.yml") == ROOT / "zoo_configs" / "fastdrawer.yml"
+    elsewhere = "/some/other/checkout/zoo_configs/fastdrawer.yml"
+    assert paper_regime.config_file(elsewhere) == ROOT / "zoo_configs" / "fastdrawer.yml"
+    with pytest.raises(FileNotFoundError, match="nowhere.yml: no such config file"):
+        paper_regime.config_file("/some/other/checkout/zoo_configs/nowhere.yml")
 
 
 def test_there_are_committed_runs_with_settings_to_check() -> None:

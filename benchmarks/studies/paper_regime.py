@@ -33,7 +33,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import yaml
 
-CONFIG = Path(__file__).resolve().parents[2] / "zoo_configs" / "fastdrawer_paper_regime.yml"
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG = ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml"
 SPLITS = ("train", "heldout")
 POLICIES = ("det", "stoch")
 METHOD_ORDER = ("BC", "SACfD", "I", "II", "III", "IV", "V")
@@ -43,6 +44,32 @@ BASELINES = {"BC": "bc", "SACfD": "sacfd"}
 
 def run_name(method: str, reward_form: str, seed: int) -> str:
     return f"{method}_{reward_form}_s{seed}"
+
+
+def recorded_config(config: str) -> str:
+    """A config path as a result records it: relative to the repository when the file is inside it, so that the
+    record reads the same in every checkout."""
+    path = Path(config).resolve()
+    try:
+        return str(path.relative_to(ROOT))
+    except ValueError:
+        return str(config)
+
+
+def config_file(recorded: str) -> Path:
+    """The config file of a recorded path: relative to the repository, or absolute. An absolute path of another
+    checkout (runs recorded before :func:`recorded_config`) is read from this one's ``zoo_configs/``."""
+    path = Path(recorded)
+    if not path.is_absolute():
+        return ROOT / path
+    if path.is_file():
+        return path
+    parts = path.parts
+    if "zoo_configs" in parts:
+        inside = ROOT / Path(*parts[parts.index("zoo_configs"):])
+        if inside.is_file():
+            return inside
+    raise FileNotFoundError(f"{recorded}: no such config file, here or in {ROOT / 'zoo_configs'}")
 
 
 def run_settings(config: str, method: str, reward_form: str, overrides: Optional[dict[str, Any]] = None,
@@ -123,7 +150,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
 
     episodes = int(eval_episodes or exp.eval.get("episodes_per_instance", 10))
     result: dict[str, Any] = {
-        "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": str(config),
+        "method": method, "reward_form": reward_form, "seed": seed, "steps": total, "config": recorded_config(config),
         "overrides": overrides or {},
         # the settings the run was built from (config and overrides resolved): a rerun that finds the config
         # file changed since can be pinned back to these
@@ -271,7 +298,7 @@ def run_config(result: dict[str, Any], source: str = "result.json") -> Any:
     what the policy sees, so an evaluation must use it)."""
     from sb3_gasil.experiments.zoo import ExperimentConfig
 
-    base = ExperimentConfig.from_yaml(result["config"])
+    base = ExperimentConfig.from_yaml(config_file(result["config"]))
     if "settings" in result:
         return ExperimentConfig.from_mapping(base.env_id, result["settings"], source=f"{source} (settings)")
     return base.with_overrides(**result.get("overrides", {}))
