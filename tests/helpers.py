@@ -2,11 +2,27 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from sb3_gasil.common.spaces import PointCloudLayout
+
+ROOT = Path(__file__).resolve().parent.parent
+#: the configs a user gets (zoo_configs/) and the studies' overlays of them (benchmarks/studies/configs/)
+CONFIG_DIRS = (ROOT / "zoo_configs", ROOT / "benchmarks" / "studies" / "configs")
+SHIPPED_CONFIGS = sorted((p for d in CONFIG_DIRS for p in d.glob("*.yml")), key=lambda p: p.name)
+
+
+def config_path(name: str) -> Path:
+    """A shipped config or study overlay by its file name."""
+    for folder in CONFIG_DIRS:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"{name}: in none of {[str(d) for d in CONFIG_DIRS]}")
+
 
 OBS = spaces.Box(-np.inf, np.inf, (2,), np.float32)
 ACT = spaces.Box(-1, 1, (1,), np.float32)

@@ -12,8 +12,9 @@ import pytest
 
 from sb3_gasil.common.arguments import BOUNDS, ArgumentError, Bound, accepted, check_arguments, describe, matches
 from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig, read_settings
+from tests.helpers import SHIPPED_CONFIGS
 
-CONFIGS = sorted((Path(__file__).resolve().parent.parent / "zoo_configs").glob("*.yml"))
+CONFIGS = SHIPPED_CONFIGS
 
 
 # --- the checker ---------------------------------------------------------------------------

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from benchmarks.studies import handle_probe, policy_sensitivity
-from tests.test_cli import ROOT
+from tests.helpers import config_path
 
 pytestmark = pytest.mark.maniskill
 
@@ -14,7 +14,7 @@ def _untrained_bc_run(tmp_path, config_name):
     """A run directory as benchmarks.studies.paper_regime leaves it, of an untrained BC policy on ``config_name``."""
     from sb3_gasil.experiments.zoo import ExperimentConfig
 
-    config = ROOT / "zoo_configs" / config_name
+    config = config_path(config_name)
     exp = ExperimentConfig.from_yaml(config).replace(algo="bc", n_envs=1)
     model = exp.build_model(0, None, verbose=0)
     run_dir = tmp_path / config_name
@@ -40,7 +40,7 @@ def test_policy_sensitivity_asks_the_expert_and_the_policy_about_a_moved_handle(
 
 def test_handle_probe_learns_the_offset_from_points_and_from_state(tmp_path):
     out = tmp_path / "probe"
-    handle_probe.main(["--config", str(ROOT / "zoo_configs" / "opencabinetdrawer_balanced.yml"), "--instances", "5",
+    handle_probe.main(["--config", str(config_path("opencabinetdrawer_balanced.yml")), "--instances", "5",
                        "--updates", "30", "--out", str(out)])
     rows = json.loads(out.with_suffix(".json").read_text())
     assert [r["inputs"] for r in rows] == ["both", "state", "points"]

@@ -9,6 +9,7 @@ import yaml
 from sb3_gasil.data.demos import load_demos
 from sb3_gasil.experiments.cli import main
 from sb3_gasil.experiments.zoo import read_settings
+from tests.helpers import SHIPPED_CONFIGS, config_path
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -156,7 +157,7 @@ def _category_configs() -> list[Path]:
     pushcube.yml has none, and tests/test_maniskill_pushcube.py builds and trains it from ManiSkill's demos."""
     from sb3_gasil.envs.ids import FAST_DRAWER_ID, MANISKILL_TASK_IDS
 
-    paths = sorted((ROOT / "zoo_configs").glob("*.yml"))
+    paths = SHIPPED_CONFIGS
     return [p for p in paths if next(iter(yaml.safe_load(p.read_text()))) in (FAST_DRAWER_ID, *MANISKILL_TASK_IDS)]
 
 
@@ -189,7 +190,7 @@ def test_mobile_configs_train_method_i_a_few_steps_through_the_cli(tmp_path, nam
     200 env steps, and evaluation episodes cut at 2 steps. About 45 s each, most of it the final evaluation's
     scene rebuilds (every instance of both splits, twice: about 0.37 s a reset), hence slow; test_zoo runs the
     same configs' training in the default run."""
-    env_id, settings = read_settings(ROOT / "zoo_configs" / name)
+    env_id, settings = read_settings(config_path(name))
     assert settings["env_kwargs"]["robot"] == "mobile"
     iid, action_dim = MOBILE_CONFIGS[name]
     demos = tmp_path / "demos.h5"

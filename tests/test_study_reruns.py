@@ -64,6 +64,8 @@ def test_a_recorded_config_path_is_read_in_any_checkout(tmp_path) -> None:
     assert paper_regime.config_file("zoo_configs/fastdrawer.yml") == ROOT / "zoo_configs" / "fastdrawer.yml"
     elsewhere = "/some/other/checkout/zoo_configs/fastdrawer.yml"
     assert paper_regime.config_file(elsewhere) == ROOT / "zoo_configs" / "fastdrawer.yml"
+    moved = ROOT / "benchmarks" / "studies" / "configs" / "opencabinetdrawer_tcp.yml"
+    assert paper_regime.config_file("zoo_configs/opencabinetdrawer_tcp.yml") == moved, "a study overlay, moved"
     with pytest.raises(FileNotFoundError, match="nowhere.yml: no such config file"):
         paper_regime.config_file("/some/other/checkout/zoo_configs/nowhere.yml")
 

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 from sb3_gasil.experiments.zoo import ConfigError, ExperimentConfig
+from tests.helpers import SHIPPED_CONFIGS, config_path
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = {
@@ -65,7 +66,7 @@ def test_file_level_errors(tmp_path):
         ExperimentConfig.from_yaml(tmp_path / "bad.yml")
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "zoo_configs").glob("*.yml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", SHIPPED_CONFIGS, ids=lambda p: p.name)
 def test_every_shipped_config_is_valid_for_every_method(path):
     config = ExperimentConfig.from_yaml(path)
     for method in ("I", "II", "III", "IV", "V"):
@@ -97,7 +98,7 @@ def test_the_mobile_configs_learn_a_few_steps_on_their_robots(name, instance, ac
     """Method I on the mobile robots as shipped, sized down (test_cli runs them through ``sb3-gasil train``)."""
     from sb3_gasil.data.demos import record_expert_demos
 
-    shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).with_method("I")
+    shipped = ExperimentConfig.from_yaml(config_path(name)).with_method("I")
     assert shipped.env_kwargs["robot"] == "mobile"
     config = shipped.replace(n_envs=1).with_hyperparams(learning_starts=60, batch_size=16, disc_batch_size=16,
                                                         buffer_size=1000, disc_train_freq=[1, "episode"])
@@ -120,7 +121,7 @@ def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
     from sb3_gasil.policies.torch_layers import PointCloudExtractor
 
     def layout(name):
-        return layout_of(ExperimentConfig.from_yaml(ROOT / "zoo_configs" / name).hyperparams["policy_kwargs"])
+        return layout_of(ExperimentConfig.from_yaml(config_path(name)).hyperparams["policy_kwargs"])
 
     # The CPU-sized point-cloud profiles share the critic's encoder and take the target Q on its online features;
     # paper.yml keeps the paper's per-point critic.
@@ -128,7 +129,7 @@ def test_pointcloud_profiles_name_their_encoder_layout_and_bc_keeps_its_own():
         assert layout(name) == "shared-online-next", name
     assert layout("paper.yml") == "separate"
     # BC has no critic to train that encoder: the zoo builds it with the actor's own extractor.
-    base = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_pointcloud.yml")
+    base = ExperimentConfig.from_yaml(config_path("fastdrawer_pointcloud.yml"))
     bc = base.replace(algo="bc", n_envs=1).build_model(0, None, verbose=0)
     assert isinstance(bc.policy.actor.features_extractor, PointCloudExtractor)
     # A committed row made before the profile's default changed is pinned back by one dotted override, in today's
@@ -219,11 +220,11 @@ def test_every_shipped_config_resolves_to_the_settings_it_had_before_the_overlay
     """Seven configs became overlays (``base:``) of the file they copied; each still gives the same settings (the
     former flat ``bc_*`` keys of the recorded ones read as the library reads them today, in ``bc_term``)."""
     before = json.loads((ROOT / "tests" / "data" / "zoo_configs_before_overlays.json").read_text())
-    for path in sorted((ROOT / "zoo_configs").glob("*.yml")):
+    for path in SHIPPED_CONFIGS:
         want = {env_id: ExperimentConfig.from_mapping(env_id, settings, source=path.name).to_dict()[env_id]
                 for env_id, settings in before[path.name].items()}
         assert ExperimentConfig.from_yaml(path).to_dict() == want, path.name
-    overlays = [p.name for p in (ROOT / "zoo_configs").glob("*.yml") if "\nbase: " in "\n" + p.read_text()]
+    overlays = [p.name for p in SHIPPED_CONFIGS if "\nbase: " in "\n" + p.read_text()]
     assert len(overlays) >= 7, overlays
 
 
@@ -249,9 +250,9 @@ def test_an_overlay_merges_into_its_base_and_null_takes_a_key_out(tmp_path):
 
 
 def test_set_changes_the_algorithm_and_the_method_like_the_files_that_copied_a_config_for_it():
-    regime = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml")
+    regime = ExperimentConfig.from_yaml(config_path("fastdrawer_paper_regime.yml"))
     for algo in ("bc", "sacfd"):
-        pinned = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml")
+        pinned = ExperimentConfig.from_yaml(config_path(f"fastdrawer_paper_regime_{algo}.yml"))
         assert regime.with_overrides(algo=algo, method="I").to_dict() == pinned.to_dict()
     # the block of the algorithm chosen in the same --set takes its own keys
     assert regime.with_overrides(algo="sacfd", demo_ratio=0.25).sacfd["demo_ratio"] == 0.25

@@ -10,16 +10,17 @@ import yaml
 from sb3_gasil.experiments.ablation import variant
 from sb3_gasil.experiments.cli import main
 from sb3_gasil.experiments.zoo import ExperimentConfig, read_settings
+from tests.helpers import config_path
 
 ROOT = Path(__file__).resolve().parent.parent
-PAPER_REGIME = ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml"
+PAPER_REGIME = config_path("fastdrawer_paper_regime.yml")
 BASELINES = {"bc": "BC", "sacfd": "SACfD"}
 
 
 @pytest.mark.parametrize("algo", list(BASELINES))
 def test_baseline_config_is_the_paper_regime_row(algo):
     """The file is what ``benchmarks.studies.paper_regime --methods BC / SACfD`` runs: the regime's config as its row."""
-    shipped = ExperimentConfig.from_yaml(ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml")
+    shipped = ExperimentConfig.from_yaml(config_path(f"fastdrawer_paper_regime_{algo}.yml"))
     assert shipped.algo == algo
     assert shipped == variant(ExperimentConfig.from_yaml(PAPER_REGIME), BASELINES[algo])
 
@@ -27,7 +28,7 @@ def test_baseline_config_is_the_paper_regime_row(algo):
 @pytest.mark.parametrize("algo", list(BASELINES))
 def test_baseline_config_trains_through_the_cli(tmp_path, algo):
     """Every setting of the shipped file, shrunk: 3 + 1 instances, 1 demo each, 2 envs, small batches."""
-    path = ROOT / "zoo_configs" / f"fastdrawer_paper_regime_{algo}.yml"
+    path = config_path(f"fastdrawer_paper_regime_{algo}.yml")
     env_id, settings = read_settings(path)
     settings["env_kwargs"].update(n_train=3, n_heldout=1)
     settings.update(n_envs=2, demos={"episodes_per_instance": 1}, eval={"episodes_per_instance": 1})

@@ -1,6 +1,6 @@
 # The mobile Fetch drawer (zoo_configs/opencabinetdrawer_mobile.yml's task: robot: mobile, the base starts
 # 0.8-1.5 m from the handle and drives in, 12-D actions) from point clouds, with the observation that made
-# point-cloud BC work on the fixed Panda (zoo_configs/opencabinetdrawer_tcp_no_velocities.yml; docs:
+# point-cloud BC work on the fixed Panda (benchmarks/studies/configs/opencabinetdrawer_tcp_no_velocities.yml; docs:
 # Point sampling, "The copycat"): 256 part-balanced mesh points measured from the TCP, and a state without
 # joint velocities (Fetch's 15 joint positions, base x, y, yaw first, and the TCP pose). Networks, cadence and
 # budget as the fixed-Panda point-cloud configs; the expert needs 73 of the 100 steps (the Panda's 56, plus

@@ -1,6 +1,6 @@
 """Can the policy's point-cloud extractor tell where the handle is from the hand? A supervised probe.
 
-    python -m benchmarks.studies.handle_probe --config zoo_configs/opencabinetdrawer_balanced.yml \\
+    python -m benchmarks.studies.handle_probe --config benchmarks/studies/configs/opencabinetdrawer_balanced.yml \\
         [--inputs both state points] [--updates 3000] --out benchmarks/results/handle_probe_drawer
 
 The scripted expert's episodes on the config's training cabinets (2 per cabinet, seeds 700 + ...) give frames

@@ -56,20 +56,25 @@ def recorded_config(config: str) -> str:
         return str(config)
 
 
+#: the studies' overlays that moved from zoo_configs/ to benchmarks/studies/configs/ (runs recorded before name them there)
+STUDY_CONFIGS = ROOT / "benchmarks" / "studies" / "configs"
+
+
 def config_file(recorded: str) -> Path:
     """The config file of a recorded path: relative to the repository, or absolute. An absolute path of another
-    checkout (runs recorded before :func:`recorded_config`) is read from this one's ``zoo_configs/``."""
+    checkout (runs recorded before :func:`recorded_config`) is read from this one's ``zoo_configs/``, and a study's
+    overlay recorded in ``zoo_configs/`` from :data:`STUDY_CONFIGS`, where it moved."""
     path = Path(recorded)
-    if not path.is_absolute():
-        return ROOT / path
-    if path.is_file():
+    if path.is_absolute() and path.is_file():
         return path
     parts = path.parts
-    if "zoo_configs" in parts:
-        inside = ROOT / Path(*parts[parts.index("zoo_configs"):])
-        if inside.is_file():
-            return inside
-    raise FileNotFoundError(f"{recorded}: no such config file, here or in {ROOT / 'zoo_configs'}")
+    inside = ROOT / Path(*parts[parts.index("zoo_configs"):]) if "zoo_configs" in parts else ROOT / path
+    if inside.is_file():
+        return inside
+    moved = STUDY_CONFIGS / path.name
+    if inside.parent == ROOT / "zoo_configs" and moved.is_file():
+        return moved
+    raise FileNotFoundError(f"{recorded}: no such config file, here, in {ROOT / 'zoo_configs'} or in {STUDY_CONFIGS}")
 
 
 def run_settings(config: str, method: str, reward_form: str, overrides: Optional[dict[str, Any]] = None,

@@ -1,6 +1,6 @@
 """A few frames' points as a policy sees them, coloured by task mask, with each mask's count.
 
-    python -m benchmarks.studies.plot_point_masks --config zoo_configs/opencabinetdrawer_balanced.yml \\
+    python -m benchmarks.studies.plot_point_masks --config benchmarks/studies/configs/opencabinetdrawer_balanced.yml \\
         --out benchmarks/results/point_masks_drawer_balanced.png
 
 The frames are the config's env (its robot, source, N and sampling) on the training split: resets with seeds
@@ -78,7 +78,7 @@ def plot(observations: list[dict[str, np.ndarray]], out: Path) -> dict[str, list
 
 def main(argv: Optional[Sequence[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default="zoo_configs/opencabinetdrawer_balanced.yml")
+    parser.add_argument("--config", default="benchmarks/studies/configs/opencabinetdrawer_balanced.yml")
     parser.add_argument("--resets", type=int, default=2)
     parser.add_argument("--every", type=int, default=20)
     parser.add_argument("--frames", type=int, default=6, help="at most this many frames are drawn")

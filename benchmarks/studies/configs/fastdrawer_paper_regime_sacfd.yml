@@ -5,7 +5,7 @@
 # networks and evaluation. The same from the base file:
 #   sb3-gasil train --config zoo_configs/fastdrawer_paper_regime.yml --set algo=sacfd method=I
 #   sb3-gasil train --config zoo_configs/fastdrawer_paper_regime_sacfd.yml
-base: fastdrawer_paper_regime.yml
+base: ../../../zoo_configs/fastdrawer_paper_regime.yml
 GASIL-FastDrawer-v0:
   algo: sacfd
   method: I                   # the GAIL settings are the regime's; the baseline ignores the discriminator's

@@ -4,7 +4,7 @@
 # and never steps the env; the env, demos, networks and evaluation are the GAIL rows'. The same from the base file:
 #   sb3-gasil train --config zoo_configs/fastdrawer_paper_regime.yml --set algo=bc method=I
 #   sb3-gasil train --config zoo_configs/fastdrawer_paper_regime_bc.yml
-base: fastdrawer_paper_regime.yml
+base: ../../../zoo_configs/fastdrawer_paper_regime.yml
 GASIL-FastDrawer-v0:
   algo: bc
   method: I                   # the GAIL settings are the regime's; the baseline ignores the discriminator's

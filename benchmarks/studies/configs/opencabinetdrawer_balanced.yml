@@ -2,7 +2,7 @@
 # of the area draw its committed rows were made with: the same task (GASIL-OpenCabinetDrawer-v0, the fixed
 # Panda, 42 train / 10 held-out cabinets), 256 mesh points, networks, cadence and budget, except BC's
 # updates (below). Every other setting and its reason: see opencabinetdrawer.yml.
-base: opencabinetdrawer.yml
+base: ../../../zoo_configs/opencabinetdrawer.yml
 GASIL-OpenCabinetDrawer-v0:
   env_kwargs:
     sampling: balanced          # 171 of the 256 points on the drawer and its handle, each at least 11
