@@ -268,3 +268,58 @@ def test_log_likelihood_of_edge_actions_is_finite(state_demos):
     loss = bc_loss(model.actor, obs, edge, "log_likelihood")
     clipped = bc_loss(model.actor, obs, edge * LOG_LIKELIHOOD_ACTION_BOUND, "log_likelihood")
     assert th.isfinite(loss) and th.allclose(loss, clipped)
+
+
+def _fit(model, demos):
+    obs, act = _demo_batch(model, demos)
+    with th.no_grad():
+        return float(bc_loss(model.actor, obs, act))
+
+
+def test_pretraining_fits_the_actor_before_the_first_sac_update_once(state_demos, tmp_path):
+    """bc_term.pretrain_updates fits the actor to the demos in learn()'s set-up, with no term in the loss
+    (coef 0), before any SAC update; a saved and reloaded model does not run it again."""
+    settings = dict(pretrain_updates=200, batch_size=64)
+    model = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, learning_rate=1e-3, bc_term=settings,
+                    **METHODS["I"], **{**FAST, "learning_starts": 10_000})
+    untouched = GAILSAC("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, learning_rate=1e-3,
+                        **METHODS["I"], **{**FAST, "learning_starts": 10_000})
+    assert model.bc_hook is None and not model.actor_pretrained
+    before = _fit(model, state_demos)
+    model.learn(16)
+    assert model._n_updates == 0 and model.actor_pretrained  # learning_starts not reached: BC alone moved it
+    after = _fit(model, state_demos)
+    untouched.learn(16)
+    assert after < 0.5 * before and _fit(untouched, state_demos) == pytest.approx(before, rel=1e-6), (before, after)
+    assert model.logger.name_to_value["pretrain/updates"] == 200
+    for online, target in zip(model.critic.parameters(), model.critic_target.parameters()):
+        assert th.equal(online, target)
+    model.save(tmp_path / "m.zip")
+    loaded = GAILSAC.load(tmp_path / "m.zip", env=_venv(), expert_demos=state_demos)
+    assert loaded.actor_pretrained and loaded.bc_term.pretrain_updates == 200
+    loaded.learn(16, reset_num_timesteps=False)
+    assert _fit(loaded, state_demos) == pytest.approx(after, rel=1e-6)  # not pretrained again
+
+
+def test_pretraining_trains_a_shared_encoder_and_syncs_the_target(cloud_demos):
+    model = _shared_cloud_model(cloud_demos, bc_term=dict(coef=1.0, encoder_coef=1.0, pretrain_updates=30))
+    encoder = [p.clone() for p in model.policy.shared_encoder.parameters()]
+    model.learn(8)
+    assert model.actor_pretrained
+    assert any(not th.equal(a, b) for a, b in zip(encoder, model.policy.shared_encoder.parameters()))
+    target = model.critic_target.state_dict()
+    for name, value in model.critic.state_dict().items():
+        assert th.equal(value, target[name]), name  # learning_starts not reached: the pretraining's sync stands
+
+
+def test_pretraining_in_sacfd_and_bad_counts_refused(state_demos):
+    from sb3_gasil.algorithms.sacfd import SACfD
+
+    model = SACfD("MlpPolicy", _venv(), expert_demos=state_demos, seed=0, learning_rate=1e-3, learning_starts=10_000,
+                  batch_size=32, buffer_size=2000, bc_term=dict(pretrain_updates=150, batch_size=64))
+    before = _fit(model, state_demos)
+    model.learn(8)
+    assert model.actor_pretrained and _fit(model, state_demos) < 0.5 * before
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match=r"bc_term.pretrain_updates: expected an int >= 0"):
+            BCTermSettings(pretrain_updates=bad)

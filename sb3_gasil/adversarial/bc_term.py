@@ -23,6 +23,14 @@ through the encoder with its graph (:meth:`~sb3_gasil.policies.shared_encoder.Sh
 its gradient with respect to the encoder's parameters alone is added to the critic loss's, so that the
 critic's step trains the encoder on both. That weight is constant: neither annealed nor ``q_scaled``.
 
+``pretrain_updates`` (``bc_term={"pretrain_updates": 10_000}``) starts the actor from behaviour cloning: before
+the first SAC update of a model's training, :func:`pretrain_actor` fits the actor to expert pairs of the term's
+source by the term's loss alone, for that many updates of an Adam optimizer of its own at the model's learning
+rate (the SAC optimizers' moments are left untouched). A shared encoder is trained with the actor there (the
+head would otherwise be fitted to random features), and the target critic is then set to the online one, whose
+encoder has moved. It runs once per model: a model saved after it, loaded and trained on, does not run it again.
+It needs no term in the loss (``coef=0``: a behaviour-cloned start that the adversarial reward alone trains on).
+
 Why a hook and not a fork of SAC's ``train``: SB3 builds the actor loss inside ``train`` and steps the
 actor's optimizer once per gradient step. The term's gradient is added to the actor's gradient just
 before that step, by an optimizer step pre-hook, so one Adam step takes the sum, exactly as if the
@@ -33,7 +41,9 @@ the ``q_scaled`` weighting.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import time
 import warnings
 from collections.abc import Mapping
 from typing import Any, Callable, Optional, Union, cast
@@ -42,6 +52,7 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 from stable_baselines3.common.logger import Logger
+from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN
 from torch.utils.hooks import RemovableHandle
 
 from sb3_gasil.buffers.expert import SASamples
@@ -60,7 +71,7 @@ LOG_LIKELIHOOD_ACTION_BOUND = 0.999
 
 def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting: str,
                   source: str = BC_SOURCES[0], batch_size: Optional[int] = None, encoder_coef: float = 0.0,
-                  where: str = "bc_term") -> None:
+                  pretrain_updates: int = 0, where: str = "bc_term") -> None:
     """Refuse a BC setting that cannot work, naming it as ``<where>.<field>``."""
     for name, value in (("coef", coef), ("coef_final", coef_final), ("encoder_coef", encoder_coef)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -73,6 +84,8 @@ def check_bc_args(coef: float, coef_final: Optional[float], loss: str, weighting
     if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer))
                                    or batch_size < 1):
         raise ValueError(f"{where}.batch_size: expected a positive int or None, got {batch_size!r}")
+    if isinstance(pretrain_updates, bool) or not isinstance(pretrain_updates, (int, np.integer)) or pretrain_updates < 0:
+        raise ValueError(f"{where}.pretrain_updates: expected an int >= 0, got {pretrain_updates!r}")
     if encoder_coef and coef == 0 and not coef_final:
         raise ValueError(f"{where}.encoder_coef={encoder_coef!r} needs a behaviour-cloning term: set "
                          f"{where}.coef > 0 too")
@@ -97,6 +110,8 @@ class BCTermSettings:
     :param encoder_coef: with the critic's shared encoder (a ``shared*`` ``encoder_layout``), the term's weight
         in the encoder's loss, added to the critic's (0: the critic alone trains the encoder, and the term fits
         the actor's head only); needs ``coef > 0``
+    :param pretrain_updates: updates of the actor (and of a shared encoder) on the BC loss alone before the first
+        SAC update: a behaviour-cloned start (0: none; see :func:`pretrain_actor`)
     """
 
     coef: float = 0.0
@@ -106,10 +121,11 @@ class BCTermSettings:
     source: str = "demos"
     batch_size: Optional[int] = None
     encoder_coef: float = 0.0
+    pretrain_updates: int = 0
 
     def __post_init__(self) -> None:
         check_bc_args(self.coef, self.coef_final, self.loss, self.weighting, self.source, self.batch_size,
-                      self.encoder_coef)
+                      self.encoder_coef, self.pretrain_updates)
 
     @property
     def enabled(self) -> bool:
@@ -201,6 +217,93 @@ def bc_loss(actor: Any, observations: Any, actions: th.Tensor, loss: str = "mse"
     return -distribution.log_prob(actions.clamp(-bound, bound)).mean()
 
 
+def cloning_loss(actor: Any, observations: Any, actions: th.Tensor, std_loss_coef: float = 0.01
+                 ) -> tuple[th.Tensor, th.Tensor]:
+    """Behaviour cloning's loss of ``actor`` on one batch (``actions`` in [-1, 1]), and its mean-action squared error.
+
+    The mean action is fitted by squared error in action space; the standard deviation by the likelihood of the
+    demos under the squashed Gaussian around that (detached) mean, through the log-std head alone, weighted by
+    ``std_loss_coef``. A plain likelihood fit lets the demos' saturated dimensions (the gripper at +-1, pre-image
+    at infinity) shrink their std without bound and dominate the shared layers.
+    """
+    if actor.use_sde:
+        raise ValueError("behaviour cloning fits a squashed Gaussian actor; policy_kwargs use_sde=True is not supported")
+    features = actor.extract_features(observations, actor.features_extractor)
+    latent = actor.latent_pi(features)
+    mean = actor.mu(latent)
+    log_std = th.clamp(actor.log_std(latent.detach()), LOG_STD_MIN, LOG_STD_MAX)
+    actions = actions.float()
+    mse = th.mean((th.tanh(mean) - actions) ** 2)
+    dist = actor.action_dist.proba_distribution(mean.detach(), log_std)
+    nll = -dist.log_prob(actions.clamp(-LOG_LIKELIHOOD_ACTION_BOUND, LOG_LIKELIHOOD_ACTION_BOUND)).mean()
+    return mse + std_loss_coef * nll, mse
+
+
+def pretrain_actor(model: Any, sample: Callable[[int], SASamples], n_updates: int, batch_size: int,
+                   loss: str = "mse", log_interval: int = 1000) -> list[float]:
+    """Fit ``model``'s actor (and its critic's shared encoder, if it has one) to expert pairs, as
+    :class:`~sb3_gasil.algorithms.bc.BC` does.
+
+    With ``loss="mse"`` the loss is :func:`cloning_loss` (the mean by squared error, the standard deviation by
+    likelihood through its own head, BC's default weight), with ``"log_likelihood"`` the term's :func:`bc_loss`.
+
+    An Adam optimizer of its own, at the model's learning rate, steps the actor's parameters and the shared
+    encoder's; the target critic is then set to the online critic (the encoder moved; the Q-networks did not).
+    The mean loss of every ``log_interval`` updates goes to the model's logger as ``pretrain/bc_loss`` (with
+    ``pretrain/updates``), printed at ``verbose >= 1``.
+
+    :param model: an SB3 SAC-family model with ``actor``, ``critic``, ``critic_target`` and ``policy``
+    :param sample: draws ``batch_size`` expert pairs (actions in the policy's [-1, 1])
+    :return: the mean loss of each ``log_interval`` updates
+    """
+    if n_updates < 1:
+        return []
+    actor, policy = model.actor, model.policy
+    encoder = getattr(policy, "shared_encoder", None)
+    params = [p for p in actor.parameters() if p.requires_grad]
+    if encoder is not None:
+        params += [p for p in encoder.parameters() if p.requires_grad]
+    optimizer = th.optim.Adam(params, lr=float(model.lr_schedule(1.0)))
+    gradients = encoder.actor_gradients() if encoder is not None else contextlib.nullcontext()
+    policy.set_training_mode(True)
+    means, window, start = [], [], time.perf_counter()
+    with gradients:
+        for update in range(1, n_updates + 1):
+            samples = sample(batch_size)
+            if loss == "mse":
+                value, _ = cloning_loss(actor, samples.observations, samples.actions)
+            else:
+                value = bc_loss(actor, samples.observations, samples.actions, loss)
+            optimizer.zero_grad()
+            value.backward()
+            optimizer.step()
+            window.append(float(value.detach()))
+            if update % log_interval == 0 or update == n_updates:
+                means.append(float(np.mean(window)))
+                window = []
+                model.logger.record("pretrain/bc_loss", means[-1])
+                model.logger.record("pretrain/updates", update)
+                if model.verbose >= 1:
+                    print(f"pretraining the actor: {update}/{n_updates} updates, BC loss {means[-1]:.4g}, "
+                          f"{time.perf_counter() - start:.0f} s")
+    if encoder is not None:
+        encoder.clear()
+    model.critic_target.load_state_dict(model.critic.state_dict())
+    policy.set_training_mode(False)
+    return means
+
+
+def pretrain_once(model: Any, sample: Callable[[int], SASamples]) -> None:
+    """Run :func:`pretrain_actor` for ``model.bc_term.pretrain_updates`` updates, unless ``model`` has already
+    been pretrained (``model.actor_pretrained``, kept in its zip)."""
+    settings: BCTermSettings = model.bc_term
+    if not settings.pretrain_updates or getattr(model, "actor_pretrained", False):
+        return
+    pretrain_actor(model, sample, settings.pretrain_updates, int(settings.batch_size or model.batch_size),
+                   settings.loss)
+    model.actor_pretrained = True
+
+
 class BehaviourCloningTerm:
     """Adds ``w * L_BC`` to the actor's loss of an SB3 SAC or TQC model (see the module's docstring).
 
@@ -234,6 +337,11 @@ class BehaviourCloningTerm:
         self._weights: list[float] = []
         self._encoder: Any = None
         self._encoder_losses: list[float] = []
+
+    @property
+    def sample(self) -> Callable[[int], SASamples]:
+        """Draws the term's expert pairs."""
+        return self._sample
 
     def base_weight(self) -> float:
         """``coef``, annealed to ``coef_final`` by the training's progress."""

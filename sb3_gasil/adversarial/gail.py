@@ -40,6 +40,7 @@ from sb3_gasil.adversarial.bc_term import (
     BehaviourCloningTerm,
     adopt_flat_bc_attributes,
     attach_bc_term,
+    pretrain_once,
 )
 from sb3_gasil.adversarial.discriminator import Discriminator
 from sb3_gasil.adversarial.schedules import ProgressiveSchedule
@@ -176,6 +177,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
     ) -> None:
         self.expert_demos = expert_demos
         self.bc_term = BCTermSettings.of(bc_term)
+        self.actor_pretrained = False  # bc_term.pretrain_updates has run (kept in the zip: it runs once)
         self.nan_policy = check_nan_policy(nan_policy)
         if amp not in AMP_MODES:
             raise ValueError(f"amp: expected one of {AMP_MODES}, got {amp!r}")
@@ -443,7 +445,12 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             raise ValueError(
                 "no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) or call set_expert_demos()"
             )
-        return super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        setup = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar)
+        if self.bc_term.pretrain_updates and not getattr(self, "actor_pretrained", False):
+            sample = self.bc_hook.sample if self.bc_hook is not None else self._bc_sampler()
+            with self._autocast():
+                pretrain_once(self, sample)
+        return setup
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
         if self.self_imitation_callback is not None:

@@ -24,8 +24,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.sac.policies import LOG_STD_MAX, LOG_STD_MIN, Actor
 
+from sb3_gasil.adversarial.bc_term import cloning_loss
 from sb3_gasil.common.arguments import check_arguments
 from sb3_gasil.common.atomic import AtomicSaveMixin
 from sb3_gasil.common.obs import to_torch_obs
@@ -111,24 +111,10 @@ class BC(AtomicSaveMixin, BaseAlgorithm):
         return to_torch_obs(batch_obs, self.device), th.as_tensor(actions[idx], device=self.device)
 
     def loss(self, obs: Any, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """The loss of one batch (``actions`` in [-1, 1]), and its mean-action squared error.
-
-        The mean action is fitted by squared error in action space; the standard deviation by the
-        likelihood of the demos under the squashed Gaussian around that (detached) mean, through the
-        log-std head alone. A plain likelihood fit lets the demos' saturated dimensions (the gripper
-        at +-1, pre-image at infinity) shrink their std without bound and dominate the shared layers.
-        """
-        actor: Actor = self.policy.actor  # type: ignore[assignment]
-        features = actor.extract_features(obs, actor.features_extractor)
-        latent = actor.latent_pi(features)
-        mean = actor.mu(latent)
-        if actor.use_sde:
-            raise ValueError("BC fits a squashed Gaussian actor; policy_kwargs use_sde=True is not supported")
-        log_std = th.clamp(actor.log_std(latent.detach()), LOG_STD_MIN, LOG_STD_MAX)  # type: ignore[operator]
-        mse = th.mean((th.tanh(mean) - actions) ** 2)
-        dist = actor.action_dist.proba_distribution(mean.detach(), log_std)  # type: ignore[call-arg]
-        nll = -dist.log_prob(actions.clamp(-0.999, 0.999)).mean()
-        return mse + self.std_loss_coef * nll, mse
+        """The loss of one batch (``actions`` in [-1, 1]), and its mean-action squared error
+        (:func:`~sb3_gasil.adversarial.bc_term.cloning_loss`, the standard deviation's term weighted by
+        ``std_loss_coef``)."""
+        return cloning_loss(self.policy.actor, obs, actions, self.std_loss_coef)
 
     def learn(
         self: SelfBC,

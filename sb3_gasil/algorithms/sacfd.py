@@ -41,6 +41,7 @@ from sb3_gasil.adversarial.bc_term import (
     adopt_flat_bc_attributes,
     attach_bc_term,
     fold_flat_bc_args,
+    pretrain_once,
 )
 from sb3_gasil.buffers.replay import DemoMixDictReplayBuffer, DemoMixReplayBuffer, _DemoMixMixin
 from sb3_gasil.common.arguments import check_arguments
@@ -95,6 +96,7 @@ class SACfD(AtomicSaveMixin, SAC):
         self.expert_demos = expert_demos
         self.demo_ratio = demo_ratio
         self.bc_term = BCTermSettings.of(bc_term)
+        self.actor_pretrained = False  # bc_term.pretrain_updates has run (kept in the zip: it runs once)
         if self.bc_term.source != "demos":
             raise ValueError(f"bc_term.source={self.bc_term.source!r}: SACfD's term draws from the demonstrations "
                              "(source='demos'); it has no expert buffer")
@@ -148,6 +150,11 @@ class SACfD(AtomicSaveMixin, SAC):
             raise ValueError("no expert demonstrations: pass expert_demos= (a DemoDataset or a .h5 path) "
                              "or call set_expert_demos()")
         return super().learn(*args, **kwargs)
+
+    def _setup_learn(self, *args: Any, **kwargs: Any) -> Any:
+        setup = super()._setup_learn(*args, **kwargs)
+        pretrain_once(self, self._sample_demo_pairs)  # bc_term.pretrain_updates, once per model
+        return setup
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "expert_demos", "bc_hook"]
