@@ -193,6 +193,27 @@ def test_maniskill_end_flags_cut_at_the_first_success_or_kept_whole(state_demo_f
         load_demos(state_demo_file, success_cut="last")
 
 
+def test_a_success_lost_again_is_cut_at_its_first_step_and_refused_whole(state_demo_file, state_demos):
+    """ManiSkill's replay flags a success at every step where it holds: an episode that starts in success and
+    loses it (PickCube-v1's cube at its goal from the start) has flags that drop again."""
+    t1 = list(state_demos)[1]
+
+    def toggled(group):
+        flags = np.zeros(len(group["actions"]), bool)
+        flags[:3] = True
+        flags[len(flags) - 2:] = True
+        _replace(group, "terminated", lambda a: flags)
+        _replace(group, "success", lambda a: flags)
+
+    _corrupt(state_demo_file, lambda f: toggled(f["traj_1"]))
+    cut = list(load_demos(state_demo_file))[1]
+    assert len(cut) == 1 and cut.is_success and cut.terminated.tolist() == [True]
+    np.testing.assert_array_equal(cut.obs, t1.obs[:2])
+    with pytest.raises(DemoFormatError, match=r"ends before its last step \(at step 0") as err:
+        load_demos(state_demo_file, success_cut="whole")
+    assert err.value.episode == 1
+
+
 def test_an_end_flag_that_does_not_hold_to_the_end_is_still_refused(state_demo_file):
     _corrupt(state_demo_file, lambda f: _replace(f["traj_1"], "terminated", lambda a: np.where(np.arange(len(a)) == 2, True, a)))
     with pytest.raises(DemoFormatError, match="ends before its last step") as err:

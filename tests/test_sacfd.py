@@ -178,3 +178,27 @@ def test_sacfd_with_the_bc_term_fits_the_demos_saves_loads_and_resumes_exactly(s
     bare = SACfD("MlpPolicy", make_env(**SMALL_STATE), learning_starts=0, bc_term=dict(coef=1.0))
     with pytest.raises(ValueError, match="needs the demonstrations"):
         bare._sample_demo_pairs(4)
+
+
+def test_the_target_is_the_minimum_over_a_random_subset_of_the_ensemble(state_demos, tmp_path):
+    """target_q_subset=k: the target critic returns k of its n Q-values, drawn anew at every call (so SB3's TD
+    target is the minimum over k); the online critic returns all n; the setting survives save / load."""
+    env = make_env(**SMALL_STATE)
+    model = SACfD("MlpPolicy", env, expert_demos=state_demos, seed=0, learning_starts=20, batch_size=16,
+                  buffer_size=2000, policy_kwargs=dict(net_arch=[16], n_critics=5, target_q_subset=2))
+    obs = th.as_tensor(np.stack([env.observation_space.sample() for _ in range(4)]))
+    act = th.zeros((4, *env.action_space.shape))
+    with th.no_grad():
+        for i, q_net in enumerate(model.critic_target.q_networks):  # distinguishable target Q-networks: Q_i = i
+            q_net[-1].weight.zero_()
+            q_net[-1].bias.fill_(float(i))
+        assert len(model.critic(obs, act)) == 5
+        drawn = [tuple(int(q[0, 0]) for q in model.critic_target(obs, act)) for _ in range(40)]
+    assert all(len(d) == 2 and len(set(d)) == 2 for d in drawn)
+    assert len({frozenset(d) for d in drawn}) > 3  # drawn afresh, not one fixed pair
+    model.learn(40)
+    model.save(tmp_path / "m.zip")
+    loaded = SACfD.load(tmp_path / "m.zip", env=env, expert_demos=state_demos)
+    assert loaded.policy.target_q_subset == 2 and len(loaded.critic_target(obs, act)) == 2
+    with pytest.raises(ValueError, match=r"target_q_subset: expected None or an int in \[1, n_critics=2\], got 3"):
+        SACfD("MlpPolicy", env, expert_demos=state_demos, policy_kwargs=dict(target_q_subset=3))

@@ -299,13 +299,21 @@ def cut_after_success(actions: np.ndarray, terminated: np.ndarray, truncated: np
                        obs: ObsArray, how: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, ObsArray, int]:
     """ManiSkill's end flags, raised on every step from the first success (or time limit) on, as one last step.
 
+    With ``how="first"`` an episode is cut at its first success also where the flags drop after it (the
+    success was lost again).
+
     Returns the arrays and the number of steps cut.
     """
     steps = len(actions)
     if not terminated.shape == truncated.shape == success.shape == (steps,):
         return actions, terminated, truncated, success, obs, 0  # validate() names the key at fault
     ends = np.flatnonzero(terminated | truncated)
-    if len(ends) == 0 or ends[0] == steps - 1 or not np.all((terminated | truncated)[ends[0]:]):
+    if len(ends) == 0 or ends[0] == steps - 1:
+        return actions, terminated, truncated, success, obs, 0
+    # A success that the episode loses again (a cube placed at the goal from the start, then moved off it) drops
+    # the flags after it; cut at the first success, the flags after it do not matter.
+    lost_success = how == "first" and bool(terminated[ends[0]] and success[ends[0]])
+    if not lost_success and not np.all((terminated | truncated)[ends[0]:]):
         return actions, terminated, truncated, success, obs, 0  # not ManiSkill's flags: validate() judges it
     end = steps
     if how == "first":

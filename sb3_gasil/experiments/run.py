@@ -189,6 +189,7 @@ def run_experiment(
         "env_id": config.env_id, "algo": config.algo, "method": config.method, "seed": seed, "timesteps": total,
         "train_seconds": train_s, "gradient_updates": int(getattr(model, "_n_updates", 0)),
         "heldout_curve": evals[0].curve, "train_curve": evals[1].curve,
+        "heldout_curve_seconds": evals[0].curve_seconds,
         "best_model": None if evals[0].best is None else {
             "path": BEST_MODEL, "num_timesteps": evals[0].best[0], "heldout_success_during_training": evals[0].best[1]},
     }
@@ -210,7 +211,7 @@ def run_experiment(
     tmp = out / (RESULTS + ".partial")
     tmp.write_text(json.dumps(results, indent=1))
     tmp.replace(out / RESULTS)
-    summary = {k: v for k, v in results.items() if not k.endswith(("per_instance", "curve"))}
+    summary = {k: v for k, v in results.items() if not k.endswith(("per_instance", "curve", "curve_seconds"))}
     say(json.dumps(summary, indent=1))
     say(f"model.zip, {RESULTS}, progress.csv, TensorBoard events{' and training.png' if plot else ''} in {out}",
         file=sys.stdout)

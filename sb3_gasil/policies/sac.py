@@ -5,7 +5,9 @@ Importing :mod:`sb3_gasil` registers the alias on SB3's ``SAC`` too, so
 
 ``critic_layer_norm=True`` (a policy keyword of :class:`PointCloudPolicy`, :class:`LayerNormMlpPolicy`
 and :class:`LayerNormMultiInputPolicy`) puts a LayerNorm after every hidden layer of each Q-network,
-as RLPD does; SB3's own critics have no such option.
+as RLPD does; SB3's own critics have no such option. ``target_q_subset=k`` (of :class:`LayerNormMlpPolicy` and
+:class:`LayerNormMultiInputPolicy`) takes the TD target's minimum over ``k`` of the ``n_critics`` target
+Q-networks, drawn afresh at every update, as RLPD and REDQ do with an ensemble; SB3 takes it over all of them.
 """
 
 from __future__ import annotations
@@ -108,19 +110,56 @@ class CriticLayerNormMixin:
         return data
 
 
-class LayerNormMlpPolicy(CriticLayerNormMixin, SACPolicy):
-    """SAC's ``MlpPolicy`` with ``critic_layer_norm`` (default True)."""
+class TargetSubsetMixin:
+    """Adds ``target_q_subset`` to a SAC policy: the target critic answers with that many of its ``n_critics``
+    Q-values, drawn at random at every call, so that SB3's TD target (the minimum over what the target critic
+    returns) is the minimum over a random subset (RLPD's and REDQ's ensemble target). ``None``: all of them.
 
-    def __init__(self, *args: Any, critic_layer_norm: bool = True, **kwargs: Any) -> None:
+    A forward hook on the target critic does it; SB3 calls the target critic for the TD target alone. The draw
+    uses torch's global generator, which SB3 seeds with the model's ``seed``.
+    """
+
+    target_q_subset: Optional[int] = None
+
+    def _init_target_subset(self, target_q_subset: Optional[int], n_critics: int) -> None:
+        if target_q_subset is not None and (isinstance(target_q_subset, bool) or not isinstance(target_q_subset, int)
+                                            or not 1 <= target_q_subset <= n_critics):
+            raise ValueError(f"target_q_subset: expected None or an int in [1, n_critics={n_critics}], "
+                             f"got {target_q_subset!r}")
+        self.target_q_subset = target_q_subset
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        super()._build(lr_schedule)  # type: ignore[misc]
+        if self.target_q_subset is not None:
+            self.critic_target.register_forward_hook(self._random_subset)  # type: ignore[attr-defined]
+
+    def _random_subset(self, module: nn.Module, inputs: Any, output: tuple[th.Tensor, ...]) -> tuple[th.Tensor, ...]:
+        picked = th.randperm(len(output))[: self.target_q_subset]
+        return tuple(output[int(i)] for i in picked)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()  # type: ignore[misc]
+        data["target_q_subset"] = self.target_q_subset
+        return data
+
+
+class LayerNormMlpPolicy(TargetSubsetMixin, CriticLayerNormMixin, SACPolicy):
+    """SAC's ``MlpPolicy`` with ``critic_layer_norm`` (default True) and ``target_q_subset`` (default None)."""
+
+    def __init__(self, *args: Any, critic_layer_norm: bool = True, target_q_subset: Optional[int] = None,
+                 **kwargs: Any) -> None:
         self._init_layer_norm(critic_layer_norm)
+        self._init_target_subset(target_q_subset, kwargs.get("n_critics", 2))
         super().__init__(*args, **kwargs)
 
 
-class LayerNormMultiInputPolicy(CriticLayerNormMixin, MultiInputPolicy):
-    """SAC's ``MultiInputPolicy`` with ``critic_layer_norm`` (default True)."""
+class LayerNormMultiInputPolicy(TargetSubsetMixin, CriticLayerNormMixin, MultiInputPolicy):
+    """SAC's ``MultiInputPolicy`` with ``critic_layer_norm`` (default True) and ``target_q_subset`` (default None)."""
 
-    def __init__(self, *args: Any, critic_layer_norm: bool = True, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, critic_layer_norm: bool = True, target_q_subset: Optional[int] = None,
+                 **kwargs: Any) -> None:
         self._init_layer_norm(critic_layer_norm)
+        self._init_target_subset(target_q_subset, kwargs.get("n_critics", 2))
         super().__init__(*args, **kwargs)
 
 
