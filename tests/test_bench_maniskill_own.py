@@ -17,7 +17,7 @@ def study(tmp_path_factory):
     root = tmp_path_factory.mktemp("maniskill_own")
     demos = maniskill_own.make_demos("PushCube-v1", 2, root / "demos")
     runs = {row: maniskill_own.run_one("PushCube-v1", row, 0, root / "out", demos, steps=300, extra=TINY, episodes=1,
-                                       check_episodes=1)
+                                       check_episodes=1, diagnostics=True)
             for row in ("BC", "I", "RLPD")}
     return root, demos, runs
 
@@ -39,6 +39,8 @@ def test_each_row_trains_with_its_settings_and_is_evaluated(study):
         assert runs[row]["env_steps"] == 300 and runs[row]["updates"] > 0
         assert runs[row]["final_episodes"] == 1 and runs[row]["curve"] and "best_det" in runs[row]
         assert "ent_coef" in runs[row] and "critic_loss" in runs[row] and "rollout" in runs[row]
+    assert runs["I"]["diagnostics"] and not runs["RLPD"]["diagnostics"]  # diag/* is GAILSAC's
+    assert set(runs["I"]["entropy_squash"]) == {"0", "1", "2", "3"}
     for s in runs.values():
         assert 0.0 <= s["final_det"] <= 1.0 and 0.0 <= s["final_stoch"] <= 1.0
     from sb3_gasil.algorithms.sacfd import SACfD

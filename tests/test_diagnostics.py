@@ -48,3 +48,29 @@ def test_diagnostics_are_logged_and_leave_training_as_it_was(state_demos):
     assert finished and all(0.0 <= s["diag/ep_success"] <= 1.0 for s in finished)
     assert any(np.isfinite(s.get("diag/ep_reward_failed", np.nan)) for s in finished)
     assert any(0.0 <= s.get("diag/failed_final/open_fraction", -1) <= 1.0 for s in finished)
+    assert all(np.isfinite(last[f"diag/entropy/{d}"]) and last[f"diag/entropy_squash/{d}"] <= 0 for d in range(4))
+    np.testing.assert_allclose(last["diag/entropy"], sum(last[f"diag/entropy/{d}"] for d in range(4)), rtol=1e-5)
+    assert last["diag/target_entropy"] == model.target_entropy
+
+
+def test_the_entropy_split_is_sb3s_log_prob_and_sees_the_box_edge(state_demos):
+    """diag/entropy is -log pi of SB3's squashed Gaussian on the same sampled actions; a mean at the box's
+    edge shows as a very negative squashing share in that dimension alone."""
+    from stable_baselines3.common.logger import configure
+
+    model = _model(state_demos)
+    model.set_logger(configure(None, []))
+    cb = AdversarialDiagnosticsCallback(seed=3)
+    cb.init_callback(model)
+    obs = th.as_tensor(np.stack([model.observation_space.sample() for _ in range(256)]))
+    with th.no_grad():
+        model.actor.mu.bias[2] = 12.0  # dimension 2's mean far past tanh's saturation
+        cb._record_entropy(model.actor, obs)
+        values = dict(model.logger.name_to_value)
+        mean, log_std, _ = model.actor.get_action_dist_params(obs)
+        noise = th.randn(mean.shape, generator=th.Generator().manual_seed(3))
+        pre_tanh = mean + log_std.exp() * noise
+        dist = model.actor.action_dist.proba_distribution(mean, log_std)
+        sb3 = dist.log_prob(th.tanh(pre_tanh), pre_tanh)
+    np.testing.assert_allclose(values["diag/entropy"], float(-sb3.mean()), rtol=1e-4)
+    assert values["diag/entropy_squash/2"] < -10 and all(values[f"diag/entropy_squash/{d}"] > -5 for d in (0, 1, 3))

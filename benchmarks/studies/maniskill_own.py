@@ -72,12 +72,12 @@ EPISODES = 50
 CHECK_EPISODES = 10
 
 
-def tag(task: str) -> str:
-    return "maniskill_own_" + task.split("-")[0].lower()
+def tag(task: str, suffix: str = "") -> str:
+    return "maniskill_own_" + task.split("-")[0].lower() + suffix
 
 
-def run_dir(task: str, row: str, seed: int, out: Path) -> Path:
-    return out / "runs" / tag(task) / f"{row.replace('+', '_')}_s{seed}"
+def run_dir(task: str, row: str, seed: int, out: Path, suffix: str = "") -> Path:
+    return out / "runs" / tag(task, suffix) / f"{row.replace('+', '_')}_s{seed}"
 
 
 # --- demos ---------------------------------------------------------------------------------------------------
@@ -169,21 +169,28 @@ def evaluate(config: Any, model: Any, episodes: int = EPISODES) -> dict[str, flo
 
 def run_one(task: str, row: str, seed: int, out: Path, demos: Path, steps: Optional[int] = None,
             extra: Sequence[str] = (), episodes: int = EPISODES, check_episodes: int = CHECK_EPISODES,
-            verbose: int = 0) -> dict[str, Any]:
+            diagnostics: bool = False, tag_suffix: str = "", verbose: int = 0) -> dict[str, Any]:
     """One run, its final and best models evaluated on ``episodes`` episodes; its ``study.json`` (what the report
-    reads) returned."""
+    reads) returned. ``diagnostics``: a GAILSAC run also logs :mod:`sb3_gasil.adversarial.diagnostics`' ``diag/*``
+    (the policy's entropy per action dimension among them) every 2,000 env steps."""
     from sb3_gasil.experiments.run import BEST_MODEL, RESULTS, is_finished, run_experiment
 
-    where = run_dir(task, row, seed, out)
+    where = run_dir(task, row, seed, out, tag_suffix)
     done = where / "study.json"
     if done.is_file():
         return json.loads(done.read_text())
     config = row_config(task, row, steps, extra, episodes, check_episodes)
+    callbacks = []
+    if diagnostics and config.algo == "gailsac":
+        from sb3_gasil.adversarial.diagnostics import AdversarialDiagnosticsCallback
+
+        callbacks.append(AdversarialDiagnosticsCallback(freq=2000, seed=seed))
     if not is_finished(where):
-        run_experiment(config, seed, where, demos=demos, verbose=verbose, outputs=("csv",))
+        run_experiment(config, seed, where, demos=demos, verbose=verbose, outputs=("csv",), callbacks=callbacks)
     results = json.loads((where / RESULTS).read_text())
     study: dict[str, Any] = {
         "task": task, "row": row, "seed": seed, "algo": config.algo, "overrides": [*ROWS[row], *extra],
+        "diagnostics": bool(callbacks), "variant": tag_suffix,
         "demos": str(demos.relative_to(ROOT) if demos.is_relative_to(ROOT) else demos),
         "env_steps": 0 if config.algo == "bc" else int(results["timesteps"]),
         "updates": int(results["gradient_updates"]), "train_seconds": float(results["train_seconds"]),
@@ -202,6 +209,11 @@ def run_one(task: str, row: str, seed: int, out: Path, demos: Path, steps: Optio
         study["rollout"] = rollout_windows(where / "progress.csv")  # holds its peak: last 20% >= 0.8 x best 10k
         study.update({name: fifths(where / "progress.csv", key) for name, key in
                       (("ent_coef", "train/ent_coef"), ("critic_loss", "train/critic_loss"))})
+        if callbacks:
+            n = int(config.make_env("train").action_space.shape[0])
+            study["entropy"] = fifths(where / "progress.csv", "diag/entropy")
+            study["entropy_squash"] = {str(d): fifths(where / "progress.csv", f"diag/entropy_squash/{d}")
+                                       for d in range(n)}
     done.write_text(json.dumps(study, indent=1))
     return study
 
@@ -218,20 +230,24 @@ def fifths(progress_csv: Path, key: str) -> Optional[list[float]]:
 
 
 def run(tasks: Sequence[str], rows: Sequence[str], seeds: Sequence[int], out: Path, demo_dir: Path,
-        episodes: int, steps: Optional[int], extra: Sequence[str] = ()) -> None:
+        episodes: int, steps: Optional[int], extra: Sequence[str] = (), diagnostics: bool = False,
+        tag_suffix: str = "") -> None:
     for task in tasks:
         demos = make_demos(task, episodes, demo_dir)
         for row in rows:
             for seed in seeds:
                 t0 = time.perf_counter()
-                study = run_one(task, row, seed, out, demos, steps, extra)
+                study = run_one(task, row, seed, out, demos, steps, extra, diagnostics=diagnostics,
+                                tag_suffix=tag_suffix)
                 print(f"{task} {row} seed {seed}: final {study['final_det']:.2f} / {study['final_stoch']:.2f}, "
                       f"best {study.get('best_det', float('nan')):.2f} ({time.perf_counter() - t0:.0f} s)", flush=True)
 
 
 # --- report --------------------------------------------------------------------------------------------------
 def finished(out: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("maniskill_own_*/*/study.json"))]
+    """The finished runs of the study's own rows (a ``--tag`` variant's runs are left out)."""
+    runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("maniskill_own_*/*/study.json"))]
+    return [r for r in runs if not r.get("variant")]
 
 
 def summarise(out: Path) -> dict[str, Any]:
@@ -327,6 +343,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
     parser.add_argument("--steps", type=int, default=None, help="env steps per run (default: the config's)")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="more overrides for every run")
     parser.add_argument("--demo-dir", default="demos/maniskill_own", help="where the demos are made and kept")
+    parser.add_argument("--diagnostics", action="store_true", help="GAILSAC runs also log diag/* (entropy per dimension, ...)")
+    parser.add_argument("--tag", default="", help="a suffix of the runs' folder (maniskill_own_<task><tag>): a variant's runs")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     out, demo_dir = Path(args.out), Path(args.demo_dir)
@@ -334,7 +352,8 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         for task in args.tasks:
             print(make_demos(task, args.episodes, demo_dir))
     elif args.command == "run":
-        run(args.tasks, args.rows, args.seeds, out, demo_dir, args.episodes, args.steps, args.set)
+        run(args.tasks, args.rows, args.seeds, out, demo_dir, args.episodes, args.steps, args.set, args.diagnostics,
+            args.tag)
     else:
         report(out)
 

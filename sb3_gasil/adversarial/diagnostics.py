@@ -9,14 +9,20 @@
   policy's: how much of D's verdict rests on that dimension;
 - ``diag/policy_std/<d>``: the policy's standard deviation per action dimension on the demos' states (before
   ``tanh``), and ``diag/bc_mse``: the squared distance of its deterministic action from the demos';
+- ``diag/entropy/<d>`` and ``diag/entropy_squash/<d>``: the policy's entropy per action dimension on its own
+  recent states, as SAC's temperature tuning estimates it (``-log pi`` of a sampled action), and the share of it
+  that the ``tanh`` squashing takes (``E[log(1 - tanh(u)^2)]``, very negative where the mean sits at the box's
+  edge); ``diag/entropy`` their sum beside ``diag/target_entropy``, SAC's target (the temperature rises while the
+  first is below the second);
 - ``diag/demo_share_replay``: the share of SAC's replay that is demonstrations (``prefill_replay_with_demos``),
   which is the share of demos in its uniform batches;
 - per finished episode since the last record: ``diag/ep_success``, ``diag/ep_reward_success`` and
   ``diag/ep_reward_failed`` (D's mean reward along successful and failed episodes), and the last value of each
   ``info_keys`` entry at the end of failed episodes (``diag/failed_final/<key>``, e.g. how far the drawer was open).
 
-It draws nothing from the model's generators (its demo batch comes from its own seeded generator, the policy is
-queried deterministically), so a run trains exactly as it would without it.
+It draws nothing from the model's generators (its demo batch and the noise of its sampled actions come from its own
+seeded generators, the policy is otherwise queried deterministically), so a run trains exactly as it would without
+it.
 """
 
 from __future__ import annotations
@@ -30,6 +36,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_gasil.common.obs import concat_obs, index_obs, stack_obs, to_torch_obs
 from sb3_gasil.common.type_aliases import NpObs
+
+#: the epsilon of SB3's ``TanhBijector.log_prob_correction`` (``log(1 - tanh(u)^2 + eps)``)
+SB3_SQUASH_EPSILON = 1e-6
 
 
 class AdversarialDiagnosticsCallback(BaseCallback):
@@ -55,6 +64,7 @@ class AdversarialDiagnosticsCallback(BaseCallback):
         self._episodes: list[list[tuple[NpObs, np.ndarray]]] = []
         self._finished: list[dict[str, Any]] = []
         self._demo: Optional[tuple[Any, th.Tensor]] = None
+        self._noise = th.Generator().manual_seed(seed)
 
     def _on_training_start(self) -> None:
         scaled = self.model._scaled_demos()  # type: ignore[attr-defined]
@@ -102,6 +112,24 @@ class AdversarialDiagnosticsCallback(BaseCallback):
             return th.cat(q, dim=1).min(dim=1).values
         return q.mean(dim=2).min(dim=1).values  # TQC: (B, critics, quantiles)
 
+    def _record_entropy(self, actor: Any, obs: Any) -> None:
+        """``diag/entropy*`` on ``obs``: ``-log pi(a|s)`` of one sampled action per state, split by dimension."""
+        mean_actions, log_std, _ = actor.get_action_dist_params(obs)
+        if log_std.dim() != 2:  # gSDE: no per-dimension Gaussian to split
+            return
+        noise = th.randn(mean_actions.shape, generator=self._noise).to(mean_actions.device)
+        pre_tanh = mean_actions + log_std.exp() * noise
+        gaussian = -0.5 * noise ** 2 - log_std - 0.5 * float(np.log(2 * np.pi))  # log N(u; mu, sigma)
+        squash = th.log(1 - th.tanh(pre_tanh) ** 2 + SB3_SQUASH_EPSILON)  # SB3's correction, its epsilon
+        entropy = -(gaussian - squash)  # -log pi of the squashed action, per dimension
+        for d in range(entropy.shape[1]):
+            self.logger.record(f"diag/entropy/{d}", float(entropy[:, d].mean()))
+            self.logger.record(f"diag/entropy_squash/{d}", float(squash[:, d].mean()))
+        self.logger.record("diag/entropy", float(entropy.sum(dim=1).mean()))
+        target = getattr(self.model, "target_entropy", None)
+        if target is not None:
+            self.logger.record("diag/target_entropy", float(target))
+
     @th.no_grad()
     def record(self) -> None:
         """Log the measures now (called every ``freq`` env steps)."""
@@ -128,6 +156,7 @@ class AdversarialDiagnosticsCallback(BaseCallback):
             actions = th.as_tensor(np.stack([p[1] for p in self._recent]), device=self.model.device)
             log("diag/q_policy", float(self._min_q(obs, actions).mean()))
             log("diag/reward_policy", float(self._reward(obs, actions).mean()))
+            self._record_entropy(actor, obs)
         actor.set_training_mode(was_training)
         demos_in_replay = getattr(self.model, "prefilled_demo_transitions", 0)
         replay = self.model.replay_buffer  # type: ignore[attr-defined]

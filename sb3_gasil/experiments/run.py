@@ -20,7 +20,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Optional, Sequence, Union
 
 import numpy as np
 
@@ -62,6 +62,7 @@ def run_experiment(
     verbose: int = 1,
     keep_best_model: bool = True,
     demo_cache: Optional[Union[str, Path]] = None,
+    callbacks: Sequence[Any] = (),
 ) -> dict[str, Any]:
     """Train and evaluate one model of ``config`` into ``out``; returns (and writes) its results.
 
@@ -78,6 +79,8 @@ def run_experiment(
         leaves its best model (its held-out success was selected on the held-out instances: optimistic)
     :param demo_cache: a :class:`~sb3_gasil.data.cache.DemoCache` directory for demos recorded on the spot
         (read there when a run recorded the same ones before; see :meth:`ExperimentConfig.record_demos`)
+    :param callbacks: more SB3 callbacks for ``learn`` (after the evaluations'), e.g. an
+        :class:`~sb3_gasil.adversarial.diagnostics.AdversarialDiagnosticsCallback`
     :raises Interrupted: on SIGINT / SIGTERM, after writing a checkpoint
     """
     from stable_baselines3.common.logger import configure
@@ -161,7 +164,7 @@ def run_experiment(
                 "train_seconds": seconds_before + time.time() - t0 - sum(sum(e.seconds) for e in evals)}
 
     run_files = [out / name for name in RUN_FILES]
-    callbacks: list[Any] = list(evals)
+    callbacks = [*evals, *callbacks]  # type: ignore[list-item]
     if checkpoint_freq:
         if config.algo == "bc":
             raise ValueError("checkpoint_freq: BC never steps an env; its runs are short enough to restart")
