@@ -9,7 +9,8 @@ from benchmarks.studies import maniskill_own
 
 pytestmark = pytest.mark.maniskill
 
-TINY = ("learning_starts=64", "batch_size=32", "disc_batch_size=32", "bc.n_updates=40", "eval.freq=150")
+TINY = ("learning_starts=64", "batch_size=32", "disc_batch_size=32", "bc.n_updates=40", "eval.freq=150",
+        "policy_kwargs.net_arch=[32]")
 
 
 @pytest.fixture(scope="module")
