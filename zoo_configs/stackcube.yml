@@ -3,8 +3,8 @@
 # python -m benchmarks.studies.maniskill_own).
 # The env must match the replayed file: obs_mode state, control mode pd_ee_delta_pos (4-D).
 # The planner's episodes succeed after 85-122 steps, past the task's own limit of 50: the env gets 150.
-# ManiSkill's replay kept 49 of 50; one of them is flagged terminated without success before its success
-# and is skipped, named, as it loads (demos.on_bad_episode).
+# ManiSkill's replay kept 49 of 50; one of them runs on past its end flags before it succeeds, and is skipped,
+# named, as it loads (demos.on_bad_episode).
 StackCube-v1:
   env_kwargs:
     obs_mode: state
