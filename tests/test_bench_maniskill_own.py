@@ -61,6 +61,9 @@ def test_a_finished_run_is_not_run_again_and_the_report_has_every_row(study):
     text = (root / "out" / "maniskill_own.md").read_text()
     assert all(f"| PushCube-v1 | {row} | [0] |" in text for row in ("BC", "I", "RLPD"))
     assert (root / "out" / "maniskill_own.png").is_file()
+    learners = text.split("The learners, run by run:")[1]
+    assert "| PushCube-v1 | I | 0 |" in learners and "| PushCube-v1 | RLPD | 0 |" in learners
+    assert "| PushCube-v1 | BC |" not in learners  # no SAC learner to show
 
 
 def test_fifths_are_the_means_of_each_fifth_of_the_logged_rows(tmp_path):

@@ -288,6 +288,28 @@ def table(cells: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _fifths(values: Optional[Sequence[float]]) -> str:
+    return "-" if not values else ", ".join(f"{v:.3g}" for v in values)
+
+
+def learner_table(out: Path) -> str:
+    """Per run of an RL row: the entropy coefficient and the critic's loss over each fifth of the run, whether its
+    rollouts held their peak (last 20% >= 0.8 of the best 10k-step window), and with diagnostics the policy's
+    entropy (SAC's estimate) and the squashing's share of it in each action dimension, over each fifth."""
+    lines = ["| task | row | seed | ent coef (fifths) | critic loss (fifths) | rollout success best 10k / last 20% (holds) "
+             "| entropy (fifths) | squashing's share per dimension, last fifth |", "|---|---|---|---|---|---|---|---|"]
+    for s in finished(out):
+        if s["algo"] == "bc":
+            continue
+        roll = s.get("rollout") or {}
+        held = f"{roll['best_10k']:.2f} / {roll['last_20']:.2f} ({'yes' if roll['holds'] else 'no'})" if roll else "-"
+        squash = s.get("entropy_squash") or {}
+        last = ", ".join(f"{d}: {v[-1]:.3g}" for d, v in squash.items() if v) or "-"
+        lines.append(f"| {s['task']} | {s['row']} | {s['seed']} | {_fifths(s.get('ent_coef'))} | "
+                     f"{_fifths(s.get('critic_loss'))} | {held} | {_fifths(s.get('entropy'))} | {last} |")
+    return "\n".join(lines)
+
+
 def plot(cells: dict[str, Any], path: Path) -> Optional[Path]:
     """Per task: success of the training's checks against env steps, and against training seconds."""
     tasks = [t for t in TASKS if t in cells]
@@ -324,7 +346,8 @@ def report(out: Path) -> dict[str, Any]:
     cells = summarise(out)
     text = (f"Final model and best model of the training's checks, {EPISODES} held-out episodes each (seeds 10,000 "
             f"on), mean +- sd over seeds; checks during training {CHECK_EPISODES} episodes each. RLPD row: "
-            f"{RLPD_UTD} gradient steps per env step.\n\n" + table(cells) + "\n")
+            f"{RLPD_UTD} gradient steps per env step.\n\n" + table(cells) + "\n\nThe learners, run by run:\n\n"
+            + learner_table(out) + "\n")
     png = plot(cells, out / "maniskill_own.png")
     compact = {task: {row: {k: v for k, v in cell.items() if k != "runs"} for row, cell in rows.items()}
                for task, rows in cells.items()}
