@@ -139,3 +139,29 @@ def test_demo_actions_at_the_box_edge_are_warned_about_by_dimension(state_demos,
     with pytest.warns(EdgeActionWarning, match=r"drawer\.h5: action dimension 3 "):
         GAILSAC("MlpPolicy", DummyVecEnv([lambda: make_env(**SMALL_STATE)]), expert_demos=str(path), buffer_size=100,
                 expert_buffer_size=1000)
+
+
+def test_demo_actions_clipped_inside_the_box_reach_every_buffer_and_silence_the_warning(state_demos, tmp_path):
+    """demo_action_limit: B_E, the replay buffer's demos and the BC term's pairs hold the clipped actions; the
+    setting survives save / load; a value outside (0, 1] is refused."""
+    import warnings
+
+    from sb3_gasil.common.guards import EdgeActionWarning
+
+    venv = DummyVecEnv([lambda: make_env(**SMALL_STATE)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", EdgeActionWarning)
+        model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, buffer_size=2000, expert_buffer_size=2000,
+                        prefill_replay_with_demos=True, demo_action_limit=0.9, bc_term={"coef": 1.0}, seed=0)
+    n = model.prefilled_demo_transitions
+    replay = model.replay_buffer.actions[: n // model.n_envs].reshape(-1, model.action_space.shape[0])
+    expert = model.adversary.expert_buffer.sample(256).actions.numpy()
+    term = model.bc_hook.sample(256).actions.numpy()
+    for actions in (replay, expert, term):
+        assert np.abs(actions).max() == pytest.approx(0.9)
+    model.save(tmp_path / "m.zip")
+    assert GAILSAC.load(tmp_path / "m.zip", env=venv, expert_demos=state_demos).demo_action_limit == 0.9
+    for bad in (0.0, 1.5, True):
+        with pytest.raises(ValueError, match=r"demo_action_limit: expected (None or a number in \(0, 1\]|float or None)"):
+            GAILSAC("MlpPolicy", venv, expert_demos=state_demos, buffer_size=100, expert_buffer_size=1000,
+                    demo_action_limit=bad)

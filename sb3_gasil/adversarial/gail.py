@@ -66,7 +66,13 @@ from sb3_gasil.common.guards import (
 )
 from sb3_gasil.common.obs import index_obs, stack_obs
 from sb3_gasil.common.spaces import is_pointcloud_space
-from sb3_gasil.data.demos import DemoDataset, demos_for, scale_demo_actions, trajectories_to_transitions
+from sb3_gasil.data.demos import (
+    DemoDataset,
+    clip_demo_actions,
+    demos_for,
+    scale_demo_actions,
+    trajectories_to_transitions,
+)
 from sb3_gasil.policies.torch_layers import ProgressiveHead
 
 DemoSource = Union[DemoDataset, str, pathlib.Path, None]
@@ -174,6 +180,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         amp: Optional[str] = None,
         compile: bool = False,
         bc_term: BCTermArg = None,
+        demo_action_limit: Optional[float] = None,
     ) -> None:
         self.expert_demos = expert_demos
         self.bc_term = BCTermSettings.of(bc_term)
@@ -185,6 +192,11 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         if not isinstance(compile, bool):
             raise TypeError(f"compile: expected True or False, got {compile!r}")
         self.compile = compile
+        if demo_action_limit is not None and (isinstance(demo_action_limit, bool)
+                                              or not isinstance(demo_action_limit, (int, float))
+                                              or not 0.0 < demo_action_limit <= 1.0):
+            raise ValueError(f"demo_action_limit: expected None or a number in (0, 1], got {demo_action_limit!r}")
+        self.demo_action_limit = None if demo_action_limit is None else float(demo_action_limit)
         parse_disc_train_freq(disc_train_freq)
         for name, size in (("expert_buffer_size", expert_buffer_size), ("slot_capacity", slot_capacity)):
             if size != AUTO and (isinstance(size, str) or int(size) < 1):
@@ -357,11 +369,14 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self.replay_buffer.nan_policy = self.nan_policy  # type: ignore[union-attr]
 
     def _scaled_demos(self) -> Optional[DemoDataset]:
-        """The demonstrations with actions in the policy's [-1, 1] scale, as the buffers hold them."""
+        """The demonstrations with actions in the policy's [-1, 1] scale (clipped to ``demo_action_limit``), as the
+        buffers, D and the BC term see them."""
         demos = self.expert_demos
         if demos is None or not isinstance(demos, DemoDataset):
             return None
-        return scale_demo_actions(demos, self.action_space)  # type: ignore[arg-type]
+        scaled = scale_demo_actions(demos, self.action_space)  # type: ignore[arg-type]
+        limit = getattr(self, "demo_action_limit", None)  # a model saved before the setting existed has none
+        return scaled if limit is None else clip_demo_actions(scaled, limit)
 
     def _prefill_replay(self, demos: DemoDataset) -> None:
         """Add every demo transition to SAC's replay buffer (as the authors' public code does).
@@ -591,6 +606,11 @@ ADVERSARIAL_PARAMS_DOC = """
     :param compile: ``torch.compile`` the actor's extractor and latent MLP, the critics and the discriminator's
         parts, in place (parameters and ``state_dict`` keys unchanged, so saving and loading are too; a loaded
         model compiles again); the first updates pay for compiling (see :mod:`sb3_gasil.common.compiled`)
+    :param demo_action_limit: clip the demonstrations' actions, in the policy's [-1, 1] scale, to
+        ``[-limit, limit]`` before the buffers, D and the BC term see them (``None``: as recorded). An expert action
+        at the box's edge (a gripper commanded at exactly -1) has no finite pre-image under the policy's ``tanh``:
+        D can tell the policy apart by it alone, and a policy held there has a squashed entropy far below SAC's
+        target in that dimension, which SAC's temperature then makes up for with noise in the others
     :param bc_term: a behaviour-cloning term in the actor's loss (GAIL augmented with BC,
         :mod:`sb3_gasil.adversarial.bc_term`): a mapping of
         :class:`~sb3_gasil.adversarial.bc_term.BCTermSettings`' fields (``{"coef": 300, "encoder_coef": 300}``)

@@ -238,6 +238,18 @@ def scale_demo_actions(demos: DemoDataset, action_space: gym.spaces.Box) -> Demo
     return DemoDataset(scaled, source=demos.source)
 
 
+def clip_demo_actions(demos: DemoDataset, limit: float) -> DemoDataset:
+    """The demonstrations with actions (already in the policy's [-1, 1] scale) clipped to ``[-limit, limit]``."""
+    if not 0.0 < limit <= 1.0:
+        raise ValueError(f"limit: expected a number in (0, 1], got {limit!r}")
+    clipped = [
+        Trajectory(t.obs, np.clip(t.actions, -limit, limit).astype(np.float32), t.terminated, t.truncated, t.success,
+                   t.instance_id, t.episode_id, t.extra)
+        for t in demos
+    ]
+    return DemoDataset(clipped, source=demos.source)
+
+
 def _json_path(h5_path: Path) -> Path:
     return h5_path.with_suffix(".json")
 
