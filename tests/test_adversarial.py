@@ -49,3 +49,57 @@ def test_the_discriminator_rests_in_eval_mode_and_relabels_alike_in_either_mode(
     assert th.allclose(trainer.reward(obs, act), resting, atol=1e-6) and disc.training
     trainer.train()
     assert not disc.training and trainer.disc_updates_done == 2
+
+
+def _separable(seed, n=200):
+    """Expert and generated pairs that D can tell apart (shifted observations)."""
+    obs_space, act_space = spaces.Box(-5, 5, (6,)), spaces.Box(-1, 1, (2,))
+    rng = np.random.default_rng(seed)
+    expert = ExpertBuffer(obs_space, act_space, 1000, seed=0)
+    expert.add((rng.normal(size=(n, 6)) + 1.0).astype(np.float32), rng.uniform(-1, 1, (n, 2)).astype(np.float32), 0)
+    generated = GeneratedBuffer(obs_space, act_space, 1000, seed=0)
+    return obs_space, act_space, expert, generated, rng
+
+
+def test_the_r1_penalty_is_the_mean_squared_input_gradient_and_keeps_d_flatter():
+    obs_space, act_space, expert, generated, rng = _separable(2)
+    th.manual_seed(0)
+    disc = Discriminator(obs_space, act_space, width=16, mlp_hidden=(32,), flat_tokens=2)
+    trainer = DiscriminatorTrainer(disc, expert, generated, batch_size=64, grad_penalty=10.0)
+    obs = th.as_tensor(rng.normal(size=(5, 6)), dtype=th.float32).requires_grad_()
+    act = th.zeros(5, 2, requires_grad=True)
+    g_obs, g_act = th.autograd.grad(disc(obs, act).sum(), [obs, act])
+    expected = (g_obs.pow(2).sum(1) + g_act.pow(2).sum(1)).mean()
+    th.testing.assert_close(trainer._r1_penalty(obs.detach(), act.detach()), expected)
+    gaps = {}
+    for gamma in (0.0, 10.0):
+        th.manual_seed(0)
+        disc = Discriminator(obs_space, act_space, width=16, mlp_hidden=(32,), flat_tokens=2)
+        trainer = DiscriminatorTrainer(disc, expert, generated, batch_size=64, n_updates=50, grad_penalty=gamma)
+        for _ in range(4):
+            trainer.generated_buffer.add((rng.normal(size=(200, 6)) - 1.0).astype(np.float32),
+                                         rng.uniform(-1, 1, (200, 2)).astype(np.float32))
+            stats = trainer.train()
+        assert ("disc/grad_penalty" in stats) == bool(gamma)
+        with th.no_grad():
+            e = disc(th.as_tensor(rng.normal(size=(500, 6)) + 1.0, dtype=th.float32), th.zeros(500, 2))
+            g = disc(th.as_tensor(rng.normal(size=(500, 6)) - 1.0, dtype=th.float32), th.zeros(500, 2))
+        gaps[gamma] = float(g.mean() - e.mean())  # generated logits are high
+    assert 0 < gaps[10.0] < 0.5 * gaps[0.0], gaps  # still told apart, far less confidently
+    with pytest.raises(ValueError, match="grad_penalty: expected a number >= 0"):
+        DiscriminatorTrainer(disc, expert, generated, grad_penalty=-1.0)
+
+
+def test_gailsac_takes_the_penalty_on_point_clouds_and_logs_it(cloud_demos):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_gasil import GAILSAC, METHODS
+
+    from .conftest import SMALL_CLOUD, TINY_DISC, TINY_EXTRACTOR, make_env
+
+    venv = DummyVecEnv([lambda: make_env(**SMALL_CLOUD) for _ in range(2)])
+    model = GAILSAC("PointCloudPolicy", venv, expert_demos=cloud_demos, seed=0, **METHODS["I"], learning_starts=32,
+                    batch_size=16, disc_batch_size=16, buffer_size=2000, expert_buffer_size=2000, disc_kwargs=TINY_DISC,
+                    policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[16]), disc_grad_penalty=10.0)
+    model.learn(64)
+    assert model.adversary.grad_penalty == 10.0 and model.logger.name_to_value["disc/grad_penalty"] > 0

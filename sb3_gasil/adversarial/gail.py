@@ -160,6 +160,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         disc_batch_size: int = 1024,
         disc_learning_rate: float = 5e-4,
         disc_weight_decay: float = 0.0,
+        disc_grad_penalty: float = 0.0,
         disc_kwargs: Optional[dict[str, Any]] = None,
         disc_reward_form: str = "neg_log_d",
         env_reward_coef: float = 0.0,
@@ -212,6 +213,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self.disc_batch_size = disc_batch_size
         self.disc_learning_rate = disc_learning_rate
         self.disc_weight_decay = disc_weight_decay
+        self.disc_grad_penalty = disc_grad_penalty
         self.disc_kwargs = dict(disc_kwargs or {})
         self.env_reward_coef = env_reward_coef
         self.disc_reward_form = disc_reward_form
@@ -319,6 +321,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             generated,
             learning_rate=self.disc_learning_rate,
             weight_decay=self.disc_weight_decay,
+            grad_penalty=getattr(self, "disc_grad_penalty", 0.0),  # a model saved before the setting had none
             batch_size=self.disc_batch_size,
             n_updates=self.n_disc_updates,
             env_reward_coef=self.env_reward_coef,
@@ -577,6 +580,8 @@ ADVERSARIAL_PARAMS_DOC = """
     :param disc_batch_size: samples per side per discriminator update (paper: 1024)
     :param disc_learning_rate: discriminator learning rate (paper: 5e-4)
     :param disc_weight_decay: Adam weight decay of the discriminator
+    :param disc_grad_penalty: weight of D's R1 gradient penalty on the expert batch (0: none; DAC-style
+        off-policy GAIL uses 10); see :class:`~sb3_gasil.adversarial.trainer.DiscriminatorTrainer`
     :param disc_kwargs: keyword arguments of :class:`~sb3_gasil.adversarial.discriminator.Discriminator`
     :param disc_reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` (``-logit``, AIRL)
         or ``"log_one_minus_d"``; see :mod:`sb3_gasil.adversarial.discriminator`

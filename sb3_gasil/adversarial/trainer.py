@@ -22,6 +22,7 @@ from sb3_gasil.buffers.expert import AnyExpertBuffer, GeneratedBuffer
 from sb3_gasil.buffers.storage import SELF_SOURCE
 from sb3_gasil.common.guards import NonFiniteError, check_nan_policy, first_nonfinite_parameter
 from sb3_gasil.common.type_aliases import NpObs, TensorObs
+from sb3_gasil.policies.torch_layers import twice_differentiable
 
 
 class DiscriminatorTrainer:
@@ -38,6 +39,9 @@ class DiscriminatorTrainer:
     :param schedule: sets the discriminator's alpha (progressive growing); ``None`` keeps alpha at 0
     :param reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` or ``"log_one_minus_d"``
         (see :mod:`sb3_gasil.adversarial.discriminator`)
+    :param grad_penalty: weight ``gamma`` of the R1 penalty ``gamma / 2 * E[|grad D|^2]`` on the expert batch (the
+        gradient of D's logit with respect to its floating-point inputs, observations and actions; 0: none). It
+        keeps D from growing arbitrarily sharp about the demos, and so its reward from growing without bound
     """
 
     def __init__(
@@ -53,8 +57,12 @@ class DiscriminatorTrainer:
         schedule: Optional[ProgressiveSchedule] = None,
         reward_form: str = "neg_log_d",
         nan_policy: str = "raise",
+        grad_penalty: float = 0.0,
     ) -> None:
         self.nan_policy = check_nan_policy(nan_policy)
+        if isinstance(grad_penalty, bool) or not isinstance(grad_penalty, (int, float)) or not grad_penalty >= 0:
+            raise ValueError(f"grad_penalty: expected a number >= 0, got {grad_penalty!r}")
+        self.grad_penalty = float(grad_penalty)
         #: D updates not applied because their loss was not finite (nan_policy="skip")
         self.nonfinite_batches = 0
         if reward_form not in REWARD_FORMS:
@@ -127,7 +135,7 @@ class DiscriminatorTrainer:
         if len(self.generated_buffer) == 0:
             raise RuntimeError("the generated buffer is empty: observe() rollouts before train()")
         self.discriminator.train()
-        losses, acc_e, acc_g, rew_g = [], [], [], []
+        losses, acc_e, acc_g, rew_g, penalties = [], [], [], [], []
         # Accuracy on the demonstrations and on the pushed successes, apart: does D still know the demos?
         correct_by_source = {"demo": [0, 0], "self": [0, 0]}
         for _ in range(self.n_updates):
@@ -143,6 +151,10 @@ class DiscriminatorTrainer:
                 logits_e = self.discriminator(expert.observations, expert.actions)
                 logits_g = self.discriminator(generated.observations, generated.actions)
                 loss = Discriminator.loss(logits_e, logits_g)
+            if self.grad_penalty:
+                penalty = self._r1_penalty(expert.observations, expert.actions)
+                loss = loss + 0.5 * self.grad_penalty * penalty
+                penalties.append(float(penalty.detach()))
             if not th.isfinite(loss):
                 if self.nan_policy == "skip":
                     self.nonfinite_batches += 1
@@ -178,6 +190,8 @@ class DiscriminatorTrainer:
             "disc/expert_reward": float(np.mean(rew_g)) if rew_g else float("nan"),
             "disc/alpha": self.alpha,
         }
+        if penalties:
+            stats["disc/grad_penalty"] = float(np.mean(penalties))
         for name, (right, seen) in correct_by_source.items():
             if seen:
                 stats[f"disc/acc_expert_{name}"] = right / seen
@@ -186,6 +200,20 @@ class DiscriminatorTrainer:
                 logger.record(key, value)
             logger.record("disc/updates", self.disc_updates_done, exclude="tensorboard")
         return stats
+
+    def _r1_penalty(self, observations: TensorObs, actions: th.Tensor) -> th.Tensor:
+        """``E[|grad D|^2]`` on a batch: the squared norm of the gradient of D's logit with respect to its
+        floating-point inputs (integer and boolean parts, such as point masks, have none), summed per sample."""
+        items = observations.items() if isinstance(observations, dict) else [("", observations)]
+        leaves = {k: (v.detach().float().requires_grad_() if v.is_floating_point() else v) for k, v in items}
+        obs = leaves if isinstance(observations, dict) else leaves[""]
+        acts = actions.detach().float().requires_grad_()
+        inputs = [v for v in leaves.values() if v.requires_grad] + [acts]
+        with twice_differentiable():  # the point clouds' fast PointNet backward cannot be differentiated again
+            logits = self.discriminator(obs, acts)
+        grads = th.autograd.grad(logits.sum(), inputs, create_graph=True, allow_unused=True)
+        per_sample = sum(g.pow(2).reshape(len(g), -1).sum(dim=1) for g in grads if g is not None)
+        return per_sample.mean()  # type: ignore[union-attr]
 
     # --- checkpoints ----------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

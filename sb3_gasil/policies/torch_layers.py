@@ -27,6 +27,9 @@ masked max), and the tests hold the two equal.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+from collections.abc import Iterator
 from typing import Optional, Sequence, cast
 
 import torch as th
@@ -96,6 +99,20 @@ def _last_hidden(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor |
     return a, acts
 
 
+_TWICE: contextvars.ContextVar[bool] = contextvars.ContextVar("pointnet_twice_differentiable", default=False)
+
+
+@contextlib.contextmanager
+def twice_differentiable() -> Iterator[None]:
+    """Within it, a :class:`PointNet`'s pooling runs on autograd's own graph instead of :class:`_PointNetMax`'s
+    arg-max backward, so that a gradient of a gradient can be taken (a discriminator's gradient penalty)."""
+    token = _TWICE.set(True)
+    try:
+        yield
+    finally:
+        _TWICE.reset(token)
+
+
 class _PointNetMax(th.autograd.Function):
     """A PointNet on rows of points, max-pooled per sample, with a backward on the arg-max rows only.
 
@@ -149,9 +166,11 @@ class _PointNetMax(th.autograd.Function):
 
 
 def _pointnet_max(x: th.Tensor, term: Optional[th.Tensor], of_sample: th.Tensor | int, layout: th.Tensor | int,
-                  weights: Sequence[th.Tensor], biases: Sequence[th.Tensor], want_rows: bool) -> tuple[th.Tensor, Optional[th.Tensor]]:
-    """Per-sample max of a PointNet's features ``(B, width)``, and (``want_rows``) the arg-max rows ``(B, width)``."""
-    h, _ = _last_hidden(x, term, of_sample, weights, biases, keep=False)
+                  weights: Sequence[th.Tensor], biases: Sequence[th.Tensor], want_rows: bool,
+                  keep: bool = False) -> tuple[th.Tensor, Optional[th.Tensor]]:
+    """Per-sample max of a PointNet's features ``(B, width)``, and (``want_rows``) the arg-max rows ``(B, width)``;
+    ``keep``: the activations out of place (autograd's own backward through them)."""
+    h, _ = _last_hidden(x, term, of_sample, weights, biases, keep=keep)
     feats = h.mm(weights[-1].t())
     if isinstance(layout, int):
         laid_out = feats.view(-1, layout, feats.shape[-1])
@@ -208,6 +227,9 @@ class PointNet(nn.Module):
         kept and the backward runs on them only.
         """
         params = [p for layer in self.layers() for p in (layer.weight, layer.bias)]
+        if _TWICE.get():  # autograd's own graph: differentiable twice, at the full cost
+            return _pointnet_max(points, sample_term, of_sample, layout, params[0::2], params[1::2], want_rows=False,
+                                 keep=True)[0]
         if th.is_grad_enabled() and (points.requires_grad or any(p.requires_grad for p in params)
                                      or (sample_term is not None and sample_term.requires_grad)):
             return _PointNetMax.apply(points, sample_term, of_sample, layout, *params)
