@@ -217,13 +217,14 @@ def test_a_lin_learning_rate_decays_to_zero_over_training_in_every_algorithm(sta
 
 
 def test_every_shipped_config_resolves_to_the_settings_it_had_before_the_overlays():
-    """Seven configs became overlays (``base:``) of the file they copied; each still gives the same settings (the
-    former flat ``bc_*`` keys of the recorded ones read as the library reads them today, in ``bc_term``)."""
+    """Seven configs became overlays (``base:``) of the file they copied; each config of that time still exists and
+    gives the same settings (the former flat ``bc_*`` keys of the recorded ones read as the library reads them
+    today, in ``bc_term``). Configs added since have no recorded settings to keep."""
     before = json.loads((ROOT / "tests" / "data" / "zoo_configs_before_overlays.json").read_text())
-    for path in SHIPPED_CONFIGS:
-        want = {env_id: ExperimentConfig.from_mapping(env_id, settings, source=path.name).to_dict()[env_id]
-                for env_id, settings in before[path.name].items()}
-        assert ExperimentConfig.from_yaml(path).to_dict() == want, path.name
+    for name, recorded in before.items():
+        want = {env_id: ExperimentConfig.from_mapping(env_id, settings, source=name).to_dict()[env_id]
+                for env_id, settings in recorded.items()}
+        assert ExperimentConfig.from_yaml(config_path(name)).to_dict() == want, name
     overlays = [p.name for p in SHIPPED_CONFIGS if "\nbase: " in "\n" + p.read_text()]
     assert len(overlays) >= 7, overlays
 
