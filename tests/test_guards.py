@@ -133,12 +133,21 @@ def test_demo_actions_at_the_box_edge_are_warned_about_by_dimension(state_demos,
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert warn_edge_actions(actions[:, [0, 2]], "demos.h5") == []
+        # a dimension the discriminator does not see is not warned about
+        assert warn_edge_actions(actions, "demos.h5", dims=[0, 2]) == []
+    with pytest.warns(EdgeActionWarning, match=r"disc_kwargs=\{'action_dims': \[2\]\}"):
+        assert warn_edge_actions(actions, "demos.h5", dims=[1, 2]) == [1]
     # The FastDrawer experts command their gripper at exactly +-1: GAILSAC names the file and the dimension.
     path = tmp_path / "drawer.h5"
     save_demos(state_demos, path)
     with pytest.warns(EdgeActionWarning, match=r"drawer\.h5: action dimension 3 "):
         GAILSAC("MlpPolicy", DummyVecEnv([lambda: make_env(**SMALL_STATE)]), expert_demos=str(path), buffer_size=100,
                 expert_buffer_size=1000)
+    # D blind to the gripper: nothing to warn about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", EdgeActionWarning)
+        GAILSAC("MlpPolicy", DummyVecEnv([lambda: make_env(**SMALL_STATE)]), expert_demos=str(path), buffer_size=100,
+                expert_buffer_size=1000, disc_kwargs={"action_dims": [0, 1]})
 
 
 def test_demo_actions_clipped_inside_the_box_reach_every_buffer_and_silence_the_warning(state_demos, tmp_path):

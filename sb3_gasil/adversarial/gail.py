@@ -270,7 +270,8 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
     def _warn_edge_actions(self) -> None:
         scaled = self._scaled_demos()
         if scaled is not None and len(scaled):
-            warn_edge_actions(np.concatenate([t.actions for t in scaled.trajectories]), scaled.source)
+            warn_edge_actions(np.concatenate([t.actions for t in scaled.trajectories]), scaled.source,
+                              dims=self.disc_kwargs.get("action_dims"))
 
     def _check_memory(self) -> None:
         """The buffers are allocated lazily: refuse them before a page is touched if they cannot fit."""

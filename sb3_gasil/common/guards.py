@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterable, Mapping
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import numpy as np
 import torch as th
@@ -159,7 +159,8 @@ def edge_action_shares(actions: np.ndarray, atol: float = 1e-6) -> np.ndarray:
     return (np.abs(actions) >= 1.0 - atol).mean(axis=0)
 
 
-def warn_edge_actions(actions: np.ndarray, source: str, share: float = EDGE_ACTION_SHARE) -> list[int]:
+def warn_edge_actions(actions: np.ndarray, source: str, share: float = EDGE_ACTION_SHARE,
+                      dims: Optional[Sequence[int]] = None) -> list[int]:
     """Warn about every action dimension at the box's edge in more than ``share`` of the demo steps.
 
     A tanh-squashed policy never emits exactly +-1, so a discriminator can tell it from the expert by such a
@@ -168,16 +169,19 @@ def warn_edge_actions(actions: np.ndarray, source: str, share: float = EDGE_ACTI
 
     :param actions: every demo action, in the policy's [-1, 1] scale
     :param source: where the demos came from (the file), for the message
+    :param dims: the dimensions the discriminator sees (``disc_kwargs["action_dims"]``); the others are not
+        warned about. ``None``: all of them.
     """
     shares = edge_action_shares(actions)
-    flagged = [int(d) for d in np.flatnonzero(shares > share)]
+    seen = range(len(shares)) if dims is None else {int(d) for d in dims}
+    flagged = [int(d) for d in np.flatnonzero(shares > share) if int(d) in seen]
     for d in flagged:
         warnings.warn(
             f"{source}: action dimension {d} is at the edge of the action box (|a| = 1) in {shares[d]:.0%} of the "
             f"{len(actions)} demo steps; a tanh-squashed policy never reaches it, so the discriminator can tell the "
             "policy apart by that dimension alone. Consider recording the expert inside the box, leaving the "
             f"dimension out of what the discriminator sees (disc_kwargs={{'action_dims': "
-            f"{[i for i in range(len(shares)) if shares[i] <= share]}}}), or a behaviour-cloning term (bc_term) "
+            f"{[i for i in seen if shares[i] <= share]}}}), or a behaviour-cloning term (bc_term) "
             "that holds the policy to the demos",
             EdgeActionWarning, stacklevel=3)
     return flagged
