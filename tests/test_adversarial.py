@@ -103,3 +103,61 @@ def test_gailsac_takes_the_penalty_on_point_clouds_and_logs_it(cloud_demos):
                     policy_kwargs=dict(features_extractor_kwargs=TINY_EXTRACTOR, net_arch=[16]), disc_grad_penalty=10.0)
     model.learn(64)
     assert model.adversary.grad_penalty == 10.0 and model.logger.name_to_value["disc/grad_penalty"] > 0
+
+
+def test_the_rms_scale_divides_d_reward_by_its_running_root_mean_square_and_survives_a_state_dict():
+    from sb3_gasil.adversarial.trainer import RMS_MOMENTUM
+
+    obs_space, act_space, expert, generated, rng = _separable(3)
+    th.manual_seed(0)
+    disc = Discriminator(obs_space, act_space, width=16, mlp_hidden=(32,), flat_tokens=2)
+    plain = DiscriminatorTrainer(disc, expert, generated, batch_size=64, reward_form="logit")
+    scaled = DiscriminatorTrainer(disc, expert, generated, batch_size=64, reward_form="logit", reward_scale="rms",
+                                  env_reward_coef=0.5)
+    obs, act = th.as_tensor(rng.normal(size=(32, 6)) * 3, dtype=th.float32), th.zeros(32, 2)
+    env_r = th.ones(32)
+    assert scaled.reward_rms == 1.0  # nothing relabelled yet: the reward as it is
+    th.testing.assert_close(scaled.reward(obs, act, env_r), plain.reward(obs, act) + 0.5)
+    raw = [plain.reward(obs[i:i + 8], act[i:i + 8]) for i in range(0, 32, 8)]
+    for i, r in zip(range(0, 32, 8), raw):
+        out = scaled.relabel(obs[i:i + 8], act[i:i + 8], env_r[i:i + 8])
+    # the bias-corrected exponential average of the batches' mean squared reward
+    weights = [RMS_MOMENTUM * (1 - RMS_MOMENTUM) ** (3 - k) for k in range(4)]
+    expected = np.sqrt(sum(w * float(r.pow(2).mean()) for w, r in zip(weights, raw)) / sum(weights))
+    assert scaled.reward_rms == pytest.approx(expected, rel=1e-5)
+    # D's part divided by the scale, the env term added unscaled; the signs and the order are kept
+    th.testing.assert_close(out, raw[-1] / expected + 0.5)
+    # reward() alone (the diagnostics) leaves the scale where it is
+    scaled.reward(obs, act)
+    assert scaled.reward_rms == pytest.approx(expected, rel=1e-5)
+    again = DiscriminatorTrainer(disc, expert, generated, reward_form="logit", reward_scale="rms")
+    again.load_state_dict(scaled.state_dict())
+    assert again.reward_rms == scaled.reward_rms
+    state = scaled.state_dict()
+    del state["reward_sq"]  # a trainer saved before the scale existed
+    again.load_state_dict(state)
+    assert again.reward_rms == 1.0
+    with pytest.raises(ValueError, match="reward_scale: expected one of"):
+        DiscriminatorTrainer(disc, expert, generated, reward_scale="std")
+
+
+def test_gailsac_scales_the_critic_targets_and_logs_the_scale(state_demos):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from sb3_gasil import GAILSAC, METHODS
+
+    from .conftest import SMALL_STATE, make_env
+
+    venv = DummyVecEnv([lambda: make_env(**SMALL_STATE)])
+    model = GAILSAC("MlpPolicy", venv, expert_demos=state_demos, seed=0, **METHODS["I"], learning_starts=32,
+                    batch_size=16, disc_batch_size=16, buffer_size=2000, expert_buffer_size=2000,
+                    policy_kwargs=dict(net_arch=[16]), disc_reward_form="logit", disc_reward_scale="rms")
+    assert model.replay_buffer.reward_fn == model.adversary.relabel
+    model.learn(96)
+    rms = model.adversary.reward_rms
+    assert rms != 1.0 and model.logger.name_to_value["disc/reward_rms"] > 0
+    batch = model.replay_buffer.sample(64)
+    raw = model.adversary.discriminator.reward(batch.observations, batch.actions, "logit")
+    th.testing.assert_close(batch.rewards, raw / model.adversary.reward_rms)
+    with pytest.raises(ValueError, match="disc_reward_scale: expected one of"):
+        GAILSAC("MlpPolicy", venv, expert_demos=state_demos, disc_reward_scale="batch")

@@ -45,7 +45,7 @@ from sb3_gasil.adversarial.bc_term import (
 from sb3_gasil.adversarial.discriminator import Discriminator
 from sb3_gasil.adversarial.schedules import ProgressiveSchedule
 from sb3_gasil.adversarial.self_imitation import SelfImitationCallback
-from sb3_gasil.adversarial.trainer import DiscriminatorTrainer
+from sb3_gasil.adversarial.trainer import REWARD_SCALES, DiscriminatorTrainer
 from sb3_gasil.buffers.expert import AnyExpertBuffer, ExpertBuffer, GeneratedBuffer, InstanceBalancedExpertBuffer
 from sb3_gasil.buffers.replay import (
     GAILCompactDictReplayBuffer,
@@ -163,6 +163,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         disc_grad_penalty: float = 0.0,
         disc_kwargs: Optional[dict[str, Any]] = None,
         disc_reward_form: str = "neg_log_d",
+        disc_reward_scale: str = "none",
         env_reward_coef: float = 0.0,
         prefill_replay_with_demos: bool = False,
         generated_buffer_size: int = 100_000,
@@ -217,6 +218,9 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         self.disc_kwargs = dict(disc_kwargs or {})
         self.env_reward_coef = env_reward_coef
         self.disc_reward_form = disc_reward_form
+        if disc_reward_scale not in REWARD_SCALES:
+            raise ValueError(f"disc_reward_scale: expected one of {REWARD_SCALES}, got {disc_reward_scale!r}")
+        self.disc_reward_scale = disc_reward_scale
         self.prefill_replay_with_demos = prefill_replay_with_demos
         self.generated_buffer_size = generated_buffer_size
         self.progressive_discriminator = progressive_discriminator
@@ -329,6 +333,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
             schedule=schedule,
             reward_form=self.disc_reward_form,
             nan_policy=self.nan_policy,
+            reward_scale=getattr(self, "disc_reward_scale", "none"),  # a model saved before the setting had none
         )
         self._attach_reward()
         self.self_imitation_callback: Optional[SelfImitationCallback] = (
@@ -369,7 +374,7 @@ class AdversarialImitationMixin(AtomicSaveMixin, _AlgorithmBase):
         return sample
 
     def _attach_reward(self) -> None:
-        self.replay_buffer.reward_fn = self.adversary.reward  # type: ignore[union-attr]
+        self.replay_buffer.reward_fn = self.adversary.relabel  # type: ignore[union-attr]
         self.replay_buffer.nan_policy = self.nan_policy  # type: ignore[union-attr]
 
     def _scaled_demos(self) -> Optional[DemoDataset]:
@@ -586,6 +591,9 @@ ADVERSARIAL_PARAMS_DOC = """
     :param disc_kwargs: keyword arguments of :class:`~sb3_gasil.adversarial.discriminator.Discriminator`
     :param disc_reward_form: ``"neg_log_d"`` (the paper's ``-log D``), ``"logit"`` (``-logit``, AIRL)
         or ``"log_one_minus_d"``; see :mod:`sb3_gasil.adversarial.discriminator`
+    :param disc_reward_scale: ``"none"``, or ``"rms"``: D's reward divided by its running root mean square over
+        the relabelled replay batches, so the critic's targets keep one scale however sharp D grows (logged as
+        ``disc/reward_rms``); see :class:`~sb3_gasil.adversarial.trainer.DiscriminatorTrainer`
     :param env_reward_coef: weight of the env reward in the SAC reward (paper's dense variant: 0.5)
     :param prefill_replay_with_demos: put the demonstrations in the replay buffer before training
     :param generated_buffer_size: most transitions B_G holds between two discriminator phases

@@ -24,6 +24,12 @@ from sb3_gasil.common.guards import NonFiniteError, check_nan_policy, first_nonf
 from sb3_gasil.common.type_aliases import NpObs, TensorObs
 from sb3_gasil.policies.torch_layers import twice_differentiable
 
+#: how the relabelled reward is scaled: ``"none"``, or ``"rms"``: divided by a running root mean square of D's
+#: reward over the replay batches relabelled so far (the env reward term is added after, unscaled)
+REWARD_SCALES = ("none", "rms")
+#: weight of each new replay batch in the running mean of D's squared reward (``reward_scale="rms"``)
+RMS_MOMENTUM = 0.01
+
 
 class DiscriminatorTrainer:
     """Trains D to tell expert from generated (s, a) and turns it into a reward.
@@ -42,6 +48,10 @@ class DiscriminatorTrainer:
     :param grad_penalty: weight ``gamma`` of the R1 penalty ``gamma / 2 * E[|grad D|^2]`` on the expert batch (the
         gradient of D's logit with respect to its floating-point inputs, observations and actions; 0: none). It
         keeps D from growing arbitrarily sharp about the demos, and so its reward from growing without bound
+    :param reward_scale: one of :data:`REWARD_SCALES`. ``"rms"`` divides D's reward by a running root mean square of
+        it (updated by :meth:`relabel`, an exponential average over replay batches with weight
+        :data:`RMS_MOMENTUM`), so that the critic's targets keep one scale while D grows sharper; the sign and
+        the order of the rewards are kept (nothing is subtracted), so an episode's end pays as before
     """
 
     def __init__(
@@ -58,8 +68,15 @@ class DiscriminatorTrainer:
         reward_form: str = "neg_log_d",
         nan_policy: str = "raise",
         grad_penalty: float = 0.0,
+        reward_scale: str = "none",
     ) -> None:
         self.nan_policy = check_nan_policy(nan_policy)
+        if reward_scale not in REWARD_SCALES:
+            raise ValueError(f"reward_scale: expected one of {REWARD_SCALES}, got {reward_scale!r}")
+        self.reward_scale = reward_scale
+        #: running mean of D's squared reward over the relabelled batches, bias-corrected by its total weight
+        self._reward_sq_sum = 0.0
+        self._reward_sq_weight = 0.0
         if isinstance(grad_penalty, bool) or not isinstance(grad_penalty, (int, float)) or not grad_penalty >= 0:
             raise ValueError(f"grad_penalty: expected a number >= 0, got {grad_penalty!r}")
         self.grad_penalty = float(grad_penalty)
@@ -92,15 +109,40 @@ class DiscriminatorTrainer:
         self.generated_buffer.add(obs, actions)
 
     # --- reward -------------------------------------------------------------------
+    @property
+    def reward_rms(self) -> float:
+        """The running root mean square of D's reward that ``reward_scale="rms"`` divides by (1.0 before any
+        batch was relabelled)."""
+        if self._reward_sq_weight == 0.0:
+            return 1.0
+        return max(float(np.sqrt(self._reward_sq_sum / self._reward_sq_weight)), 1e-8)
+
     @th.no_grad()
-    def reward(self, obs: TensorObs, actions: th.Tensor, env_rewards: Optional[th.Tensor] = None) -> th.Tensor:
-        """``-log D(s, a) (+ env_reward_coef * r_env)``, shape ``(B, 1)``, with the current D."""
+    def relabel(self, obs: TensorObs, actions: th.Tensor, env_rewards: Optional[th.Tensor] = None) -> th.Tensor:
+        """:meth:`reward` for a replay batch the critic learns from: its D rewards first update the running scale
+        (``reward_scale="rms"``)."""
+        return self.reward(obs, actions, env_rewards, update_scale=True)
+
+    @th.no_grad()
+    def reward(self, obs: TensorObs, actions: th.Tensor, env_rewards: Optional[th.Tensor] = None,
+               update_scale: bool = False) -> th.Tensor:
+        """``-log D(s, a) (+ env_reward_coef * r_env)``, shape ``(B, 1)``, with the current D (and the current
+        scale, see ``reward_scale``).
+
+        :param update_scale: let this batch's D rewards update the running scale first (see :meth:`relabel`)
+        """
         was_training = self.discriminator.training
         if was_training:  # D rests in eval mode between its updates: no walk over its modules per batch
             self.discriminator.eval()
         rewards = self.discriminator.reward(obs, actions, self.reward_form)
         if was_training:
             self.discriminator.train()
+        if self.reward_scale == "rms":
+            if update_scale and th.isfinite(rewards).all():
+                self._reward_sq_sum = (1 - RMS_MOMENTUM) * self._reward_sq_sum + RMS_MOMENTUM * float(
+                    rewards.pow(2).mean())
+                self._reward_sq_weight = (1 - RMS_MOMENTUM) * self._reward_sq_weight + RMS_MOMENTUM
+            rewards = rewards / self.reward_rms
         if self.env_reward_coef and env_rewards is not None:
             rewards = rewards + self.env_reward_coef * env_rewards.reshape(rewards.shape)
         if not th.isfinite(rewards).all():
@@ -192,6 +234,8 @@ class DiscriminatorTrainer:
         }
         if penalties:
             stats["disc/grad_penalty"] = float(np.mean(penalties))
+        if self.reward_scale != "none":
+            stats["disc/reward_rms"] = self.reward_rms
         for name, (right, seen) in correct_by_source.items():
             if seen:
                 stats[f"disc/acc_expert_{name}"] = right / seen
@@ -223,6 +267,7 @@ class DiscriminatorTrainer:
             "optimizer": self.optimizer.state_dict(),
             "disc_updates_done": self.disc_updates_done,
             "alpha": self.alpha,
+            "reward_sq": (self._reward_sq_sum, self._reward_sq_weight),
         }
 
     def load_state_dict(self, state: dict[str, Any], strict: bool = True) -> None:
@@ -231,6 +276,8 @@ class DiscriminatorTrainer:
         self.disc_updates_done = int(state["disc_updates_done"])
         self.alpha = float(state["alpha"])
         self.discriminator.set_alpha(self.alpha)
+        # a model saved before the running scale existed has none: it starts afresh
+        self._reward_sq_sum, self._reward_sq_weight = (float(v) for v in state.get("reward_sq", (0.0, 0.0)))
 
     def to(self, device: Union[str, th.device]) -> DiscriminatorTrainer:
         self.discriminator.to(device)

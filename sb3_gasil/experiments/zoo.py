@@ -80,9 +80,11 @@ def _hyperparam_choices() -> dict[str, tuple[Any, ...]]:
     """The names a ``str`` argument of GAILSAC or SACfD may take (for the frequencies, their unit's)."""
     from sb3_gasil.adversarial.discriminator import REWARD_FORMS
     from sb3_gasil.adversarial.gail import DISC_FREQ_UNITS, SELF_IMITATION_ACTIONS
+    from sb3_gasil.adversarial.trainer import REWARD_SCALES
     from sb3_gasil.common.guards import NAN_POLICIES
 
-    return {"train_freq": DISC_FREQ_UNITS, "disc_train_freq": DISC_FREQ_UNITS, "disc_reward_form": REWARD_FORMS, "nan_policy": NAN_POLICIES,
+    return {"train_freq": DISC_FREQ_UNITS, "disc_train_freq": DISC_FREQ_UNITS, "disc_reward_form": REWARD_FORMS,
+            "disc_reward_scale": REWARD_SCALES, "nan_policy": NAN_POLICIES,
             "self_imitation_actions": SELF_IMITATION_ACTIONS}
 
 
