@@ -119,7 +119,7 @@ def test_the_rms_scale_divides_d_reward_by_its_running_root_mean_square_and_surv
     assert scaled.reward_rms == 1.0  # nothing relabelled yet: the reward as it is
     th.testing.assert_close(scaled.reward(obs, act, env_r), plain.reward(obs, act) + 0.5)
     raw = [plain.reward(obs[i:i + 8], act[i:i + 8]) for i in range(0, 32, 8)]
-    for i, r in zip(range(0, 32, 8), raw):
+    for i in range(0, 32, 8):
         out = scaled.relabel(obs[i:i + 8], act[i:i + 8], env_r[i:i + 8])
     # the bias-corrected exponential average of the batches' mean squared reward
     weights = [RMS_MOMENTUM * (1 - RMS_MOMENTUM) ** (3 - k) for k in range(4)]
