@@ -286,12 +286,19 @@ def test_pretraining_fits_the_actor_before_the_first_sac_update_once(state_demos
                         **METHODS["I"], **{**FAST, "learning_starts": 10_000})
     assert model.bc_hook is None and not model.actor_pretrained
     before = _fit(model, state_demos)
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
     model.learn(16)
     assert model._n_updates == 0 and model.actor_pretrained  # learning_starts not reached: BC alone moved it
     after = _fit(model, state_demos)
     untouched.learn(16)
     assert after < 0.5 * before and _fit(untouched, state_demos) == pytest.approx(before, rel=1e-6), (before, after)
-    assert model.logger.name_to_value["pretrain/updates"] == 200
+    import csv
+
+    rows = [r for r in csv.DictReader(open(tmp_path / "log" / "progress.csv")) if r.get("pretrain/updates")]
+    assert [int(r["pretrain/updates"]) for r in rows] == [200] and float(rows[0]["pretrain/bc_loss"]) > 0
+    assert rows[0]["time/total_timesteps"] == "0"
     for online, target in zip(model.critic.parameters(), model.critic_target.parameters()):
         assert th.equal(online, target)
     model.save(tmp_path / "m.zip")
@@ -320,6 +327,17 @@ def test_pretraining_in_sacfd_and_bad_counts_refused(state_demos):
     before = _fit(model, state_demos)
     model.learn(8)
     assert model.actor_pretrained and _fit(model, state_demos) < 0.5 * before
+    # every log_interval updates, a row of its own with that window's mean loss
+    from stable_baselines3.common.logger import configure
+
+    from sb3_gasil.adversarial.bc_term import pretrain_actor
+
+    model.set_logger(configure(None, []))
+    dumped = []
+    model.logger.dump = lambda step=0: dumped.append(dict(model.logger.name_to_value))
+    means = pretrain_actor(model, model._sample_demo_pairs, 120, 32, log_interval=50)
+    assert len(means) == 3 and [d["pretrain/updates"] for d in dumped] == [50, 100, 120]
+    assert [d["pretrain/bc_loss"] for d in dumped] == means
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match=r"bc_term.pretrain_updates: expected an int >= 0"):
             BCTermSettings(pretrain_updates=bad)

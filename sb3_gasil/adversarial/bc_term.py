@@ -250,7 +250,7 @@ def pretrain_actor(model: Any, sample: Callable[[int], SASamples], n_updates: in
     An Adam optimizer of its own, at the model's learning rate, steps the actor's parameters and the shared
     encoder's; the target critic is then set to the online critic (the encoder moved; the Q-networks did not).
     The mean loss of every ``log_interval`` updates goes to the model's logger as ``pretrain/bc_loss`` (with
-    ``pretrain/updates``), printed at ``verbose >= 1``.
+    ``pretrain/updates`` and the env steps so far), one dumped row each, printed at ``verbose >= 1``.
 
     :param model: an SB3 SAC-family model with ``actor``, ``critic``, ``critic_target`` and ``policy``
     :param sample: draws ``batch_size`` expert pairs (actions in the policy's [-1, 1])
@@ -283,6 +283,8 @@ def pretrain_actor(model: Any, sample: Callable[[int], SASamples], n_updates: in
                 window = []
                 model.logger.record("pretrain/bc_loss", means[-1])
                 model.logger.record("pretrain/updates", update)
+                model.logger.record("time/total_timesteps", model.num_timesteps, exclude="tensorboard")
+                model.logger.dump(step=model.num_timesteps)  # a row per window in progress.csv
                 if model.verbose >= 1:
                     print(f"pretraining the actor: {update}/{n_updates} updates, BC loss {means[-1]:.4g}, "
                           f"{time.perf_counter() - start:.0f} s")
