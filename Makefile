@@ -22,7 +22,7 @@ install: .venv/.installed
 TEST_WORKERS ?= 2
 
 test:
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=20 tests
 
 test-slow:
 	$(PY) -m pytest -q -m slow tests

@@ -29,7 +29,7 @@ process of its own (``spawn``): glibc's defaults, then the heap kept (:func:`sb3
 ``sb3-gasil`` and the study's runs use), so that a setting made in one never reaches the other.
 
     python -m benchmarks.training_share [--quick] [--tasks GASIL-OpenCabinetDrawer-v0 ...] [--steps 2048] [--threads 1]
-        [--encoders separate shared] [--heaps default kept] [--rounds 4]
+        [--encoders separate shared] [--heaps default kept] [--rounds 4] [--demo-cache DIR]
 
 Writes ``training_share.{json,md}`` and ``training_share.png`` (the parts of each task's run) to ``--out``.
 """
@@ -92,10 +92,11 @@ def _chunk(total: int, parts: int, multiple: int) -> int:
 
 def measure(task: str, steps: int, method: str = "V", learning_starts: int = 1000,
             demos_per_instance: int = 1, threads: int = 1, encoders: Sequence[str] = ("separate",),
-            reverse: bool = False, rounds: int = ROUNDS) -> list[dict[str, Any]]:
+            reverse: bool = False, rounds: int = ROUNDS, demo_cache: Optional[str] = None) -> list[dict[str, Any]]:
     """One task, in ``rounds`` rounds: random actions, then GAILSAC with each encoder layout in turn (the
     order flips every round; ``reverse`` flips the first), and random actions once more at the end; one
-    result per encoder layout."""
+    result per encoder layout. ``demo_cache``: a :class:`~sb3_gasil.data.cache.DemoCache` directory the demos
+    are read from when recorded there before (by another heap's process, say) and stored in otherwise."""
     import torch as th
 
     from sb3_gasil.experiments.zoo import ExperimentConfig
@@ -110,7 +111,8 @@ def measure(task: str, steps: int, method: str = "V", learning_starts: int = 100
                          f"rollouts ({rollout} env steps each); pick --steps as a multiple of {rollout * rounds}")
     config = ExperimentConfig.from_yaml(CONFIG).replace(env_id=task)
     models, setup = {}, {}
-    demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance)  # the layouts' demos are the same
+    # the layouts' demos are the same
+    demos = config.record_demos(seed=0, episodes_per_instance=demos_per_instance, cache=demo_cache)
     for encoder in encoders:
         policy_kwargs = with_encoder_layout(config.hyperparams.get("policy_kwargs", {}), encoder)
         t0 = time.perf_counter()
@@ -178,22 +180,30 @@ def table(results: list[dict[str, Any]]) -> str:
 
 
 def measure_all(tasks: Sequence[str], steps: int, learning_starts: int, threads: Sequence[int],
-                encoders: Sequence[str], heap: str, rounds: int = ROUNDS) -> list[dict[str, Any]]:
+                encoders: Sequence[str], heap: str, rounds: int = ROUNDS,
+                demo_cache: Optional[str] = None) -> list[dict[str, Any]]:
     """Every task at every thread count, in this process, with its heap set to ``heap`` first."""
     from sb3_gasil.common import heap as heap_settings
 
     kept = heap_settings.apply(heap)
     return [dict(r, heap="kept" if kept else "default") for i, t in enumerate(tasks) for n in threads
             for r in measure(t, steps, learning_starts=learning_starts, threads=n, encoders=encoders, reverse=i % 2 == 1,
-                             rounds=rounds)]
+                             rounds=rounds, demo_cache=demo_cache)]
 
 
 def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optional[int] = None,
         out: Optional[Path] = None, threads: Sequence[int] = (1,),
         encoders: Sequence[str] = ("separate", "shared"), heaps: Sequence[str] = HEAPS,
-        rounds: Optional[int] = None) -> dict[str, Any]:
-    """Each of ``heaps`` in a fresh process of its own, one after the other (see the module's docstring)."""
+        rounds: Optional[int] = None, demo_cache: Optional[str] = None) -> dict[str, Any]:
+    """Each of ``heaps`` in a fresh process of its own, one after the other (see the module's docstring).
+    The demos are recorded once, in the first process, and read by the others from ``demo_cache`` (see
+    :func:`measure`; by default a temporary directory, removed after)."""
     import multiprocessing as mp
+    import tempfile
+
+    if demo_cache is None:
+        with tempfile.TemporaryDirectory(prefix="training_share_demos_") as tmp:
+            return run(quick, tasks, steps, out, threads, encoders, heaps, rounds, demo_cache=tmp)
 
     from sb3_gasil.envs.maniskill import TASK_IDS
 
@@ -204,7 +214,7 @@ def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optio
     for heap in heaps:
         with mp.get_context("spawn").Pool(1) as pool:
             results += pool.apply(measure_all, (tasks, steps, 256 if quick else 1000, tuple(threads), tuple(encoders), heap,
-                                                 rounds))
+                                                 rounds, None if demo_cache is None else str(demo_cache)))
     res = {"config": CONFIG.name, "steps": steps, "rounds": rounds, "goal": GOAL, "heaps": list(heaps), "runs": results,
            "table": table(results)}
     if out is not None:
@@ -234,9 +244,12 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                         help="the malloc settings to time, each in a process of its own")
     parser.add_argument("--rounds", type=int, default=None,
                         help=f"rounds of random actions and training by turns (default {ROUNDS}; --quick: 2)")
+    parser.add_argument("--demo-cache", default=None, metavar="DIR",
+                        help="record the demos once and read them in every heap's process (a DemoCache directory)")
     parser.add_argument("--out", default="bench_results")
     args = parser.parse_args(argv)
-    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders, args.heaps, args.rounds)
+    res = run(args.quick, args.tasks, args.steps, Path(args.out), args.threads, args.encoders, args.heaps, args.rounds,
+              args.demo_cache)
     print(res["table"])
 
 

@@ -55,6 +55,21 @@ def state_demo_file(state_demos: DemoDataset, tmp_path: Path) -> Path:
     return save_demos(state_demos, tmp_path / "drawer_state.h5", env_info={"env_id": FAST_DRAWER_ID, "env_kwargs": SMALL_STATE})
 
 
+_RENDERERS: list = []
+
+
+@pytest.fixture(autouse=True)
+def _sapien_renderer_kept(request: pytest.FixtureRequest) -> None:
+    """SAPIEN drops its renderer with the last env that holds one, and the next camera env builds it again (about
+    10 s on the CPU Vulkan driver). The SAPIEN tests of a process share one: a render system held from the first
+    of them to the end of the session. Only where ManiSkill renders on the CPU: with a GPU it renders there, and
+    SAPIEN refuses a second render device."""
+    if not _RENDERERS and request.node.get_closest_marker("maniskill") is not None and not torch.cuda.is_available():
+        import sapien
+
+        _RENDERERS.append(sapien.render.RenderSystem(sapien.Device("cpu")))
+
+
 @pytest.fixture()
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)

@@ -83,7 +83,9 @@ def test_training_share_times_random_actions_and_training_on_the_same_envs(tmp_p
     from benchmarks import training_share
     from benchmarks.summary import rows
 
-    result = training_share.run(quick=True, steps=128, out=tmp_path)
+    # the demos are recorded in the first heap's process and read from the cache in the second
+    result = training_share.run(quick=True, steps=128, out=tmp_path, demo_cache=tmp_path / "demos")
+    assert len(list((tmp_path / "demos").glob("*.h5"))) == 1
     # Each heap in a process of its own, both layouts in each.
     assert [(r["heap"], r["encoder"]) for r in result["runs"]] == [("default", "separate"), ("default", "shared"),
                                                                     ("kept", "separate"), ("kept", "shared")]
