@@ -72,3 +72,25 @@ def test_fifths_are_the_means_of_each_fifth_of_the_logged_rows(tmp_path):
                    + ",10\n")  # a row where it was not logged
     assert maniskill_own.fifths(csv, "train/ent_coef") == [0.5, 2.5, 4.5, 6.5, 8.5]
     assert maniskill_own.fifths(csv, "train/critic_loss") is None
+
+
+def test_variants_are_reported_apart_from_the_rows_with_their_overrides(tmp_path):
+    def study(task_dir, row, seed, variant, final):
+        d = tmp_path / "runs" / task_dir / f"{row}_s{seed}"
+        d.mkdir(parents=True)
+        s = {"task": "PushCube-v1", "row": row, "seed": seed, "algo": "gailsac", "variant": variant,
+             "overrides": ["disc_reward_scale=rms"] if variant else [], "final_det": final, "final_stoch": 0.1,
+             "best_det": 0.9, "best_step": 20000, "env_steps": 50000, "updates": 100, "train_seconds": 5.0,
+             "curve": [[5000, 0.5]], "curve_seconds": [1.0], "ent_coef": [1.0, 0.5], "critic_loss": [2.0, 1.0],
+             "rollout": {"best_10k": 0.5, "last_20": 0.45, "holds": True}}
+        (d / "study.json").write_text(json.dumps(s))
+
+    study("maniskill_own_pushcube", "I", 0, "", 0.7)
+    study("maniskill_own_pushcube_rms", "I", 0, "_rms", 0.4)
+    assert [s["final_det"] for s in maniskill_own.finished(tmp_path)] == [0.7]
+    assert [s["variant"] for s in maniskill_own.finished(tmp_path, variants=True)] == ["_rms"]
+    cells = maniskill_own.report(tmp_path)
+    assert cells["PushCube-v1"]["I"]["final_det"] == 0.7  # the variant is not averaged into the row
+    text = (tmp_path / "maniskill_own.md").read_text().split("The variants")[1]
+    assert "| PushCube-v1 | I | _rms | disc_reward_scale=rms | 0 | 0.40 / 0.10 | 0.90 (20000) | 1, 0.5 | 2, 1 " \
+           "| 0.50 / 0.45 (yes) |" in text

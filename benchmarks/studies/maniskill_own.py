@@ -244,10 +244,10 @@ def run(tasks: Sequence[str], rows: Sequence[str], seeds: Sequence[int], out: Pa
 
 
 # --- report --------------------------------------------------------------------------------------------------
-def finished(out: Path) -> list[dict[str, Any]]:
-    """The finished runs of the study's own rows (a ``--tag`` variant's runs are left out)."""
+def finished(out: Path, variants: bool = False) -> list[dict[str, Any]]:
+    """The finished runs of the study's own rows, or with ``variants`` those of the ``--tag`` variants."""
     runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("maniskill_own_*/*/study.json"))]
-    return [r for r in runs if not r.get("variant")]
+    return [r for r in runs if bool(r.get("variant")) == variants]
 
 
 def summarise(out: Path) -> dict[str, Any]:
@@ -310,6 +310,22 @@ def learner_table(out: Path) -> str:
     return "\n".join(lines)
 
 
+def variants_table(out: Path) -> str:
+    """Per run of a ``--tag`` variant: its overrides, final and best-model success, and its learner's figures (as
+    :func:`learner_table`'s), so that a variant reads beside the row it changes."""
+    lines = ["| task | row | variant | overrides | seed | final det / stoch | best model det (env steps) "
+             "| ent coef (fifths) | critic loss (fifths) | rollout success best 10k / last 20% (holds) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for s in sorted(finished(out, variants=True), key=lambda s: (s["task"], s["row"], s["variant"], s["seed"])):
+        roll = s.get("rollout") or {}
+        held = f"{roll['best_10k']:.2f} / {roll['last_20']:.2f} ({'yes' if roll['holds'] else 'no'})" if roll else "-"
+        best = f"{s['best_det']:.2f} ({s['best_step']})" if s.get("best_det") is not None else "-"
+        lines.append(f"| {s['task']} | {s['row']} | {s['variant']} | {' '.join(s.get('overrides') or []) or '-'} "
+                     f"| {s['seed']} | {s['final_det']:.2f} / {s['final_stoch']:.2f} | {best} "
+                     f"| {_fifths(s.get('ent_coef'))} | {_fifths(s.get('critic_loss'))} | {held} |")
+    return "\n".join(lines)
+
+
 def plot(cells: dict[str, Any], path: Path) -> Optional[Path]:
     """Per task: success of the training's checks against env steps, and against training seconds."""
     tasks = [t for t in TASKS if t in cells]
@@ -347,7 +363,7 @@ def report(out: Path) -> dict[str, Any]:
     text = (f"Final model and best model of the training's checks, {EPISODES} held-out episodes each (seeds 10,000 "
             f"on), mean +- sd over seeds; checks during training {CHECK_EPISODES} episodes each. RLPD row: "
             f"{RLPD_UTD} gradient steps per env step.\n\n" + table(cells) + "\n\nThe learners, run by run:\n\n"
-            + learner_table(out) + "\n")
+            + learner_table(out) + "\n\nThe variants (`run --tag`), run by run:\n\n" + variants_table(out) + "\n")
     png = plot(cells, out / "maniskill_own.png")
     compact = {task: {row: {k: v for k, v in cell.items() if k != "runs"} for row, cell in rows.items()}
                for task, rows in cells.items()}
