@@ -161,8 +161,11 @@ def _category_configs() -> list[Path]:
     return [p for p in paths if next(iter(yaml.safe_load(p.read_text()))) in (FAST_DRAWER_ID, *MANISKILL_TASK_IDS)]
 
 
-@pytest.mark.parametrize("config", _category_configs(), ids=lambda p: p.name)
+_SHIPPED_DEMOS: dict = {}  # config -> its two demos, recorded once for both methods (the method leaves the env as it is)
+
+
 @pytest.mark.parametrize("method", ["I", "V"])
+@pytest.mark.parametrize("config", _category_configs(), ids=lambda p: p.name)
 def test_shipped_configs_build_every_method(config, method):
     from sb3_gasil.data.demos import record_expert_demos
     from sb3_gasil.experiments.zoo import ExperimentConfig
@@ -170,7 +173,10 @@ def test_shipped_configs_build_every_method(config, method):
     shipped = ExperimentConfig.from_yaml(config)
     # Every setting as shipped, but two envs in this process (the paper profile asks for 8 in subprocesses).
     exp = shipped.with_method(method).replace(n_envs=min(2, shipped.n_envs), vec_env="dummy")
-    demos = record_expert_demos(exp.make_env(), 1, instance_ids=[0, 1])
+    assert exp.env_kwargs == shipped.env_kwargs
+    if config not in _SHIPPED_DEMOS:
+        _SHIPPED_DEMOS[config] = record_expert_demos(exp.make_env(), 1, instance_ids=[0, 1])
+    demos = _SHIPPED_DEMOS[config]
     model = exp.build_model(0, demos, verbose=0)
     if exp.algo == "gailsac":
         assert model.progressive_discriminator == (method == "V")
