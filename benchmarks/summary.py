@@ -24,6 +24,21 @@ from typing import Any, Callable, Optional
 BACKBONE_BOUND = 2.0
 
 
+#: the repository's root (a committed result names its files relative to it)
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def shown_path(path: Any, label: str, keep: int = 1) -> str:
+    """``path`` as a committed result records it: relative to the repository where the file lies inside it, else
+    ``<label>/`` and its last ``keep`` parts (an entry of a demo cache, a file of a demo directory given on the
+    command line), so that no machine's own directories reach a committed file."""
+    resolved = Path(path).resolve()
+    try:
+        return str(resolved.relative_to(REPO_ROOT))
+    except ValueError:
+        return "/".join([f"<{label}>", *resolved.parts[-keep:]])
+
+
 def write_result(out: Path, stem: str, result: Any, md: str) -> None:
     """``<out>/<stem>.json`` (the result) and ``<out>/<stem>.md`` (its table), ``out`` made if need be."""
     out.mkdir(parents=True, exist_ok=True)

@@ -329,3 +329,19 @@ def test_memory_flat_reads_growth_from_a_quarter_of_the_run_and_what_the_replay_
     (row,) = rows.values()
     assert row["met"] and abs(row["value"] - 0.05) < 1e-12
     assert np.isfinite(row["value"])
+
+
+def test_committed_results_name_files_inside_the_repository_relative_to_it_and_others_by_a_label(tmp_path):
+    from benchmarks.summary import REPO_ROOT, shown_path
+
+    assert shown_path(REPO_ROOT / "zoo_configs" / "pushcube.yml", "x") == "zoo_configs/pushcube.yml"
+    entry = tmp_path / "cache" / "0c58.h5"
+    assert shown_path(entry, "demo-cache") == "<demo-cache>/0c58.h5"
+    assert shown_path(tmp_path / "d" / "PushCube-v1" / "motionplanning" / "p.h5", "demo-dir", keep=3) == \
+        "<demo-dir>/PushCube-v1/motionplanning/p.h5"
+    # no committed result names a directory of the machine it was made on
+    import subprocess
+
+    listed = subprocess.run(["git", "grep", "-l", str(REPO_ROOT.parent) + "/", "--", "benchmarks/results"],
+                            capture_output=True, text=True, cwd=REPO_ROOT)
+    assert listed.stdout == "", listed.stdout[:1000]

@@ -318,10 +318,13 @@ def test_reevaluate_runs_each_model_again_on_seeds_apart_and_resumes(finished_ru
 def test_policy_spread_reads_the_actors_std_on_demo_states(finished_runs, tmp_path):
     from benchmarks.studies import policy_spread
 
-    runs, _ = finished_runs
+    runs, results = finished_runs
     out = tmp_path / "spread"
+    assert results["I"]["demo_file"].startswith("<demo-cache>/")  # no directory of this machine in the record
+    with pytest.raises(SystemExit, match="pass --demo-cache DIR"):
+        policy_spread.main(["--run-dir", str(runs / "I_logit_s0"), "--out", str(out)])
     policy_spread.main(["--run-dir", str(runs / "BC_logit_s0"), str(runs / "I_logit_s0"), "--episodes", "2",
-                        "--out", str(out)])
+                        "--demo-cache", str(runs.parent.parent / "demo_cache"), "--out", str(out)])
     rows = json.loads(out.with_suffix(".json").read_text())
     from sb3_gasil.data.demos import load_demos
 

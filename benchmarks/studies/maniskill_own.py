@@ -41,7 +41,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from benchmarks.summary import write_result
+from benchmarks.summary import shown_path, write_result
 
 ROOT = Path(__file__).resolve().parents[2]
 #: task -> its shipped config (state observations, ``pd_ee_delta_pos``)
@@ -191,7 +191,7 @@ def run_one(task: str, row: str, seed: int, out: Path, demos: Path, steps: Optio
     study: dict[str, Any] = {
         "task": task, "row": row, "seed": seed, "algo": config.algo, "overrides": [*ROWS[row], *extra],
         "diagnostics": bool(callbacks), "variant": tag_suffix,
-        "demos": str(demos.relative_to(ROOT) if demos.is_relative_to(ROOT) else demos),
+        "demos": shown_path(demos, "demo-dir", keep=3),
         "env_steps": 0 if config.algo == "bc" else int(results["timesteps"]),
         "updates": int(results["gradient_updates"]), "train_seconds": float(results["train_seconds"]),
         "final_det": results["success_heldout"], "final_stoch": results["success_heldout_stoch"],

@@ -33,6 +33,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 import yaml
 
+from benchmarks.summary import shown_path
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "zoo_configs" / "fastdrawer_paper_regime.yml"
 SPLITS = ("train", "heldout")
@@ -161,7 +163,7 @@ def run_one(method: str, reward_form: str, seed: int, run_dir: str, config: str 
         # file changed since can be pinned back to these
         "settings": exp.to_dict()[exp.env_id],
         "diagnostics": diagnostics, "demos": len(demos), "demo_transitions": demos.n_transitions,
-        "demo_file": str(getattr(demos, "cache_path", "")) or None,
+        "demo_file": shown_path(demos.cache_path, "demo-cache") if getattr(demos, "cache_path", None) else None,
         "validation_demos": {split: len(d) for split, d in validation.items()},
         "demo_seconds": demo_seconds, "train_seconds": train_seconds,
         "env_steps": 0 if method == "BC" else total, "gradient_updates": int(model._n_updates),

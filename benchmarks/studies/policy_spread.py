@@ -61,6 +61,9 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run-dir", nargs="+", required=True)
     parser.add_argument("--demos", default=None, help="a demo .h5 (default: the file each run's result.json names)")
+    parser.add_argument("--demo-cache", default=None, metavar="DIR",
+                        help="the demo cache the runs were made with, where a result.json names its file "
+                             "<demo-cache>/<key>.h5")
     parser.add_argument("--episodes", type=int, default=30, help="demo episodes whose states are read")
     parser.add_argument("--out", required=True, help="output path without suffix")
     args = parser.parse_args(argv)
@@ -71,6 +74,11 @@ def main(argv: Optional[Sequence[str]] = None) -> None:
         path = args.demos or result.get("demo_file")
         if not path:
             raise SystemExit(f"policy_spread: {run_dir / 'result.json'} names no demo_file; pass --demos")
+        if path.startswith("<demo-cache>/"):
+            if args.demo_cache is None:
+                raise SystemExit(f"policy_spread: {run_dir / 'result.json'} names {path}: pass --demo-cache DIR "
+                                 "(the cache the run was made with) or --demos")
+            path = str(Path(args.demo_cache) / path.split("/", 1)[1])
         states = demo_states(load_demos(path), args.episodes)
         rows.append({"run": str(run_dir), "method": result["method"], "seed": result["seed"], "demos": str(path),
                      **policy_spread(model, states)})

@@ -30,6 +30,7 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from benchmarks.studies.paper_regime import METHOD_ORDER, POLICIES, _exit_on_signal, bootstrap_difference, load_trained
+from benchmarks.summary import shown_path
 
 #: episode seeds of this evaluation: ``SEED_BASE + 1000 * run seed + k`` (the run's own: 500,000 + ...)
 SEED_BASE = 700_000
@@ -55,7 +56,7 @@ def evaluate_run(run_dir: Path, split: str = "heldout", episodes: int = 10, seed
     ids = env.unwrapped.instance_ids(split)  # type: ignore[attr-defined]
     seed = int(seed_base) + 1000 * int(result["seed"])
     row: dict[str, Any] = {
-        "run": str(run_dir), "tag": run_dir.parent.name, "method": result["method"],
+        "run": shown_path(run_dir, "runs", keep=2), "tag": run_dir.parent.name, "method": result["method"],
         "reward_form": result["reward_form"], "seed": int(result["seed"]), "split": split,
         "instances": len(ids), "episodes_per_instance": int(episodes), "episodes": int(episodes) * len(ids),
         "episode_seed": seed,
