@@ -143,7 +143,8 @@ def row_config(task: str, row: str, steps: Optional[int] = None, extra: Sequence
     if steps is not None and row != "BC":
         sets.append(f"n_timesteps={steps}")
     sets += list(extra)
-    config = ExperimentConfig.from_yaml(ROOT / TASKS[task])
+    # named relative to the repository in run.json, as every committed record names it
+    config = ExperimentConfig.from_yaml(ROOT / TASKS[task]).replace(source=TASKS[task])
     return config.with_overrides(**_parse_pairs(sets, "--set"))
 
 
