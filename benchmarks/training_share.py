@@ -213,7 +213,7 @@ def run(quick: bool = False, tasks: Optional[Sequence[str]] = None, steps: Optio
     results = []
     for heap in heaps:
         with mp.get_context("spawn").Pool(1) as pool:
-            results += pool.apply(measure_all, (tasks, steps, 256 if quick else 1000, tuple(threads), tuple(encoders), heap,
+            results += pool.apply(measure_all, (tasks, steps, 64 if quick else 1000, tuple(threads), tuple(encoders), heap,
                                                  rounds, None if demo_cache is None else str(demo_cache)))
     res = {"config": CONFIG.name, "steps": steps, "rounds": rounds, "goal": GOAL, "heaps": list(heaps), "runs": results,
            "table": table(results)}
