@@ -60,9 +60,9 @@ _RENDERERS: list = []
 
 @pytest.fixture(autouse=True)
 def _sapien_renderer_kept(request: pytest.FixtureRequest) -> None:
-    """SAPIEN drops its renderer with the last env that holds one, and the next camera env builds it again (about
-    10 s on the CPU Vulkan driver). The SAPIEN tests of a process share one: a render system held from the first
-    of them to the end of the session. Only where ManiSkill renders on the CPU: with a GPU it renders there, and
+    """SAPIEN drops its renderer with the last env that holds one, and the next camera env builds it again, slowly
+    on the CPU Vulkan driver. The SAPIEN tests of a process share one: a render system held from the first of them
+    to the end of the session. Only where ManiSkill renders on the CPU: with a GPU it renders there, and
     SAPIEN refuses a second render device."""
     if not _RENDERERS and request.node.get_closest_marker("maniskill") is not None and not torch.cuda.is_available():
         import sapien

@@ -138,9 +138,9 @@ class DiscriminatorTrainer:
         if was_training:
             self.discriminator.train()
         if self.reward_scale == "rms":
-            if update_scale and th.isfinite(rewards).all():
-                self._reward_sq_sum = (1 - RMS_MOMENTUM) * self._reward_sq_sum + RMS_MOMENTUM * float(
-                    rewards.pow(2).mean())
+            mean_sq = float(rewards.pow(2).mean()) if update_scale else float("nan")
+            if np.isfinite(mean_sq):  # a non-finite batch leaves the scale as it was (and is refused below)
+                self._reward_sq_sum = (1 - RMS_MOMENTUM) * self._reward_sq_sum + RMS_MOMENTUM * mean_sq
                 self._reward_sq_weight = (1 - RMS_MOMENTUM) * self._reward_sq_weight + RMS_MOMENTUM
             rewards = rewards / self.reward_rms
         if self.env_reward_coef and env_rewards is not None:
