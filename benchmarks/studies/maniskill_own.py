@@ -293,6 +293,13 @@ def _fifths(values: Optional[Sequence[float]]) -> str:
     return "-" if not values else ", ".join(f"{v:.3g}" for v in values)
 
 
+def _held(roll: Optional[dict[str, Any]]) -> str:
+    """Whether a run's rollouts held their peak, as the tables show it."""
+    if not roll:
+        return "-"
+    return f"{roll['best_10k']:.2f} / {roll['last_20']:.2f} ({'yes' if roll['holds'] else 'no'})"
+
+
 def learner_table(out: Path) -> str:
     """Per run of an RL row: the entropy coefficient and the critic's loss over each fifth of the run, whether its
     rollouts held their peak (last 20% >= 0.8 of the best 10k-step window), and with diagnostics the policy's
@@ -302,8 +309,7 @@ def learner_table(out: Path) -> str:
     for s in finished(out):
         if s["algo"] == "bc":
             continue
-        roll = s.get("rollout") or {}
-        held = f"{roll['best_10k']:.2f} / {roll['last_20']:.2f} ({'yes' if roll['holds'] else 'no'})" if roll else "-"
+        held = _held(s.get("rollout"))
         squash = s.get("entropy_squash") or {}
         last = ", ".join(f"{d}: {v[-1]:.3g}" for d, v in squash.items() if v) or "-"
         lines.append(f"| {s['task']} | {s['row']} | {s['seed']} | {_fifths(s.get('ent_coef'))} | "
@@ -318,8 +324,7 @@ def variants_table(out: Path) -> str:
              "| ent coef (fifths) | critic loss (fifths) | rollout success best 10k / last 20% (holds) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for s in sorted(finished(out, variants=True), key=lambda s: (s["task"], s["row"], s["variant"], s["seed"])):
-        roll = s.get("rollout") or {}
-        held = f"{roll['best_10k']:.2f} / {roll['last_20']:.2f} ({'yes' if roll['holds'] else 'no'})" if roll else "-"
+        held = _held(s.get("rollout"))
         best = f"{s['best_det']:.2f} ({s['best_step']})" if s.get("best_det") is not None else "-"
         lines.append(f"| {s['task']} | {s['row']} | {s['variant']} | {' '.join(s.get('overrides') or []) or '-'} "
                      f"| {s['seed']} | {s['final_det']:.2f} / {s['final_stoch']:.2f} | {best} "
